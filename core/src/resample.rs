@@ -1,0 +1,1 @@
+//! Resampling each object to T time points (DESIGN.md 2.1).

@@ -1,0 +1,1 @@
+//! Simulated robots, for the embedded demo and for tests that need no download.

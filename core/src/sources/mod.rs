@@ -1,0 +1,184 @@
+//! Panel sources: the importers (long CSV, Parquet, UEA/UCR `.ts`, Weka ARFF) and, through the
+//! same trait, the MIRA simulator.
+//!
+//! A source validates its whole input when it is opened, before the first object is handed
+//! out, so that an import which would fail fails before anything is written. It then streams the
+//! objects one at a time: memory holds one object, never the dataset.
+
+use std::path::Path;
+
+use crate::error::{Location, SourceError};
+use crate::panel::{RecordedObject, SensorMeta};
+
+pub mod arff;
+pub mod csv;
+pub mod parquet;
+pub mod ts;
+
+/// A panel read object by object.
+pub trait PanelSource {
+    /// The sensors, in column order; every object has one series per sensor.
+    fn sensors(&self) -> &[SensorMeta];
+
+    /// How many objects the source will yield, when known (for progress bars).
+    fn object_count(&self) -> Option<usize>;
+
+    /// The next object, or `None` after the last.
+    fn next_object(&mut self) -> Result<Option<RecordedObject>, SourceError>;
+
+    /// A short description of where the data comes from, for the catalog.
+    fn origin(&self) -> String;
+}
+
+/// The file formats `dfr import` reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Long CSV: one row per reading, `object_id,label,t,<sensors…>`.
+    Csv,
+    /// Parquet in the same long layout.
+    Parquet,
+    /// The UEA/UCR time-series classification `.ts` format.
+    Ts,
+    /// Weka ARFF, flat (univariate) or relational (UEA multivariate).
+    Arff,
+}
+
+impl Format {
+    /// The format a file's extension names, if any.
+    pub fn from_path(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "csv" | "txt" => Some(Format::Csv),
+            "parquet" | "pq" => Some(Format::Parquet),
+            "ts" => Some(Format::Ts),
+            "arff" => Some(Format::Arff),
+            _ => None,
+        }
+    }
+
+    /// The format's name as the CLI spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Csv => "csv",
+            Format::Parquet => "parquet",
+            Format::Ts => "ts",
+            Format::Arff => "arff",
+        }
+    }
+}
+
+/// A sensor the user declares discrete, optionally with its states in order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DiscreteDeclaration {
+    /// The sensor's column name.
+    pub name: String,
+    /// Its states in order; `None` means: the states found in the data, sorted.
+    pub states: Option<Vec<String>>,
+}
+
+impl DiscreteDeclaration {
+    /// Parses `NAME` or `NAME:s1,s2,…`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let (name, states) = match text.split_once(':') {
+            Some((name, states)) => {
+                let states: Vec<String> =
+                    states.split(',').map(|s| s.trim().to_string()).collect();
+                if states.iter().any(String::is_empty) {
+                    return Err(format!("'{text}': a declared state is empty"));
+                }
+                let mut sorted = states.clone();
+                sorted.sort();
+                sorted.dedup();
+                if sorted.len() != states.len() {
+                    return Err(format!("'{text}': a state is declared twice"));
+                }
+                (name, Some(states))
+            }
+            None => (text, None),
+        };
+        let name = name.trim();
+        if name.is_empty() {
+            return Err(format!("'{text}': the sensor name is empty"));
+        }
+        Ok(DiscreteDeclaration { name: name.to_string(), states })
+    }
+}
+
+/// How to read a file: which columns hold what, and which sensors are discrete.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImportOptions {
+    /// The column holding object ids (long layouts).
+    pub id_column: String,
+    /// The column holding class labels.
+    pub label_column: String,
+    /// The column holding reading times (long layouts).
+    pub time_column: String,
+    /// The column holding `train`/`test`, read when present.
+    pub split_column: String,
+    /// Sensors declared discrete.
+    pub discrete: Vec<DiscreteDeclaration>,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        ImportOptions {
+            id_column: crate::panel::OBJECT_ID.to_string(),
+            label_column: crate::panel::LABEL.to_string(),
+            time_column: crate::panel::T.to_string(),
+            split_column: crate::panel::SPLIT.to_string(),
+            discrete: Vec::new(),
+        }
+    }
+}
+
+impl ImportOptions {
+    /// The declaration for sensor `name`, if the user made one.
+    pub fn declared(&self, name: &str) -> Option<&DiscreteDeclaration> {
+        self.discrete.iter().find(|d| d.name == name)
+    }
+
+    /// Fails if a discrete declaration names no sensor of the file.
+    pub fn check_declarations(
+        &self,
+        path: &Path,
+        sensors: &[SensorMeta],
+    ) -> Result<(), SourceError> {
+        for d in &self.discrete {
+            if !sensors.iter().any(|s| s.name == d.name) {
+                let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
+                return Err(SourceError::invalid(
+                    Location::file(path),
+                    format!(
+                        "--discrete names sensor '{}', which the file does not have (sensors: {})",
+                        d.name,
+                        names.join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Opens `path` as a panel source, validating all of it first.
+pub fn open(
+    path: &Path,
+    format: Option<Format>,
+    options: &ImportOptions,
+) -> Result<Box<dyn PanelSource>, SourceError> {
+    let format = match format.or_else(|| Format::from_path(path)) {
+        Some(f) => f,
+        None => {
+            return Err(SourceError::invalid(
+                Location::file(path),
+                "cannot tell the format from the file name; pass --format csv|parquet|ts|arff",
+            ));
+        }
+    };
+    Ok(match format {
+        Format::Csv => Box::new(csv::CsvSource::open(path, options)?),
+        Format::Parquet => Box::new(parquet::ParquetSource::open(path, options)?),
+        Format::Ts => Box::new(ts::TsSource::open(path, options)?),
+        Format::Arff => Box::new(arff::ArffSource::open(path, options)?),
+    })
+}
