@@ -12,6 +12,7 @@ use crate::panel::{RecordedObject, SensorMeta};
 
 pub mod arff;
 pub mod csv;
+mod long;
 pub mod parquet;
 pub mod ts;
 

@@ -1,21 +1,109 @@
-//! (stub, to be written)
+//! The Parquet importer: the long layout of the CSV importer (`object_id, label, [split,] t,
+//! <sensors…>`) as a Parquet file, read in record batches.
+//!
+//! Numeric sensor columns are continuous; text columns are discrete, with their states taken
+//! from the column's `dfr.states` metadata when dfr wrote the file, else sorted. A dataset dfr
+//! stored itself is read back with [`ParquetSource::open_trusted`], which skips validation.
 
-use std::path::Path;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use arrow::array::{Array, ArrayRef, AsArray, RecordBatch};
+use arrow::compute::cast;
+use arrow::datatypes::{DataType, Float64Type, Schema};
+use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
 use crate::error::{Location, SourceError};
-use crate::panel::{RecordedObject, SensorMeta};
-use crate::sources::{ImportOptions, PanelSource};
+use crate::panel::{RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
+use crate::sources::long::{Cell, LongRow, LongScan, ObjectAssembler, RowPos, error_at};
+use crate::sources::{DiscreteDeclaration, ImportOptions, PanelSource};
 
-/// (stub)
+const BATCH_ROWS: usize = 8192;
+
+#[derive(Debug, Clone)]
+struct Columns {
+    id: usize,
+    label: usize,
+    time: usize,
+    split: Option<usize>,
+    sensors: Vec<usize>,
+}
+
+/// A Parquet file in the long layout, streamed object by object.
 #[derive(Debug)]
 pub struct ParquetSource {
+    path: PathBuf,
+    columns: Columns,
     sensors: Vec<SensorMeta>,
+    objects: Option<usize>,
+    reader: Option<ParquetRecordBatchReader>,
+    batch: Option<(Decoded, usize)>,
+    row: u64,
+    assembler: ObjectAssembler,
+    done: bool,
+}
+
+/// One record batch's columns, cast to the types the long layout reads.
+#[derive(Debug)]
+struct Decoded {
+    id: ArrayRef,
+    label: ArrayRef,
+    split: Option<ArrayRef>,
+    time: ArrayRef,
+    sensors: Vec<ArrayRef>,
 }
 
 impl ParquetSource {
-    /// Opens and validates the file.
-    pub fn open(path: &Path, _options: &ImportOptions) -> Result<Self, SourceError> {
-        Err(SourceError::invalid(Location::file(path), "not implemented yet"))
+    /// Opens and validates `path`.
+    pub fn open(path: &Path, options: &ImportOptions) -> Result<Self, SourceError> {
+        let (schema, reader) = open_reader(path)?;
+        let columns = find_columns(path, &schema, options)?;
+        let declared = declarations(path, &schema, &columns, options)?;
+        let names = columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
+        let mut scan = LongScan::new(path, names, &declared)?;
+        let mut row_number = 0u64;
+        for batch in reader {
+            let batch = batch.map_err(|e| arrow_error(path, e))?;
+            let decoded = decode(path, &batch, &columns)?;
+            for r in 0..batch.num_rows() {
+                row_number += 1;
+                let pos = RowPos::Row(row_number);
+                let row = decoded.row(r, pos);
+                let cells = decoded.cells(path, r, pos, &schema, &columns)?;
+                scan.row(&row, cells)?;
+            }
+        }
+        let (sensors, objects) = scan.finish()?;
+        Self::streaming(path, columns, sensors, Some(objects))
+    }
+
+    /// Opens a panel file dfr wrote itself (already validated when it was imported).
+    pub fn open_trusted(path: &Path) -> Result<Self, SourceError> {
+        let (schema, _) = open_reader(path)?;
+        let options = ImportOptions::default();
+        let columns = find_columns(path, &schema, &options)?;
+        let sensors = sensors_from_schema(&schema)
+            .map_err(|m| SourceError::invalid(Location::file(path), m))?;
+        Self::streaming(path, columns, sensors, None)
+    }
+
+    fn streaming(
+        path: &Path,
+        columns: Columns,
+        sensors: Vec<SensorMeta>,
+        objects: Option<usize>,
+    ) -> Result<Self, SourceError> {
+        Ok(ParquetSource {
+            path: path.to_path_buf(),
+            assembler: ObjectAssembler::new(path, &sensors),
+            columns,
+            sensors,
+            objects,
+            reader: None,
+            batch: None,
+            row: 0,
+            done: false,
+        })
     }
 }
 
@@ -23,13 +111,344 @@ impl PanelSource for ParquetSource {
     fn sensors(&self) -> &[SensorMeta] {
         &self.sensors
     }
+
     fn object_count(&self) -> Option<usize> {
-        None
+        self.objects
     }
+
     fn next_object(&mut self) -> Result<Option<RecordedObject>, SourceError> {
-        Ok(None)
+        if self.done {
+            return Ok(None);
+        }
+        if self.reader.is_none() {
+            self.reader = Some(open_reader(&self.path)?.1);
+        }
+        loop {
+            if self.batch.is_none() {
+                let next = self.reader.as_mut().and_then(Iterator::next);
+                match next {
+                    None => {
+                        self.done = true;
+                        return Ok(self.assembler.finish());
+                    }
+                    Some(batch) => {
+                        let batch = batch.map_err(|e| arrow_error(&self.path, e))?;
+                        let decoded = decode(&self.path, &batch, &self.columns)?;
+                        self.batch = Some((decoded, 0));
+                    }
+                }
+            }
+            let Some((decoded, r)) = self.batch.as_mut() else {
+                continue;
+            };
+            if *r >= decoded.id.len() {
+                self.batch = None;
+                continue;
+            }
+            let index = *r;
+            *r += 1;
+            self.row += 1;
+            let pos = RowPos::Row(self.row);
+            let row = decoded.row(index, pos);
+            let cells: Vec<Cell<'_>> = decoded
+                .sensors
+                .iter()
+                .map(|array| trusted_cell(array.as_ref(), index))
+                .collect();
+            if let Some(object) = self.assembler.push(&row, cells)? {
+                return Ok(Some(object));
+            }
+        }
     }
+
     fn origin(&self) -> String {
-        String::new()
+        format!("parquet file {}", self.path.display())
+    }
+}
+
+fn open_reader(path: &Path) -> Result<(Schema, ParquetRecordBatchReader), SourceError> {
+    let file =
+        File::open(path).map_err(|source| SourceError::Io { path: path.to_path_buf(), source })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
+    let schema = builder.schema().as_ref().clone();
+    let reader = builder
+        .with_batch_size(BATCH_ROWS)
+        .build()
+        .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
+    Ok((schema, reader))
+}
+
+fn arrow_error(path: &Path, e: arrow::error::ArrowError) -> SourceError {
+    SourceError::Arrow { path: path.to_path_buf(), source: e }
+}
+
+fn find_columns(
+    path: &Path,
+    schema: &Schema,
+    options: &ImportOptions,
+) -> Result<Columns, SourceError> {
+    let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
+    let find = |wanted: &str, option: &str| {
+        names.iter().position(|n| *n == wanted).ok_or_else(|| {
+            SourceError::invalid(
+                Location::file(path),
+                format!(
+                    "the file has no column '{wanted}' (columns: {}); name it with {option}",
+                    names.join(", ")
+                ),
+            )
+        })
+    };
+    let id = find(&options.id_column, "--id-column")?;
+    let label = find(&options.label_column, "--label-column")?;
+    let time = find(&options.time_column, "--time-column")?;
+    let split = names.iter().position(|n| *n == options.split_column);
+    let keys = [Some(id), Some(label), Some(time), split];
+    let sensors: Vec<usize> = (0..names.len()).filter(|i| !keys.contains(&Some(*i))).collect();
+    if sensors.is_empty() {
+        return Err(SourceError::invalid(
+            Location::file(path),
+            "the file has no sensor columns besides the object id, label and time",
+        ));
+    }
+    for &i in &sensors {
+        let dt = schema.field(i).data_type();
+        if !(dt.is_numeric() || is_text(dt)) {
+            return Err(SourceError::invalid(
+                Location::file(path),
+                format!(
+                    "sensor column '{}' has type {dt}; a sensor is numeric (continuous) or text \
+                     (discrete)",
+                    names[i]
+                ),
+            ));
+        }
+    }
+    Ok(Columns { id, label, time, split, sensors })
+}
+
+fn is_text(dt: &DataType) -> bool {
+    match dt {
+        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => true,
+        DataType::Dictionary(_, value) => is_text(value),
+        _ => false,
+    }
+}
+
+/// The user's declarations plus the states that dfr's own files carry in their metadata.
+fn declarations(
+    path: &Path,
+    schema: &Schema,
+    columns: &Columns,
+    options: &ImportOptions,
+) -> Result<ImportOptions, SourceError> {
+    let mut declared = options.clone();
+    let sensor_schema = Schema::new(
+        columns.sensors.iter().map(|&i| schema.field(i).clone()).collect::<Vec<_>>(),
+    );
+    let sensors = sensors_from_schema(&sensor_schema)
+        .map_err(|m| SourceError::invalid(Location::file(path), m))?;
+    for sensor in sensors {
+        if let SensorKind::Discrete { states } = sensor.kind
+            && !states.is_empty()
+            && declared.declared(&sensor.name).is_none()
+        {
+            declared.discrete.push(DiscreteDeclaration { name: sensor.name, states: Some(states) });
+        }
+    }
+    Ok(declared)
+}
+
+fn decode(path: &Path, batch: &RecordBatch, columns: &Columns) -> Result<Decoded, SourceError> {
+    let to = |i: usize, dt: &DataType| {
+        cast(batch.column(i), dt).map_err(|e| {
+            let name = batch.schema().field(i).name().clone();
+            SourceError::invalid(Location::file(path), format!("column '{name}': {e}"))
+        })
+    };
+    let sensors = columns
+        .sensors
+        .iter()
+        .map(|&i| {
+            let dt = batch.schema().field(i).data_type().clone();
+            to(i, if is_text(&dt) { &DataType::Utf8 } else { &DataType::Float64 })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Decoded {
+        id: to(columns.id, &DataType::Utf8)?,
+        label: to(columns.label, &DataType::Utf8)?,
+        split: columns.split.map(|i| to(i, &DataType::Utf8)).transpose()?,
+        time: to(columns.time, &DataType::Float64)?,
+        sensors,
+    })
+}
+
+impl Decoded {
+    fn row(&self, r: usize, pos: RowPos) -> LongRow<'_> {
+        fn text(a: &ArrayRef, r: usize) -> &str {
+            let s = a.as_string::<i32>();
+            if s.is_null(r) { "" } else { s.value(r) }
+        }
+        let time = self.time.as_primitive::<Float64Type>();
+        LongRow {
+            pos,
+            id: text(&self.id, r),
+            label: text(&self.label, r),
+            split: self.split.as_ref().map(|a| text(a, r)),
+            t: (!time.is_null(r)).then(|| time.value(r)),
+        }
+    }
+
+    fn cells(
+        &self,
+        path: &Path,
+        r: usize,
+        pos: RowPos,
+        schema: &Schema,
+        columns: &Columns,
+    ) -> Result<Vec<Cell<'_>>, SourceError> {
+        self.sensors
+            .iter()
+            .zip(&columns.sensors)
+            .map(|(array, &i)| {
+                let cell = trusted_cell(array.as_ref(), r);
+                match cell {
+                    Cell::Missing if is_infinite(array.as_ref(), r) => Err(error_at(
+                        path,
+                        pos,
+                        format!(
+                            "sensor '{}' holds an infinite value; a missing reading is null or NaN",
+                            schema.field(i).name()
+                        ),
+                    )),
+                    cell => Ok(cell),
+                }
+            })
+            .collect()
+    }
+}
+
+fn is_infinite(array: &dyn Array, r: usize) -> bool {
+    array
+        .as_primitive_opt::<Float64Type>()
+        .is_some_and(|a| !a.is_null(r) && a.value(r).is_infinite())
+}
+
+/// A cell of a decoded sensor column: null and non-finite numbers are missing.
+fn trusted_cell(array: &dyn Array, r: usize) -> Cell<'_> {
+    if array.is_null(r) {
+        return Cell::Missing;
+    }
+    if let Some(values) = array.as_primitive_opt::<Float64Type>() {
+        let x = values.value(r);
+        return if x.is_finite() { Cell::Number(x) } else { Cell::Missing };
+    }
+    match array.as_string_opt::<i32>() {
+        Some(s) if !s.value(r).is_empty() => Cell::Text(std::borrow::Cow::Borrowed(s.value(r))),
+        _ => Cell::Missing,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use arrow::array::{Float64Array, Int64Array, StringArray};
+    use arrow::datatypes::Field;
+    use parquet::arrow::ArrowWriter;
+
+    use super::*;
+    use crate::panel::{PanelBatchBuilder, Series, Split};
+
+    fn write_batch(path: &Path, batch: &RecordBatch) {
+        let file = File::create(path).expect("create");
+        let mut writer = ArrowWriter::try_new(file, batch.schema(), None).expect("writer");
+        writer.write(batch).expect("write");
+        writer.close().expect("close");
+    }
+
+    #[test]
+    fn reads_a_foreign_long_table_with_int_ids() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("x.parquet");
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::Int64, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("t", DataType::Int64, false),
+            Field::new("v", DataType::Float64, true),
+            Field::new("g", DataType::Utf8, true),
+        ]));
+        let batch = RecordBatch::try_new(
+            schema,
+            vec![
+                Arc::new(Int64Array::from(vec![7, 7, 8])),
+                Arc::new(StringArray::from(vec!["a", "a", "b"])),
+                Arc::new(Int64Array::from(vec![1, 0, 0])),
+                Arc::new(Float64Array::from(vec![Some(2.0), None, Some(f64::NAN)])),
+                Arc::new(StringArray::from(vec![Some("on"), Some("off"), Some("on")])),
+            ],
+        )
+        .expect("batch");
+        write_batch(&path, &batch);
+        let mut source = ParquetSource::open(&path, &ImportOptions::default()).expect("valid");
+        assert_eq!(source.sensors()[1], SensorMeta::discrete("g", ["off", "on"]));
+        let a = source.next_object().expect("reads").expect("one object");
+        assert_eq!(a.id, "7");
+        assert_eq!(a.t, vec![0.0, 1.0]);
+        assert_eq!(a.series[1], Series::Discrete(vec![Some(0), Some(1)]));
+        let b = source.next_object().expect("reads").expect("two objects");
+        assert_eq!(b.id, "8");
+        assert!(source.next_object().expect("reads").is_none());
+    }
+
+    #[test]
+    fn round_trips_a_panel_written_by_dfr() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("p.parquet");
+        let sensors = vec![SensorMeta::continuous("h"), SensorMeta::discrete("g", ["z", "a"])];
+        let object = RecordedObject {
+            id: "o".into(),
+            label: "lift".into(),
+            split: Some(Split::Test),
+            t: vec![0.0, 0.5],
+            series: vec![
+                Series::Continuous(vec![1.5, f64::NAN]),
+                Series::Discrete(vec![Some(1), Some(0)]),
+            ],
+        };
+        let mut builder = PanelBatchBuilder::new(&sensors);
+        builder.push(&object);
+        write_batch(&path, &builder.finish());
+        for mut source in [
+            ParquetSource::open(&path, &ImportOptions::default()).expect("valid"),
+            ParquetSource::open_trusted(&path).expect("valid"),
+        ] {
+            assert_eq!(source.sensors(), &sensors[..], "declared state order survives");
+            let back = source.next_object().expect("reads").expect("object");
+            assert_eq!(back.series[1], object.series[1]);
+            assert_eq!(back.split, Some(Split::Test));
+            assert_eq!(back.t, object.t);
+        }
+    }
+
+    #[test]
+    fn truncated_file_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("t.parquet");
+        let sensors = vec![SensorMeta::continuous("h")];
+        let mut builder = PanelBatchBuilder::new(&sensors);
+        builder.push(&RecordedObject {
+            id: "o".into(),
+            label: "l".into(),
+            split: None,
+            t: vec![0.0],
+            series: vec![Series::Continuous(vec![1.0])],
+        });
+        write_batch(&path, &builder.finish());
+        let bytes = std::fs::read(&path).expect("read");
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("truncate");
+        let e = ParquetSource::open(&path, &ImportOptions::default()).expect_err("refused");
+        assert!(e.to_string().contains("t.parquet") && e.to_string().contains("Parquet"), "{e}");
     }
 }
