@@ -1,1 +1,15 @@
-pub fn x(){}
+//! dfr's store: a workspace folder holding `catalog.sqlite` (the SQLite catalog, migrated with
+//! sqlx) and Parquet files for datasets.
+//!
+//! Writes are atomic: a dataset's Parquet is written to a temporary file and renamed into place,
+//! and its catalog rows go in one transaction, so a failed or killed import leaves no half
+//! dataset visible.
+
+mod dataset_file;
+mod error;
+mod workspace;
+
+pub use error::StoreError;
+pub use workspace::{
+    ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
+};

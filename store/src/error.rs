@@ -1,0 +1,78 @@
+//! Errors from the workspace and its catalog.
+
+use std::path::PathBuf;
+
+use dfr_core::SourceError;
+
+/// Why a workspace operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// A file or folder of the workspace could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The catalog could not be opened or queried.
+    #[error("catalog {}: {source}", path.display())]
+    Catalog {
+        /// The catalog file.
+        path: PathBuf,
+        /// The database error.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// The catalog's schema could not be brought up to date.
+    #[error("catalog {}: cannot apply schema migrations: {source}", path.display())]
+    Migrate {
+        /// The catalog file.
+        path: PathBuf,
+        /// The migration error.
+        #[source]
+        source: sqlx::migrate::MigrateError,
+    },
+    /// A dataset file could not be written.
+    #[error("{}: cannot write Parquet: {source}", path.display())]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The writer's error.
+        #[source]
+        source: parquet::errors::ParquetError,
+    },
+    /// The input data is wrong (file, line or object named inside).
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A dataset name that cannot be used.
+    #[error("dataset name '{name}' {reason}")]
+    BadName {
+        /// The name given.
+        name: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// The name holds another dataset, and the user did not ask to replace it.
+    #[error(
+        "a dataset named '{name}' already exists with other content (from {origin}); pass \
+         --replace to replace it, or choose another --name"
+    )]
+    NameTaken {
+        /// The name.
+        name: String,
+        /// Where the existing dataset came from.
+        origin: String,
+    },
+    /// No dataset has this name.
+    #[error("no dataset named '{name}' in workspace {} (datasets: {known})", workspace.display())]
+    UnknownDataset {
+        /// The name asked for.
+        name: String,
+        /// The workspace.
+        workspace: PathBuf,
+        /// The names there are, comma-separated (or `none`).
+        known: String,
+    },
+}

@@ -1,0 +1,489 @@
+//! The workspace: a folder with `catalog.sqlite` and `datasets/*.parquet`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+use dfr_core::sources::parquet::ParquetSource;
+use dfr_core::{PanelSource, SensorKind, SensorMeta};
+use serde::Serialize;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Row, SqlitePool};
+
+use crate::StoreError;
+use crate::dataset_file::{WrittenDataset, sync_dir, write_temp};
+
+/// The catalog's file name inside a workspace.
+pub const CATALOG_FILE: &str = "catalog.sqlite";
+/// The folder of dataset files inside a workspace.
+pub const DATASETS_DIR: &str = "datasets";
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+/// One row of `dfr datasets`.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetSummary {
+    /// The dataset's name.
+    pub name: String,
+    /// Number of objects.
+    pub objects: i64,
+    /// Number of sensors.
+    pub sensors: i64,
+    /// Number of classes.
+    pub classes: i64,
+    /// Shortest object, in readings.
+    pub min_length: i64,
+    /// Longest object, in readings.
+    pub max_length: i64,
+    /// Total readings (panel rows).
+    pub readings: i64,
+    /// SHA-256 of the canonical content.
+    pub content_hash: String,
+    /// Where it came from.
+    pub origin: String,
+    /// The format it was imported from.
+    pub format: String,
+    /// The Parquet file, relative to the workspace.
+    pub file: String,
+    /// When it was imported (UTC, ISO 8601).
+    pub imported_at: String,
+}
+
+/// How many objects a class has.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassCount {
+    /// The label.
+    pub label: String,
+    /// Its objects.
+    pub objects: i64,
+    /// Of which in the `train` split.
+    pub train: i64,
+    /// Of which in the `test` split.
+    pub test: i64,
+}
+
+/// Everything `dfr show` prints about a dataset.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetDetail {
+    /// The catalog row.
+    #[serde(flatten)]
+    pub summary: DatasetSummary,
+    /// The sensors, in column order.
+    pub sensor_list: Vec<SensorMeta>,
+    /// Objects per class, by label.
+    pub class_counts: Vec<ClassCount>,
+}
+
+/// What an import did.
+#[derive(Debug, Clone)]
+pub enum ImportOutcome {
+    /// A new dataset.
+    Imported(DatasetSummary),
+    /// The same content was already there under this name: nothing was changed.
+    Unchanged(DatasetSummary),
+    /// The name held other content, which `--replace` replaced.
+    Replaced(DatasetSummary),
+}
+
+/// An open workspace.
+#[derive(Debug)]
+pub struct Workspace {
+    root: PathBuf,
+    pool: SqlitePool,
+}
+
+/// Checks that `name` can name a dataset: it becomes part of a file name, so it may hold only
+/// letters, digits, `_`, `-` and `.`, must start with a letter or digit, and is at most 128
+/// characters — which also keeps it inside the workspace (no `/`, no `..`).
+pub fn check_dataset_name(name: &str) -> Result<(), StoreError> {
+    let bad = |reason| Err(StoreError::BadName { name: name.to_string(), reason });
+    if name.is_empty() {
+        return bad("is empty");
+    }
+    if name.len() > 128 {
+        return bad("is longer than 128 characters");
+    }
+    if !name.chars().next().is_some_and(|c| c.is_ascii_alphanumeric()) {
+        return bad("must start with a letter or a digit");
+    }
+    if !name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')) {
+        return bad("may hold only letters, digits, '_', '-' and '.'");
+    }
+    Ok(())
+}
+
+impl Workspace {
+    /// Opens the workspace at `root`, creating the folder and the catalog if missing.
+    pub async fn open_or_create(root: &Path) -> Result<Self, StoreError> {
+        std::fs::create_dir_all(root.join(DATASETS_DIR))
+            .map_err(|source| StoreError::Io { path: root.to_path_buf(), source })?;
+        Self::connect(root, true).await
+    }
+
+    /// Opens the workspace at `root` if it has a catalog; `None` if there is none yet (read-only
+    /// commands then have nothing to show, and must not create one).
+    pub async fn open_existing(root: &Path) -> Result<Option<Self>, StoreError> {
+        if !root.join(CATALOG_FILE).is_file() {
+            return Ok(None);
+        }
+        Ok(Some(Self::connect(root, false).await?))
+    }
+
+    async fn connect(root: &Path, create: bool) -> Result<Self, StoreError> {
+        let path = root.join(CATALOG_FILE);
+        let catalog_err = |source| StoreError::Catalog { path: path.clone(), source };
+        let options = SqliteConnectOptions::from_str("sqlite:")
+            .map_err(catalog_err)?
+            .filename(&path)
+            .create_if_missing(create)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .foreign_keys(true)
+            .busy_timeout(Duration::from_secs(30));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(2)
+            .connect_with(options)
+            .await
+            .map_err(catalog_err)?;
+        MIGRATOR
+            .run(&pool)
+            .await
+            .map_err(|source| StoreError::Migrate { path: path.clone(), source })?;
+        Ok(Workspace { root: root.to_path_buf(), pool })
+    }
+
+    /// The workspace folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Closes the catalog cleanly (checkpointing the WAL, so the folder holds one file).
+    pub async fn close(self) {
+        self.pool.close().await;
+    }
+
+    fn catalog_err(&self) -> impl Fn(sqlx::Error) -> StoreError + '_ {
+        move |source| StoreError::Catalog { path: self.root.join(CATALOG_FILE), source }
+    }
+
+    /// Imports every object of `source` as dataset `name`.
+    ///
+    /// The source has validated its input already, so what can fail here is the disk or the
+    /// catalog; either way nothing becomes visible: the temporary file is removed and the
+    /// transaction rolled back.
+    pub async fn import(
+        &self,
+        source: &mut dyn PanelSource,
+        name: &str,
+        format: &str,
+        replace: bool,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<ImportOutcome, StoreError> {
+        check_dataset_name(name)?;
+        let origin = source.origin();
+        let sensors = source.sensors().to_vec();
+        let datasets_dir = self.root.join(DATASETS_DIR);
+        let written = write_temp(&datasets_dir, source, progress)?;
+
+        let existing = self.summary(name).await?;
+        if let Some(existing) = &existing {
+            if existing.content_hash == written.content_hash {
+                return Ok(ImportOutcome::Unchanged(existing.clone()));
+            }
+            if !replace {
+                return Err(StoreError::NameTaken {
+                    name: name.to_string(),
+                    origin: existing.origin.clone(),
+                });
+            }
+        }
+        let file = format!("{DATASETS_DIR}/{name}-{}.parquet", &written.content_hash[..16]);
+        self.commit_dataset(name, format, &origin, &sensors, written, &file).await?;
+        if let Some(old) = &existing
+            && old.file != file
+        {
+            // The old file is no longer named by the catalog; a failure here leaves an orphan.
+            let _ = std::fs::remove_file(self.root.join(&old.file));
+        }
+        let summary = self.summary(name).await?.ok_or_else(|| StoreError::UnknownDataset {
+            name: name.to_string(),
+            workspace: self.root.clone(),
+            known: String::new(),
+        })?;
+        Ok(if existing.is_some() {
+            ImportOutcome::Replaced(summary)
+        } else {
+            ImportOutcome::Imported(summary)
+        })
+    }
+
+    async fn commit_dataset(
+        &self,
+        name: &str,
+        format: &str,
+        origin: &str,
+        sensors: &[SensorMeta],
+        written: WrittenDataset,
+        file: &str,
+    ) -> Result<(), StoreError> {
+        let err = self.catalog_err();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+        sqlx::query("DELETE FROM datasets WHERE name = ?")
+            .bind(name)
+            .execute(&mut *tx)
+            .await
+            .map_err(&err)?;
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO datasets (name, content_hash, file, file_sha256, file_bytes, origin, \
+             format, objects, sensors, classes, readings, min_length, max_length) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        )
+        .bind(name)
+        .bind(&written.content_hash)
+        .bind(file)
+        .bind(&written.file_sha256)
+        .bind(written.file_bytes as i64)
+        .bind(origin)
+        .bind(format)
+        .bind(written.objects.len() as i64)
+        .bind(sensors.len() as i64)
+        .bind(written.classes.len() as i64)
+        .bind(written.readings as i64)
+        .bind(written.min_length() as i64)
+        .bind(written.max_length() as i64)
+        .fetch_one(&mut *tx)
+        .await
+        .map_err(&err)?;
+        for (position, sensor) in sensors.iter().enumerate() {
+            let states = sensor.kind.states().map(|s| serde_json::json!(s).to_string());
+            sqlx::query(
+                "INSERT INTO sensors (dataset_id, position, name, kind, states) \
+                 VALUES (?, ?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(position as i64)
+            .bind(&sensor.name)
+            .bind(sensor.kind.name())
+            .bind(states)
+            .execute(&mut *tx)
+            .await
+            .map_err(&err)?;
+        }
+        const CHUNK: usize = 500;
+        for (chunk_index, chunk) in written.objects.chunks(CHUNK).enumerate() {
+            let mut sql = String::from(
+                "INSERT INTO objects (dataset_id, position, object_id, label, split, length) VALUES ",
+            );
+            sql.push_str(&vec!["(?, ?, ?, ?, ?, ?)"; chunk.len()].join(", "));
+            let mut query = sqlx::query(&sql);
+            for (i, object) in chunk.iter().enumerate() {
+                query = query
+                    .bind(id)
+                    .bind((chunk_index * CHUNK + i) as i64)
+                    .bind(&object.id)
+                    .bind(&object.label)
+                    .bind(object.split.map(|s| s.as_str()))
+                    .bind(object.length as i64);
+            }
+            query.execute(&mut *tx).await.map_err(&err)?;
+        }
+        let final_path = self.root.join(file);
+        written
+            .temp
+            .persist(&final_path)
+            .map_err(|e| StoreError::Io { path: final_path.clone(), source: e.error })?;
+        if let Err(e) = tx.commit().await {
+            let _ = std::fs::remove_file(&final_path);
+            return Err(err(e));
+        }
+        sync_dir(&self.root.join(DATASETS_DIR))
+    }
+
+    /// Every dataset, by name.
+    pub async fn datasets(&self) -> Result<Vec<DatasetSummary>, StoreError> {
+        let rows = sqlx::query(&format!("{SUMMARY_SELECT} ORDER BY name"))
+            .fetch_all(&self.pool)
+            .await
+            .map_err(self.catalog_err())?;
+        rows.iter().map(|r| summary_from_row(r).map_err(self.catalog_err())).collect()
+    }
+
+    /// The dataset named `name`, if there is one.
+    pub async fn summary(&self, name: &str) -> Result<Option<DatasetSummary>, StoreError> {
+        let row = sqlx::query(&format!("{SUMMARY_SELECT} WHERE name = ?"))
+            .bind(name)
+            .fetch_optional(&self.pool)
+            .await
+            .map_err(self.catalog_err())?;
+        row.as_ref().map(summary_from_row).transpose().map_err(self.catalog_err())
+    }
+
+    /// The dataset named `name`, or an error listing the names there are.
+    pub async fn require(&self, name: &str) -> Result<DatasetSummary, StoreError> {
+        match self.summary(name).await? {
+            Some(s) => Ok(s),
+            None => Err(self.unknown(name).await),
+        }
+    }
+
+    async fn unknown(&self, name: &str) -> StoreError {
+        let known = match self.datasets().await {
+            Ok(list) if !list.is_empty() => {
+                list.iter().map(|d| d.name.as_str()).collect::<Vec<_>>().join(", ")
+            }
+            _ => "none".to_string(),
+        };
+        StoreError::UnknownDataset { name: name.to_string(), workspace: self.root.clone(), known }
+    }
+
+    /// The sensors of a dataset, in column order.
+    pub async fn sensors(&self, name: &str) -> Result<Vec<SensorMeta>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT s.name, s.kind, s.states FROM sensors s JOIN datasets d ON d.id = s.dataset_id \
+             WHERE d.name = ? ORDER BY s.position",
+        )
+        .bind(name)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(self.catalog_err())?;
+        rows.iter()
+            .map(|r| {
+                let name: String = r.try_get("name")?;
+                let kind: String = r.try_get("kind")?;
+                let states: Option<String> = r.try_get("states")?;
+                let kind = match kind.as_str() {
+                    "discrete" => SensorKind::Discrete {
+                        states: states
+                            .as_deref()
+                            .and_then(|s| serde_json::from_str(s).ok())
+                            .unwrap_or_default(),
+                    },
+                    _ => SensorKind::Continuous,
+                };
+                Ok(SensorMeta { name, kind })
+            })
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(self.catalog_err())
+    }
+
+    /// Sensors and objects per class of a dataset.
+    pub async fn detail(&self, name: &str) -> Result<DatasetDetail, StoreError> {
+        let summary = self.require(name).await?;
+        let sensor_list = self.sensors(name).await?;
+        let rows = sqlx::query(
+            "SELECT o.label, COUNT(*) AS n, SUM(o.split = 'train') AS train, \
+             SUM(o.split = 'test') AS test FROM objects o JOIN datasets d ON d.id = o.dataset_id \
+             WHERE d.name = ? GROUP BY o.label ORDER BY o.label",
+        )
+        .bind(name)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(self.catalog_err())?;
+        let class_counts = rows
+            .iter()
+            .map(|r| {
+                Ok(ClassCount {
+                    label: r.try_get("label")?,
+                    objects: r.try_get("n")?,
+                    train: r.try_get::<Option<i64>, _>("train")?.unwrap_or(0),
+                    test: r.try_get::<Option<i64>, _>("test")?.unwrap_or(0),
+                })
+            })
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(self.catalog_err())?;
+        Ok(DatasetDetail { summary, sensor_list, class_counts })
+    }
+
+    /// Objects per class of a dataset, by label.
+    pub async fn class_counts(&self, name: &str) -> Result<BTreeMap<String, i64>, StoreError> {
+        Ok(self.detail(name).await?.class_counts.into_iter().map(|c| (c.label, c.objects)).collect())
+    }
+
+    /// The dataset's panel, streamed object by object from its Parquet file.
+    pub async fn open_dataset(&self, name: &str) -> Result<ParquetSource, StoreError> {
+        let summary = self.require(name).await?;
+        Ok(ParquetSource::open_trusted(&self.root.join(&summary.file))?)
+    }
+}
+
+const SUMMARY_SELECT: &str = "SELECT name, objects, sensors, classes, min_length, max_length, \
+     readings, content_hash, origin, format, file, imported_at FROM datasets";
+
+fn summary_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<DatasetSummary, sqlx::Error> {
+    Ok(DatasetSummary {
+        name: r.try_get("name")?,
+        objects: r.try_get("objects")?,
+        sensors: r.try_get("sensors")?,
+        classes: r.try_get("classes")?,
+        min_length: r.try_get("min_length")?,
+        max_length: r.try_get("max_length")?,
+        readings: r.try_get("readings")?,
+        content_hash: r.try_get("content_hash")?,
+        origin: r.try_get("origin")?,
+        format: r.try_get("format")?,
+        file: r.try_get("file")?,
+        imported_at: r.try_get("imported_at")?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use dfr_core::sources::ImportOptions;
+    use dfr_core::sources::csv::CsvSource;
+
+    use super::*;
+
+    fn csv(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, text).expect("write fixture");
+        path
+    }
+
+    #[tokio::test]
+    async fn import_is_recorded_and_reimport_is_a_no_op_unless_content_changes() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let root = dir.path().join("ws");
+        let a = csv(dir.path(), "a.csv", "object_id,label,t,v,g\n1,x,0,1,on\n1,x,1,2,off\n2,y,0,3,on\n");
+        let b = csv(dir.path(), "b.csv", "object_id,label,t,v,g\n1,x,0,1,on\n1,x,1,9,off\n");
+        let ws = Workspace::open_or_create(&root).await.expect("workspace");
+        let mut src = CsvSource::open(&a, &ImportOptions::default()).expect("valid");
+        let outcome = ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect("imports");
+        let ImportOutcome::Imported(summary) = outcome else { panic!("expected a new dataset") };
+        assert_eq!((summary.objects, summary.sensors, summary.classes), (2, 2, 2));
+        assert_eq!((summary.min_length, summary.max_length, summary.readings), (1, 2, 3));
+        assert!(root.join(&summary.file).is_file());
+        let detail = ws.detail("demo").await.expect("detail");
+        assert_eq!(detail.sensor_list[1], SensorMeta::discrete("g", ["off", "on"]));
+
+        let mut src = CsvSource::open(&a, &ImportOptions::default()).expect("valid");
+        let outcome = ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect("no-op");
+        assert!(matches!(outcome, ImportOutcome::Unchanged(_)));
+
+        let mut src = CsvSource::open(&b, &ImportOptions::default()).expect("valid");
+        let e = ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect_err("taken");
+        assert!(e.to_string().contains("--replace"), "{e}");
+        let mut src = CsvSource::open(&b, &ImportOptions::default()).expect("valid");
+        let outcome = ws.import(&mut src, "demo", "csv", true, &mut |_| {}).await.expect("replaces");
+        let ImportOutcome::Replaced(new) = outcome else { panic!("expected a replacement") };
+        assert_eq!(new.objects, 1);
+        assert!(!root.join(&summary.file).exists(), "the replaced file is removed");
+        let files: Vec<_> = std::fs::read_dir(root.join(DATASETS_DIR)).expect("dir").collect();
+        assert_eq!(files.len(), 1, "no temporary file is left behind");
+
+        let mut stream = ws.open_dataset("demo").await.expect("opens");
+        let object = stream.next_object().expect("reads").expect("object");
+        assert_eq!(object.t, vec![0.0, 1.0]);
+        ws.close().await;
+    }
+
+    #[test]
+    fn names_cannot_escape_the_workspace() {
+        for bad in ["", "../x", "/abs", "a/b", ".hidden", "a b", "x\\y"] {
+            assert!(check_dataset_name(bad).is_err(), "{bad:?} must be refused");
+        }
+        for good in ["mira", "BasicMotions", "run-1.v2", "a_b"] {
+            assert!(check_dataset_name(good).is_ok(), "{good:?} must be accepted");
+        }
+    }
+}
