@@ -1,1 +1,7 @@
+//! End-to-end tests: each runs the real `dfr` binary on real files in a temporary workspace.
 
+mod util;
+
+mod bad_input;
+mod import;
+mod simulate;

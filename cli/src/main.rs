@@ -1,1 +1,83 @@
-fn main(){}
+//! `dfr`: the command-line workbench for mining spatio-temporal sensor data with differential
+//! ratios (DESIGN.md section 7 is its contract).
+
+mod commands;
+mod output;
+mod progress;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// dfr — differential-ratio data mining of robot sensor time series.
+#[derive(Debug, Parser)]
+#[command(name = "dfr", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    /// The workspace folder (catalog and data files).
+    #[arg(long, global = true, env = "DFR_WORKSPACE", default_value = "dfr-workspace")]
+    workspace: PathBuf,
+
+    /// A folder to load plugins from (repeatable; searched before DFR_PLUGIN_PATH).
+    #[arg(long = "plugin-dir", global = true, value_name = "DIR")]
+    plugin_dirs: Vec<PathBuf>,
+
+    /// More log output on stderr (-v: info, -vv: debug).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Import a dataset file (long CSV, Parquet, UEA .ts or Weka ARFF) into the workspace.
+    Import(commands::import::ImportArgs),
+    /// Simulate a robot's recordings and import them (or write them to a file).
+    Simulate(commands::simulate::SimulateArgs),
+    /// List the workspace's datasets.
+    Datasets(commands::datasets::DatasetsArgs),
+    /// Show a dataset: its sensors with kinds and states, and objects per class.
+    Show(commands::datasets::ShowArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let ctx = commands::Context { workspace: cli.workspace, plugin_dirs: cli.plugin_dirs };
+    match cli.command {
+        Command::Import(args) => commands::import::run(&ctx, args).await,
+        Command::Simulate(args) => commands::simulate::run(&ctx, args).await,
+        Command::Datasets(args) => commands::datasets::list(&ctx, args).await,
+        Command::Show(args) => commands::datasets::show(&ctx, args).await,
+    }
+}
+
+fn init_logging(verbose: u8) {
+    let default = match verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DFR_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+}

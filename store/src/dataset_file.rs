@@ -82,9 +82,12 @@ pub(crate) fn write_temp(
         let path = path.to_path_buf();
         move |source| StoreError::Io { path, source }
     };
-    let temp = tempfile::Builder::new()
-        .prefix(".import-")
-        .suffix(".parquet.tmp")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".import-").suffix(".parquet.tmp");
+    // A dataset file is data, not a secret: readable as any file the user writes (not 0600).
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
+    let temp = builder
         .tempfile_in(dir)
         .map_err(io(dir))?;
     let temp_path: PathBuf = temp.path().to_path_buf();

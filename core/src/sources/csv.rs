@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use csv::{Reader, ReaderBuilder, StringRecord, Trim};
 
 use crate::error::{Location, SourceError};
-use crate::panel::{RecordedObject, SensorMeta};
+use crate::panel::{RecordedObject, SensorMeta, Series};
 use crate::sources::long::{Cell, LongRow, LongScan, ObjectAssembler, RowPos, error_at};
 use crate::sources::{ImportOptions, PanelSource};
 
@@ -237,10 +237,63 @@ fn long_row<'r>(
     })
 }
 
+/// Writes a panel source as a long CSV (`object_id,label,split,t,<sensors…>`), atomically: to a
+/// temporary file beside `path`, renamed into place when complete. Returns the objects written.
+///
+/// Numbers are written in their shortest form that reads back to the same value, so a CSV
+/// written here imports to exactly the same content.
+pub fn write_long_csv(
+    source: &mut dyn PanelSource,
+    path: &Path,
+    progress: &mut dyn FnMut(u64),
+) -> Result<u64, SourceError> {
+    let io = |source| SourceError::Io { path: path.to_path_buf(), source };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let temp = tempfile::Builder::new().prefix(".dfr-").suffix(".csv.tmp").tempfile_in(&dir).map_err(io)?;
+    let sensors = source.sensors().to_vec();
+    let mut writer = csv::WriterBuilder::new().from_writer(std::io::BufWriter::new(temp.as_file()));
+    let csv_err = |e: csv::Error| SourceError::invalid(Location::file(path), e.to_string());
+    let mut header = vec!["object_id", "label", "split", "t"];
+    header.extend(sensors.iter().map(|s| s.name.as_str()));
+    writer.write_record(&header).map_err(csv_err)?;
+    let mut written = 0u64;
+    let mut fields: Vec<String> = Vec::with_capacity(header.len());
+    while let Some(object) = source.next_object()? {
+        for i in 0..object.len() {
+            fields.clear();
+            fields.push(object.id.clone());
+            fields.push(object.label.clone());
+            fields.push(object.split.map_or(String::new(), |s| s.as_str().to_string()));
+            fields.push(object.t[i].to_string());
+            for (series, sensor) in object.series.iter().zip(&sensors) {
+                fields.push(match series {
+                    Series::Continuous(v) if v[i].is_finite() => v[i].to_string(),
+                    Series::Continuous(_) => String::new(),
+                    Series::Discrete(v) => v[i]
+                        .and_then(|s| sensor.kind.states().and_then(|st| st.get(s as usize)))
+                        .cloned()
+                        .unwrap_or_default(),
+                });
+            }
+            writer.write_record(&fields).map_err(csv_err)?;
+        }
+        written += 1;
+        progress(written);
+    }
+    writer.flush().map_err(io)?;
+    drop(writer);
+    temp.as_file().sync_all().map_err(io)?;
+    temp.persist(path).map_err(|e| io(e.error))?;
+    Ok(written)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::panel::{SensorKind, Series};
+    use crate::panel::SensorKind;
     use crate::sources::DiscreteDeclaration;
 
     fn write(dir: &tempfile::TempDir, text: &str) -> PathBuf {

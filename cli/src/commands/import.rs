@@ -1,0 +1,133 @@
+//! `dfr import FILE`.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, ValueEnum};
+use dfr_core::sources::{self, DiscreteDeclaration, Format, ImportOptions, PanelSource};
+use dfr_store::{ImportOutcome, Workspace, check_dataset_name};
+
+use super::Context;
+use crate::progress;
+
+/// The formats `--format` names.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum FormatArg {
+    /// Long CSV: `object_id,label,t,<sensors…>`.
+    Csv,
+    /// Parquet in the long layout.
+    Parquet,
+    /// UEA/UCR `.ts`.
+    Ts,
+    /// Weka ARFF (flat or relational).
+    Arff,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::Csv => Format::Csv,
+            FormatArg::Parquet => Format::Parquet,
+            FormatArg::Ts => Format::Ts,
+            FormatArg::Arff => Format::Arff,
+        }
+    }
+}
+
+/// Options of `dfr import`.
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The file to import.
+    file: PathBuf,
+    /// The dataset's name (default: the file name without its extension).
+    #[arg(long)]
+    name: Option<String>,
+    /// The file's format (default: from its extension).
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
+    /// Replace a dataset of the same name that holds other content.
+    #[arg(long)]
+    replace: bool,
+    /// Declare a sensor discrete, optionally with its states in order: NAME or NAME:s1,s2,…
+    #[arg(long, value_name = "NAME[:STATES]", value_parser = DiscreteDeclaration::parse)]
+    discrete: Vec<DiscreteDeclaration>,
+    /// The column holding object ids (long CSV and Parquet).
+    #[arg(long, default_value = "object_id")]
+    id_column: String,
+    /// The column holding class labels.
+    #[arg(long, default_value = "label")]
+    label_column: String,
+    /// The column holding reading times.
+    #[arg(long, default_value = "t")]
+    time_column: String,
+    /// The column holding the split (train/test), read when present.
+    #[arg(long, default_value = "split")]
+    split_column: String,
+}
+
+/// Validates the file, then imports it.
+pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
+    let name = match &args.name {
+        Some(n) => n.clone(),
+        None => default_name(&args.file)?,
+    };
+    check_dataset_name(&name)?;
+    let options = ImportOptions {
+        id_column: args.id_column,
+        label_column: args.label_column,
+        time_column: args.time_column,
+        split_column: args.split_column,
+        discrete: args.discrete,
+    };
+    let format = args.format.map(Format::from).or_else(|| Format::from_path(&args.file));
+    let spinner = progress::spinner(format!("checking {}", args.file.display()));
+    let opened = sources::open(&args.file, format, &options);
+    spinner.finish_and_clear();
+    let mut source = opened?;
+    let format = format.map_or("csv", Format::name);
+    let ws = ctx.workspace_for_writing().await?;
+    let outcome = import_into(&ws, source.as_mut(), &name, format, args.replace).await;
+    ws.close().await;
+    report(&outcome?);
+    Ok(())
+}
+
+/// Imports a validated source with a progress bar.
+pub async fn import_into(
+    ws: &Workspace,
+    source: &mut dyn PanelSource,
+    name: &str,
+    format: &str,
+    replace: bool,
+) -> anyhow::Result<ImportOutcome> {
+    let bar = progress::objects(format!("importing {name}"), source.object_count());
+    let outcome = ws.import(source, name, format, replace, &mut |n| bar.set_position(n)).await;
+    bar.finish_and_clear();
+    Ok(outcome?)
+}
+
+/// Tells the user what the import did.
+pub fn report(outcome: &ImportOutcome) {
+    let (verb, d) = match outcome {
+        ImportOutcome::Imported(d) => ("imported", d),
+        ImportOutcome::Replaced(d) => ("replaced", d),
+        ImportOutcome::Unchanged(d) => {
+            println!("dataset '{}' already holds this content: nothing to do", d.name);
+            return;
+        }
+    };
+    println!(
+        "{verb} dataset '{}': {} objects, {} sensors, {} classes, lengths {}–{}",
+        d.name, d.objects, d.sensors, d.classes, d.min_length, d.max_length
+    );
+}
+
+fn default_name(file: &Path) -> anyhow::Result<String> {
+    let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+    if check_dataset_name(stem).is_err() {
+        anyhow::bail!(
+            "cannot make a dataset name from the file name '{}'; pass --name NAME",
+            file.display()
+        );
+    }
+    Ok(stem.to_string())
+}

@@ -1,0 +1,31 @@
+//! One module per `dfr` subcommand.
+
+use std::path::PathBuf;
+
+use dfr_store::Workspace;
+
+pub mod datasets;
+pub mod import;
+pub mod simulate;
+
+/// What every command gets from the global options.
+#[derive(Debug)]
+pub struct Context {
+    /// The workspace folder.
+    pub workspace: PathBuf,
+    /// Plugin folders given with `--plugin-dir`, in order.
+    #[allow(dead_code)] // read by the plugin host (issue 3)
+    pub plugin_dirs: Vec<PathBuf>,
+}
+
+impl Context {
+    /// The workspace, created if missing (for commands that write).
+    pub async fn workspace_for_writing(&self) -> anyhow::Result<Workspace> {
+        Ok(Workspace::open_or_create(&self.workspace).await?)
+    }
+
+    /// The workspace if it exists (read-only commands never create one).
+    pub async fn existing_workspace(&self) -> anyhow::Result<Option<Workspace>> {
+        Ok(Workspace::open_existing(&self.workspace).await?)
+    }
+}
