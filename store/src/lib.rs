@@ -7,9 +7,11 @@
 
 mod dataset_file;
 mod error;
+mod table_file;
 mod workspace;
 
 pub use error::StoreError;
+pub use table_file::{TableFormat, write_table_file};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
 };

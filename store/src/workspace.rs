@@ -400,6 +400,24 @@ impl Workspace {
         Ok(self.detail(name).await?.class_counts.into_iter().map(|c| (c.label, c.objects)).collect())
     }
 
+    /// The dataset's panel as Arrow record batches, straight from its Parquet file.
+    pub async fn panel_batches(
+        &self,
+        name: &str,
+    ) -> Result<Box<dyn arrow::array::RecordBatchReader + Send>, StoreError> {
+        let summary = self.require(name).await?;
+        let path = self.root.join(&summary.file);
+        let file = std::fs::File::open(&path)
+            .map_err(|source| StoreError::Io { path: path.clone(), source })?;
+        let parquet_err = |source| StoreError::Parquet { path: path.clone(), source };
+        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+            .map_err(parquet_err)?
+            .with_batch_size(8192)
+            .build()
+            .map_err(parquet_err)?;
+        Ok(Box::new(reader))
+    }
+
     /// The dataset's panel, streamed object by object from its Parquet file.
     pub async fn open_dataset(&self, name: &str) -> Result<ParquetSource, StoreError> {
         let summary = self.require(name).await?;

@@ -6,6 +6,7 @@ use dfr_store::Workspace;
 
 pub mod datasets;
 pub mod import;
+pub mod plugins;
 pub mod simulate;
 
 /// What every command gets from the global options.
@@ -14,7 +15,6 @@ pub struct Context {
     /// The workspace folder.
     pub workspace: PathBuf,
     /// Plugin folders given with `--plugin-dir`, in order.
-    #[allow(dead_code)] // read by the plugin host (issue 3)
     pub plugin_dirs: Vec<PathBuf>,
 }
 

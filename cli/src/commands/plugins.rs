@@ -1,0 +1,219 @@
+//! `dfr plugins`: list the plugins found, check one for conformance, or run one on a dataset.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use arrow::array::RecordBatchReader;
+use clap::{Args, Subcommand};
+use dfr_core::plugin_host::{Discovery, check_plugin, search_path};
+use dfr_store::write_table_file;
+use serde_json::{Map, Value, json};
+
+use super::Context;
+use crate::output;
+
+/// Options of `dfr plugins`.
+#[derive(Debug, Args)]
+pub struct PluginsArgs {
+    #[command(subcommand)]
+    action: Option<PluginsAction>,
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum PluginsAction {
+    /// Run the conformance suite on a plugin library file.
+    Check {
+        /// The shared library.
+        file: PathBuf,
+        /// Print the results as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run one stage on a stored dataset's panel (fit on its train rows first if it is fitted).
+    Run {
+        /// The plugin's name.
+        name: String,
+        /// The dataset.
+        dataset: String,
+        /// A parameter, as KEY=VALUE (the value is read as JSON, else as text); repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Write the output table here (.csv or .parquet) instead of printing a summary.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+}
+
+impl Context {
+    /// The plugins on the search path: flags, `DFR_PLUGIN_PATH`, the workspace, the executable.
+    pub fn discover_plugins(&self) -> Discovery {
+        let exe_dir = std::env::current_exe().ok().and_then(|p| p.parent().map(PathBuf::from));
+        let dirs = search_path(
+            &self.plugin_dirs,
+            std::env::var_os("DFR_PLUGIN_PATH"),
+            Some(&self.workspace),
+            exe_dir,
+        );
+        Discovery::search(&dirs)
+    }
+}
+
+/// Runs `dfr plugins …`.
+pub async fn run(ctx: &Context, args: PluginsArgs) -> anyhow::Result<()> {
+    match args.action {
+        None => list(ctx, args.json),
+        Some(PluginsAction::Check { file, json }) => check(&file, json || args.json),
+        Some(PluginsAction::Run { name, dataset, set, out }) => {
+            run_stage(ctx, &name, &dataset, &set, out).await
+        }
+    }
+}
+
+fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
+    let found = ctx.discover_plugins();
+    for refused in &found.refused {
+        eprintln!("warning: {refused}");
+    }
+    for s in &found.shadowed {
+        eprintln!(
+            "warning: plugin '{}' at {} is shadowed by {}",
+            s.name,
+            s.path.display(),
+            s.by.display()
+        );
+    }
+    if json_out {
+        let list: Vec<Value> = found
+            .plugins
+            .iter()
+            .map(|p| {
+                let m = p.library.metadata();
+                let shadows: Vec<String> = found
+                    .shadowed
+                    .iter()
+                    .filter(|s| s.name == m.name)
+                    .map(|s| s.path.display().to_string())
+                    .collect();
+                json!({
+                    "name": m.name,
+                    "version": m.version,
+                    "kind": m.kind,
+                    "abi_version": m.abi_version,
+                    "description": m.description,
+                    "input": m.input,
+                    "output": m.output,
+                    "fitted": m.fitted,
+                    "path": p.library.path().display().to_string(),
+                    "found_in": p.origin.name(),
+                    "sha256": p.library.sha256(),
+                    "parameters": m.parameters,
+                    "shadows": shadows,
+                })
+            })
+            .collect();
+        return output::json(&list);
+    }
+    if found.plugins.is_empty() {
+        eprintln!("no plugins found; give a folder with --plugin-dir or DFR_PLUGIN_PATH");
+        return Ok(());
+    }
+    let mut table = output::table(["name", "version", "kind", "in → out", "parameters", "path", "sha256"]);
+    for p in &found.plugins {
+        let m = p.library.metadata();
+        let params: Vec<String> = m
+            .parameters
+            .iter()
+            .map(|q| if q.default.is_null() { q.name.clone() } else { format!("{}={}", q.name, q.default) })
+            .collect();
+        table.add_row(vec![
+            m.name.clone(),
+            m.version.clone(),
+            m.kind.to_string(),
+            format!("{} → {}", m.input, m.output),
+            params.join(" "),
+            p.library.path().display().to_string(),
+            p.library.sha256()[..12].to_string(),
+        ]);
+    }
+    println!("{table}");
+    Ok(())
+}
+
+fn check(file: &std::path::Path, json_out: bool) -> anyhow::Result<()> {
+    let results = check_plugin(file);
+    let failed = results.iter().filter(|r| !r.passed).count();
+    if json_out {
+        output::json(&results)?;
+    } else {
+        for r in &results {
+            let mark = if r.passed { "pass" } else { "FAIL" };
+            println!("{mark}  {}  — {}", r.check, r.detail);
+        }
+        println!("{} passed, {} failed", results.len() - failed, failed);
+    }
+    if failed > 0 {
+        anyhow::bail!("{}: {failed} conformance check(s) failed", file.display());
+    }
+    Ok(())
+}
+
+/// Parses `KEY=VALUE` settings; a value that is valid JSON is taken as JSON, else as text.
+fn parse_settings(set: &[String]) -> anyhow::Result<Map<String, Value>> {
+    let mut params = Map::new();
+    for s in set {
+        let (k, v) = s
+            .split_once('=')
+            .with_context(|| format!("--set '{s}': expected KEY=VALUE"))?;
+        let value = serde_json::from_str(v).unwrap_or_else(|_| Value::String(v.to_string()));
+        params.insert(k.trim().to_string(), value);
+    }
+    Ok(params)
+}
+
+async fn run_stage(
+    ctx: &Context,
+    name: &str,
+    dataset: &str,
+    set: &[String],
+    out: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let params = parse_settings(set)?;
+    let found = ctx.discover_plugins();
+    let library = found.get(name)?;
+    let Some(ws) = ctx.existing_workspace().await? else {
+        anyhow::bail!("no dataset named '{dataset}': workspace {} has no catalog", ctx.workspace.display());
+    };
+    let fit_input = ws.panel_batches(dataset).await;
+    let apply_input = ws.panel_batches(dataset).await;
+    ws.close().await;
+    let mut stage = library.instantiate(&params)?;
+    if library.metadata().fitted {
+        stage.fit(fit_input?)?;
+    }
+    let mut output = stage.apply(apply_input?)?;
+    match out {
+        Some(path) => {
+            let rows = write_table_file(&path, &mut output)?;
+            println!("wrote {rows} rows of {} to {}", library.metadata().output, path.display());
+        }
+        None => {
+            let schema = output.schema();
+            let mut rows = 0;
+            let mut head = Vec::new();
+            for batch in &mut output {
+                let batch = batch?;
+                rows += batch.num_rows();
+                if head.iter().map(arrow::array::RecordBatch::num_rows).sum::<usize>() < 10 {
+                    head.push(batch.slice(0, batch.num_rows().min(10)));
+                }
+            }
+            let columns: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
+            println!("{} rows of {} ({})", rows, library.metadata().output, columns.join(", "));
+            println!("{}", arrow::util::pretty::pretty_format_batches(&head)?);
+        }
+    }
+    Ok(())
+}

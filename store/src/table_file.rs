@@ -1,0 +1,92 @@
+//! Writing a table (any kind: trends, features, predictions) to a user's CSV or Parquet file,
+//! atomically: a failure or a plugin error mid-stream leaves no file behind.
+
+use std::path::{Path, PathBuf};
+
+use arrow::array::RecordBatchReader;
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::WriterProperties;
+
+use crate::StoreError;
+
+/// The file formats a table is written in, by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableFormat {
+    /// Comma-separated, with a header; a null is an empty field.
+    Csv,
+    /// Parquet, zstd-compressed.
+    Parquet,
+}
+
+impl TableFormat {
+    /// The format `path`'s extension names.
+    pub fn from_path(path: &Path) -> Option<TableFormat> {
+        match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+            "csv" => Some(TableFormat::Csv),
+            "parquet" | "pq" => Some(TableFormat::Parquet),
+            _ => None,
+        }
+    }
+}
+
+/// Writes every batch of `reader` to `path` (CSV or Parquet by extension); returns the rows.
+pub fn write_table_file(
+    path: &Path,
+    reader: &mut dyn RecordBatchReader,
+) -> Result<u64, StoreError> {
+    let format = TableFormat::from_path(path).ok_or_else(|| StoreError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "the output file must end in .csv or .parquet",
+        ),
+    })?;
+    let io = |source| StoreError::Io { path: path.to_path_buf(), source };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".dfr-").suffix(".tmp");
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
+    let temp = builder.tempfile_in(&dir).map_err(io)?;
+    let file = temp.as_file().try_clone().map_err(io)?;
+    let arrow_err = |e: arrow::error::ArrowError| StoreError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    };
+    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+    let mut rows = 0u64;
+    match format {
+        TableFormat::Csv => {
+            let mut writer = arrow::csv::WriterBuilder::new()
+                .with_header(true)
+                .build(std::io::BufWriter::with_capacity(1 << 20, file));
+            for batch in reader {
+                let batch = batch.map_err(arrow_err)?;
+                rows += batch.num_rows() as u64;
+                writer.write(&batch).map_err(arrow_err)?;
+            }
+            let mut inner = writer.into_inner();
+            std::io::Write::flush(&mut inner).map_err(io)?;
+        }
+        TableFormat::Parquet => {
+            let props = WriterProperties::builder()
+                .set_compression(Compression::ZSTD(ZstdLevel::default()))
+                .build();
+            let mut writer =
+                ArrowWriter::try_new(file, reader.schema(), Some(props)).map_err(parquet_err)?;
+            for batch in reader {
+                let batch = batch.map_err(arrow_err)?;
+                rows += batch.num_rows() as u64;
+                writer.write(&batch).map_err(parquet_err)?;
+            }
+            writer.close().map_err(parquet_err)?;
+        }
+    }
+    temp.as_file().sync_all().map_err(io)?;
+    temp.persist(path).map_err(|e| io(e.error))?;
+    Ok(rows)
+}
