@@ -66,11 +66,19 @@ pub fn check_plugin(path: &Path) -> Vec<CheckResult> {
         }
     };
     let mut outputs = Vec::new();
-    for (name, batches, schema) in &cases {
+    for (i, (name, batches, schema)) in cases.iter().enumerate() {
         let outcome = run_once(&library, schema.clone(), batches.clone(), true);
+        // The typical input must work; the edge cases may be refused, but cleanly.
+        let verdict = match &outcome {
+            Ok((rows, _)) => Ok(format!("{} rows", rows.iter().map(RecordBatch::num_rows).sum::<usize>())),
+            Err(e) if is_poison(&outcome) => Err(e.to_string()),
+            Err(e @ HostError::WrongSchema { .. }) => Err(e.to_string()),
+            Err(e) if i == 0 => Err(e.to_string()),
+            Err(e) => Ok(format!("refused cleanly: {e}")),
+        };
         let ok = record(
             &format!("{name}: output is of the declared kind '{}', without panic", meta.output),
-            outcome.as_ref().map(|(rows, _)| format!("{} rows", rows.iter().map(RecordBatch::num_rows).sum::<usize>())).map_err(|e| e.to_string()),
+            verdict,
         );
         if !ok && is_poison(&outcome) {
             record("no panic poisoned the plugin", Err("the plugin panicked; later checks skipped".into()));

@@ -8,13 +8,13 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, ArrayRef, AsArray, RecordBatch};
+use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, RecordBatchReader};
 use arrow::compute::cast;
 use arrow::datatypes::{DataType, Float64Type, Schema};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
 use crate::error::{Location, SourceError};
-use crate::panel::{RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
+use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
 use crate::sources::long::{Cell, LongRow, LongScan, ObjectAssembler, RowPos, error_at};
 use crate::sources::{DiscreteDeclaration, ImportOptions, PanelSource};
 
@@ -30,17 +30,26 @@ struct Columns {
 }
 
 /// A Parquet file in the long layout, streamed object by object.
-#[derive(Debug)]
 pub struct ParquetSource {
     path: PathBuf,
     columns: Columns,
     sensors: Vec<SensorMeta>,
     objects: Option<usize>,
-    reader: Option<ParquetRecordBatchReader>,
+    reader: Option<Box<dyn RecordBatchReader + Send>>,
     batch: Option<(Decoded, usize)>,
     row: u64,
     assembler: ObjectAssembler,
     done: bool,
+}
+
+impl std::fmt::Debug for ParquetSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ParquetSource")
+            .field("path", &self.path)
+            .field("sensors", &self.sensors)
+            .field("row", &self.row)
+            .finish()
+    }
 }
 
 /// One record batch's columns, cast to the types the long layout reads.
@@ -87,6 +96,29 @@ impl ParquetSource {
         Self::streaming(path, columns, sensors, None)
     }
 
+    /// Reads objects from a stream of panel batches that dfr produced (a stored dataset, or a
+    /// stage's output): discrete sensors must carry their `dfr.states` metadata. `name` names
+    /// the stream in messages.
+    pub fn from_batches(
+        reader: Box<dyn RecordBatchReader + Send>,
+        name: &str,
+    ) -> Result<Self, SourceError> {
+        let path = Path::new(name);
+        let schema = reader.schema();
+        let columns = find_columns(path, &schema, &ImportOptions::default())?;
+        let sensors = sensors_from_schema(&schema)
+            .map_err(|m| SourceError::invalid(Location::file(path), m))?;
+        if let Some(s) = sensors.iter().find(|s| s.kind.states().is_some_and(<[String]>::is_empty)) {
+            return Err(SourceError::invalid(
+                Location::file(path),
+                format!("discrete sensor '{}' has no {META_STATES} metadata", s.name),
+            ));
+        }
+        let mut source = Self::streaming(path, columns, sensors, None)?;
+        source.reader = Some(reader);
+        Ok(source)
+    }
+
     fn streaming(
         path: &Path,
         columns: Columns,
@@ -121,7 +153,7 @@ impl PanelSource for ParquetSource {
             return Ok(None);
         }
         if self.reader.is_none() {
-            self.reader = Some(open_reader(&self.path)?.1);
+            self.reader = Some(Box::new(open_reader(&self.path)?.1));
         }
         loop {
             if self.batch.is_none() {

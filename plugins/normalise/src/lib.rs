@@ -1,0 +1,354 @@
+//! The stock normaliser (DESIGN.md 2.1–2.3): resamples each object to T points, encodes
+//! discrete sensors as `(i + 0.5) / k`, and min-max scales continuous sensors to [0, 1] with
+//! the minimum and maximum fitted on the training rows (or on all rows in `whole` mode), applied
+//! with clipping; a constant sensor maps to 0. Its fitted state is the per-sensor range.
+
+use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series, Split};
+use dfr_core::resample::{ResampleMode, Resampler};
+use dfr_core::sources::PanelSource;
+use dfr_core::sources::parquet::ParquetSource;
+use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
+use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
+use dfr_plugin_sdk::arrow::error::ArrowError;
+use dfr_plugin_sdk::serde_json::json;
+use dfr_plugin_sdk::{
+    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
+    TableKind,
+};
+use serde::{Deserialize, Serialize};
+
+/// Rows per output batch.
+const BATCH_ROWS: usize = 64 * 1024;
+
+/// The range of one continuous sensor (None for discrete sensors, which are encoded instead).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Range {
+    /// Smallest value seen when fitting.
+    pub min: f64,
+    /// Largest value seen when fitting.
+    pub max: f64,
+}
+
+impl Range {
+    /// `x` scaled to [0, 1] and clipped; a constant sensor maps to 0.
+    pub fn scale(&self, x: f64) -> f64 {
+        if !x.is_finite() {
+            return f64::NAN;
+        }
+        let span = self.max - self.min;
+        if span <= 0.0 || !span.is_finite() { 0.0 } else { ((x - self.min) / span).clamp(0.0, 1.0) }
+    }
+}
+
+/// The fitted state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NormaliserState {
+    /// One entry per sensor, in column order: its name and, for continuous ones, the range.
+    pub sensors: Vec<(String, Option<Range>)>,
+}
+
+/// Whether ranges are fitted on the training rows or on every row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FitOn {
+    /// Rows whose split is `train` (what a classifier's protocol needs).
+    Train,
+    /// All rows (the paper's setting for mining without a classifier).
+    Whole,
+}
+
+/// The normaliser stage.
+#[derive(Debug)]
+pub struct Normaliser {
+    resampler: Option<Resampler>,
+    fit_on: FitOn,
+    state: Option<NormaliserState>,
+}
+
+fn objects(input: BatchReader) -> Result<ParquetSource, StageError> {
+    ParquetSource::from_batches(input, "normalise input").map_err(|e| StageError::Input(e.to_string()))
+}
+
+impl Normaliser {
+    fn resample(&self, object: RecordedObject) -> Result<RecordedObject, StageError> {
+        match &self.resampler {
+            Some(r) => r.resample(&object).map_err(|e| StageError::Input(e.to_string())),
+            None => Ok(object),
+        }
+    }
+
+    /// Fits the ranges on the objects of a stream.
+    pub fn fit_objects(&mut self, source: &mut dyn PanelSource) -> Result<NormaliserState, StageError> {
+        let sensors = source.sensors().to_vec();
+        let mut ranges: Vec<Option<Range>> = vec![None; sensors.len()];
+        let mut any = false;
+        while let Some(object) = source.next_object().map_err(|e| StageError::Input(e.to_string()))? {
+            if self.fit_on == FitOn::Train && object.split != Some(Split::Train) {
+                continue;
+            }
+            any = true;
+            let object = self.resample(object)?;
+            for (range, series) in ranges.iter_mut().zip(&object.series) {
+                if let Series::Continuous(v) = series {
+                    for &x in v.iter().filter(|x| x.is_finite()) {
+                        let r = range.get_or_insert(Range { min: x, max: x });
+                        r.min = r.min.min(x);
+                        r.max = r.max.max(x);
+                    }
+                }
+            }
+        }
+        if !any {
+            return Err(StageError::Input(match self.fit_on {
+                FitOn::Train => "no rows have split = train to fit on (use mode = \"whole\" to fit on every row)".into(),
+                FitOn::Whole => "the input has no objects to fit on".into(),
+            }));
+        }
+        let state = NormaliserState {
+            sensors: sensors
+                .iter()
+                .zip(ranges)
+                .map(|(s, r)| {
+                    let r = match s.kind {
+                        SensorKind::Continuous => Some(r.unwrap_or(Range { min: 0.0, max: 0.0 })),
+                        SensorKind::Discrete { .. } => None,
+                    };
+                    (s.name.clone(), r)
+                })
+                .collect(),
+        };
+        self.state = Some(state.clone());
+        Ok(state)
+    }
+
+    /// One object normalised: resampled, discrete sensors encoded, continuous ones scaled.
+    pub fn normalise(&self, sensors: &[SensorMeta], object: RecordedObject) -> Result<RecordedObject, StageError> {
+        let state = self.state.as_ref().ok_or_else(|| {
+            StageError::InvalidArgument("the normaliser is not fitted".into())
+        })?;
+        let mut object = self.resample(object)?;
+        object.series = object
+            .series
+            .into_iter()
+            .zip(sensors)
+            .zip(&state.sensors)
+            .map(|((series, sensor), (_, range))| match (series, &sensor.kind, range) {
+                (Series::Continuous(v), _, Some(r)) => Series::Continuous(v.into_iter().map(|x| r.scale(x)).collect()),
+                (Series::Discrete(v), SensorKind::Discrete { states }, _) => {
+                    let k = states.len().max(1) as f64;
+                    Series::Continuous(v.into_iter().map(|s| s.map_or(f64::NAN, |i| (i as f64 + 0.5) / k)).collect())
+                }
+                (Series::Continuous(v), _, None) => Series::Continuous(v),
+                (Series::Discrete(v), SensorKind::Continuous, _) => {
+                    Series::Continuous(v.into_iter().map(|_| f64::NAN).collect())
+                }
+            })
+            .collect();
+        Ok(object)
+    }
+}
+
+impl Stage for Normaliser {
+    fn metadata() -> PluginMetadata {
+        PluginMetadata {
+            abi_version: dfr_plugin_sdk::abi::ABI_VERSION,
+            name: "normalise".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            kind: StageKind::Transform,
+            description: "resample to T points, encode discrete sensors (i + 0.5) / k, min-max \
+                          scale continuous sensors fitted on the training rows"
+                .into(),
+            input: TableKind::Panel,
+            output: TableKind::Panel,
+            fitted: true,
+            parameters: vec![
+                ParamSpec::new("timepoints", ParamType::Int, json!(10), "T, points per object (0: keep every reading)")
+                    .range(Some(0.0), None),
+                ParamSpec::new("resample", ParamType::String, json!("pick"), "how the T points are taken")
+                    .choices(&["pick", "interpolate", "mean"]),
+                ParamSpec::new("mode", ParamType::String, json!("train"), "fit the ranges on the train rows or on all rows")
+                    .choices(&["train", "whole"]),
+            ],
+        }
+    }
+
+    fn new(params: Params) -> Result<Self, StageError> {
+        let timepoints = params.i64("timepoints")?;
+        let mode: ResampleMode = params.str("resample")?.parse().map_err(StageError::InvalidArgument)?;
+        let resampler = match timepoints {
+            0 => None,
+            t => Some(
+                Resampler::new(t as usize, mode).map_err(|e| StageError::InvalidArgument(e.to_string()))?,
+            ),
+        };
+        let fit_on = if params.str("mode")? == "whole" { FitOn::Whole } else { FitOn::Train };
+        Ok(Normaliser { resampler, fit_on, state: None })
+    }
+
+    fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
+        let mut source = objects(input)?;
+        let state = self.fit_objects(&mut source)?;
+        serde_json::to_vec(&state).map_err(|e| StageError::InvalidArgument(e.to_string()))
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), StageError> {
+        let state: NormaliserState = serde_json::from_slice(state)
+            .map_err(|e| StageError::InvalidArgument(format!("not a normaliser state: {e}")))?;
+        self.state = Some(state);
+        Ok(())
+    }
+
+    fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
+        let source = objects(input)?;
+        let sensors = source.sensors().to_vec();
+        let state = self.state.as_ref().ok_or_else(|| {
+            StageError::InvalidArgument("the normaliser must be fitted (or its state loaded) before apply".into())
+        })?;
+        let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
+        let fitted: Vec<&str> = state.sensors.iter().map(|(n, _)| n.as_str()).collect();
+        if names != fitted {
+            return Err(StageError::Input(format!(
+                "the input's sensors ({}) are not those the normaliser was fitted on ({})",
+                names.join(", "),
+                fitted.join(", ")
+            )));
+        }
+        let out_sensors: Vec<SensorMeta> = sensors.iter().map(|s| SensorMeta::continuous(&s.name)).collect();
+        let builder = PanelBatchBuilder::new(&out_sensors);
+        Ok(Box::new(NormalisedStream {
+            normaliser: Normaliser { resampler: self.resampler, fit_on: self.fit_on, state: self.state.clone() },
+            source,
+            sensors,
+            schema: builder.schema(),
+            builder,
+            done: false,
+        }))
+    }
+}
+
+struct NormalisedStream {
+    normaliser: Normaliser,
+    source: ParquetSource,
+    sensors: Vec<SensorMeta>,
+    builder: PanelBatchBuilder,
+    schema: SchemaRef,
+    done: bool,
+}
+
+impl Iterator for NormalisedStream {
+    type Item = Result<RecordBatch, ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.done && self.builder.rows() < BATCH_ROWS {
+            match self.source.next_object() {
+                Ok(Some(object)) => match self.normaliser.normalise(&self.sensors, object) {
+                    Ok(o) => self.builder.push(&o),
+                    Err(e) => {
+                        self.done = true;
+                        return Some(Err(ArrowError::ExternalError(Box::new(e))));
+                    }
+                },
+                Ok(None) => self.done = true,
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(ArrowError::ExternalError(Box::new(e))));
+                }
+            }
+        }
+        if self.builder.rows() == 0 {
+            return None;
+        }
+        Some(Ok(self.builder.finish()))
+    }
+}
+
+impl RecordBatchReader for NormalisedStream {
+    fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+}
+
+
+dfr_plugin_sdk::export_plugin!(Normaliser);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sensors() -> Vec<SensorMeta> {
+        vec![SensorMeta::continuous("v"), SensorMeta::discrete("g", ["open", "half", "closed"])]
+    }
+
+    fn object(id: &str, split: Split, v: Vec<f64>, g: Vec<Option<u32>>) -> RecordedObject {
+        RecordedObject {
+            id: id.into(),
+            label: "x".into(),
+            split: Some(split),
+            t: (0..v.len()).map(|i| i as f64).collect(),
+            series: vec![Series::Continuous(v), Series::Discrete(g)],
+        }
+    }
+
+    struct Objects(Vec<RecordedObject>, Vec<SensorMeta>);
+    impl PanelSource for Objects {
+        fn sensors(&self) -> &[SensorMeta] {
+            &self.1
+        }
+        fn object_count(&self) -> Option<usize> {
+            Some(self.0.len())
+        }
+        fn next_object(&mut self) -> Result<Option<RecordedObject>, dfr_core::SourceError> {
+            Ok(if self.0.is_empty() { None } else { Some(self.0.remove(0)) })
+        }
+        fn origin(&self) -> String {
+            String::new()
+        }
+    }
+
+    fn normaliser(mode: &str) -> Normaliser {
+        let params = json!({"timepoints": 0, "resample": "pick", "mode": mode});
+        Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default())).expect("valid")
+    }
+
+    #[test]
+    fn fits_on_train_rows_and_clips_the_rest() {
+        let mut n = normaliser("train");
+        let train = object("a", Split::Train, vec![-2.0, 2.0], vec![Some(0), Some(2)]);
+        let test = object("b", Split::Test, vec![-10.0, 0.0], vec![Some(1), None]);
+        let mut src = Objects(vec![train.clone(), test.clone()], sensors());
+        let state = n.fit_objects(&mut src).expect("fits");
+        assert_eq!(state.sensors[0].1, Some(Range { min: -2.0, max: 2.0 }), "test rows are not seen");
+        let out = n.normalise(&sensors(), test).expect("normalises");
+        assert_eq!(out.series[0], Series::Continuous(vec![0.0, 0.5]), "negative values scale; below-range clips to 0");
+        match &out.series[1] {
+            Series::Continuous(v) => {
+                assert!((v[0] - 0.5).abs() < 1e-12, "state 1 of 3 → 1.5/3");
+                assert!(v[1].is_nan());
+            }
+            other => panic!("{other:?}"),
+        }
+        let out = n.normalise(&sensors(), train).expect("normalises");
+        match &out.series[1] {
+            Series::Continuous(v) => assert_eq!(v, &vec![0.5 / 3.0, 2.5 / 3.0]),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn constant_sensor_maps_to_zero_and_whole_mode_sees_everything() {
+        let mut n = normaliser("whole");
+        let a = object("a", Split::Train, vec![3.0, 3.0], vec![Some(0), Some(0)]);
+        let b = object("b", Split::Test, vec![3.0, 3.0], vec![Some(0), Some(0)]);
+        let mut src = Objects(vec![a, b.clone()], sensors());
+        n.fit_objects(&mut src).expect("fits");
+        let out = n.normalise(&sensors(), b).expect("normalises");
+        assert_eq!(out.series[0], Series::Continuous(vec![0.0, 0.0]));
+    }
+
+    #[test]
+    fn no_train_rows_is_an_error() {
+        let mut n = normaliser("train");
+        let mut src = Objects(vec![object("b", Split::Test, vec![1.0], vec![None])], sensors());
+        let e = n.fit_objects(&mut src).expect_err("nothing to fit on");
+        assert!(e.to_string().contains("split = train"), "{e}");
+    }
+}
