@@ -5,3 +5,4 @@ mod util;
 mod bad_input;
 mod import;
 mod simulate;
+mod plugin_host;

@@ -151,3 +151,69 @@ pub fn dataset<'a>(list: &'a Value, name: &str) -> &'a Value {
         .and_then(|a| a.iter().find(|d| d["name"] == name))
         .unwrap_or_else(|| panic!("no dataset '{name}' in {list}"))
 }
+
+/// The plugin packages of the workspace: the stock stages, the example, and the deliberately
+/// bad ones the host's tests use.
+const PLUGIN_PACKAGES: [&str; 7] = [
+    "dfr-plugin-dfr",
+    "dfr-plugin-normalise",
+    "dfr-plugin-lagdiff",
+    "dfr-testplugin-badabi",
+    "dfr-testplugin-panics",
+    "dfr-testplugin-wrongschema",
+    "dfr-testplugin-noentry",
+];
+
+/// Builds every plugin library once per test run (`cargo test` builds no cdylib by itself) and
+/// returns the folder they are in: the `dfr` executable's, where the host finds the stock ones.
+pub fn plugin_build_dir() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = Path::new(env!("CARGO_BIN_EXE_dfr"));
+        let dir = exe.parent().expect("the binary has a folder").to_path_buf();
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.arg("build").current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        for p in PLUGIN_PACKAGES {
+            cmd.args(["-p", p]);
+        }
+        let out = cmd.output().expect("run cargo build for the plugins");
+        assert!(out.status.success(), "building the plugins failed:\n{}", String::from_utf8_lossy(&out.stderr));
+        dir
+    })
+}
+
+/// The built library of crate `lib_name` (e.g. `dfr_testplugin_panics`).
+pub fn built_library(lib_name: &str) -> PathBuf {
+    let file = format!("{}{lib_name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let path = plugin_build_dir().join(file);
+    assert!(path.is_file(), "{} was not built", path.display());
+    path
+}
+
+impl TestDir {
+    /// Copies a built library into `folder` (under this test's folder) as the plugin file
+    /// `<lib>dfr_plugin_<plugin_name>.<so>`; returns the folder.
+    pub fn install_plugin(&self, lib_name: &str, plugin_name: &str, folder: &str) -> PathBuf {
+        let dir = self.path().join(folder);
+        std::fs::create_dir_all(&dir).expect("create the plugin folder");
+        let file = format!(
+            "{}dfr_plugin_{plugin_name}{}",
+            std::env::consts::DLL_PREFIX,
+            std::env::consts::DLL_SUFFIX
+        );
+        std::fs::copy(built_library(lib_name), dir.join(file)).expect("copy the plugin");
+        dir
+    }
+
+    /// The path a plugin file of this name would have in `folder`.
+    pub fn plugin_file(&self, plugin_name: &str, folder: &str) -> PathBuf {
+        self.path().join(folder).join(format!(
+            "{}dfr_plugin_{plugin_name}{}",
+            std::env::consts::DLL_PREFIX,
+            std::env::consts::DLL_SUFFIX
+        ))
+    }
+}

@@ -306,7 +306,7 @@ impl StageInstance {
 
     /// Fits the stage on `input` (it learns from the `train` rows); returns its state bytes.
     pub fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, HostError> {
-        let mut stream = FFI_ArrowArrayStream::new(Box::new(PanicSafeReader::new(input)));
+        let mut stream = FFI_ArrowArrayStream::new(Box::new(PanicSafeReader::for_host(input)));
         let mut state = DfrBytes::empty();
         let mut err = DfrError::empty();
         let lib = &self.library;
@@ -345,7 +345,7 @@ impl StageInstance {
     /// Applies the stage; the output's schema is checked against the declared kind, and every
     /// batch against that schema.
     pub fn apply(&mut self, input: BatchReader) -> Result<PluginOutput, HostError> {
-        let mut stream = FFI_ArrowArrayStream::new(Box::new(PanicSafeReader::new(input)));
+        let mut stream = FFI_ArrowArrayStream::new(Box::new(PanicSafeReader::for_host(input)));
         let mut out = FFI_ArrowArrayStream::empty();
         let mut err = DfrError::empty();
         let lib = &self.library;

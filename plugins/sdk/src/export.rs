@@ -71,8 +71,36 @@ fn set_error(err: *mut DfrError, status: i32, message: &str) -> i32 {
     status
 }
 
+thread_local! {
+    /// Where the last panic on this thread happened, recorded by the quiet hook.
+    static PANIC_LOCATION: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Replaces this library's panic hook (each plugin links its own std) with one that records the
+/// location instead of printing to the user's terminal: the panic reaches the user as the
+/// host's error message, once.
+fn install_quiet_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        std::panic::set_hook(Box::new(|info| {
+            let location = info.location().map(|l| format!("{}:{}", l.file(), l.line()));
+            PANIC_LOCATION.with(|p| *p.borrow_mut() = location);
+        }));
+    });
+}
+
+/// The message of a panic caught on this thread, with its location when recorded.
+fn describe_panic(payload: &(dyn std::any::Any + Send)) -> String {
+    let message = panic_message(payload);
+    match PANIC_LOCATION.with(|p| p.borrow_mut().take()) {
+        Some(location) => format!("{message} (at {location})"),
+        None => message,
+    }
+}
+
 /// Runs `body` with panics caught and poisoning applied.
 fn guard(err: *mut DfrError, body: impl FnOnce() -> Result<(), StageError>) -> i32 {
+    install_quiet_hook();
     if POISONED.load(Ordering::SeqCst) {
         return set_error(err, STATUS_POISONED, "the plugin is poisoned by an earlier panic");
     }
@@ -82,7 +110,7 @@ fn guard(err: *mut DfrError, body: impl FnOnce() -> Result<(), StageError>) -> i
         Ok(Err(e)) => set_error(err, STATUS_ERROR, &e.to_string()),
         Err(payload) => {
             POISONED.store(true, Ordering::SeqCst);
-            let message = format!("the plugin panicked: {}", panic_message(payload.as_ref()));
+            let message = format!("the plugin panicked: {}", describe_panic(payload.as_ref()));
             set_error(err, STATUS_PANIC, &message)
         }
     }
@@ -122,6 +150,9 @@ pub unsafe extern "C" fn create<S: Stage>(
             .map_err(|_| StageError::InvalidArgument("parameters are not UTF-8".into()))?;
         let values: Map<String, Value> = serde_json::from_str(text)
             .map_err(|e| StageError::InvalidArgument(format!("parameters are not a JSON object: {e}")))?;
+        // The host has checked them already; checking again here fills in the defaults for
+        // any caller and keeps `Stage::new` from ever seeing an invalid value.
+        let values = S::metadata().resolve_params(&values).map_err(StageError::InvalidArgument)?;
         let stage = S::new(Params::new(values))?;
         // SAFETY: `out` is writable (checked non-null).
         unsafe { out.write(Box::into_raw(Box::new(stage)).cast()) };
@@ -256,6 +287,7 @@ pub unsafe extern "C" fn destroy<S: Stage>(instance: *mut c_void) {
 pub struct PanicSafeReader {
     inner: Option<BatchReader>,
     schema: SchemaRef,
+    poisons: bool,
 }
 
 impl std::fmt::Debug for PanicSafeReader {
@@ -265,10 +297,17 @@ impl std::fmt::Debug for PanicSafeReader {
 }
 
 impl PanicSafeReader {
-    /// Wraps `inner`.
+    /// Wraps a plugin's reader: a panic poisons the plugin.
     pub fn new(inner: BatchReader) -> Self {
         let schema = inner.schema();
-        PanicSafeReader { inner: Some(inner), schema }
+        PanicSafeReader { inner: Some(inner), schema, poisons: true }
+    }
+
+    /// Wraps the host's own reader: a panic becomes an error but poisons nothing (the host's
+    /// copy of this SDK must not refuse every later plugin call).
+    pub fn for_host(inner: BatchReader) -> Self {
+        let schema = inner.schema();
+        PanicSafeReader { inner: Some(inner), schema, poisons: false }
     }
 }
 
@@ -276,7 +315,7 @@ impl Iterator for PanicSafeReader {
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if POISONED.load(Ordering::SeqCst) {
+        if self.poisons && POISONED.load(Ordering::SeqCst) {
             self.inner = None;
             return Some(Err(ArrowError::ExternalError(
                 "the plugin is poisoned by an earlier panic".into(),
@@ -286,10 +325,12 @@ impl Iterator for PanicSafeReader {
         match catch_unwind(AssertUnwindSafe(|| inner.next())) {
             Ok(item) => item,
             Err(payload) => {
-                POISONED.store(true, Ordering::SeqCst);
+                if self.poisons {
+                    POISONED.store(true, Ordering::SeqCst);
+                }
                 self.inner = None;
                 Some(Err(ArrowError::ExternalError(
-                    format!("the plugin panicked: {}", panic_message(payload.as_ref())).into(),
+                    format!("the plugin panicked: {}", describe_panic(payload.as_ref())).into(),
                 )))
             }
         }
@@ -306,6 +347,9 @@ impl RecordBatchReader for PanicSafeReader {
 #[macro_export]
 macro_rules! export_plugin {
     ($stage:ty) => {
+        #[cfg(not(panic = "unwind"))]
+        compile_error!("dfr plugins must be built with panic = \"unwind\": the SDK catches panics at the boundary");
+
         /// The dfr plugin entry point: returns this library's static function table.
         #[unsafe(no_mangle)]
         pub extern "C" fn dfr_plugin_entry() -> *const $crate::abi::DfrPluginTable {
