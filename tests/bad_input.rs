@@ -27,7 +27,11 @@ fn refused(name: &str, contents: &[u8], expected: &[&str]) {
 
 #[test]
 fn wrong_column_count() {
-    refused("ragged.csv", b"object_id,label,t,a,b\n1,x,0,1,2\n1,x,1,1\n", &["ragged.csv:3", "expected 5 fields", "found 4"]);
+    refused(
+        "ragged.csv",
+        b"object_id,label,t,a,b\n1,x,0,1,2\n1,x,1,1\n",
+        &["ragged.csv:3", "expected 5 fields", "found 4"],
+    );
 }
 
 #[test]
@@ -46,17 +50,29 @@ fn non_numeric_time() {
 
 #[test]
 fn empty_object() {
-    refused("empty.csv", b"object_id,label,t,a,b\n1,x,0,1,2\n2,y,0,,\n2,y,1,NaN,\n", &["empty.csv:3", "object '2' is empty"]);
+    refused(
+        "empty.csv",
+        b"object_id,label,t,a,b\n1,x,0,1,2\n2,y,0,,\n2,y,1,NaN,\n",
+        &["empty.csv:3", "object '2' is empty"],
+    );
 }
 
 #[test]
 fn missing_label() {
-    refused("nolabel.csv", b"object_id,label,t,a\n1,x,0,1\n2,,0,1\n", &["nolabel.csv:3", "empty label"]);
+    refused(
+        "nolabel.csv",
+        b"object_id,label,t,a\n1,x,0,1\n2,,0,1\n",
+        &["nolabel.csv:3", "empty label"],
+    );
 }
 
 #[test]
 fn duplicate_object_and_time() {
-    refused("dup.csv", b"object_id,label,t,a\n1,x,0,1\n1,x,1,2\n1,x,1,3\n", &["dup.csv:4", "two readings at t = 1", "line 3"]);
+    refused(
+        "dup.csv",
+        b"object_id,label,t,a\n1,x,0,1\n1,x,1,2\n1,x,1,3\n",
+        &["dup.csv:4", "two readings at t = 1", "line 3"],
+    );
 }
 
 #[test]
@@ -75,8 +91,13 @@ fn truncated_parquet() {
     let good = t.write("good.csv", "object_id,label,t,v\n1,x,0,1\n1,x,1,2\n2,y,0,4\n");
     t.dfr().args(["import"]).arg(&good).ok();
     let show = t.dfr().args(["show", "good", "--json"]).json();
-    let stored = std::fs::read(t.workspace().join(show["file"].as_str().expect("file"))).expect("read");
-    refused("cut.parquet", &stored[..stored.len() * 2 / 3], &["cut.parquet", "not a readable Parquet file"]);
+    let stored =
+        std::fs::read(t.workspace().join(show["file"].as_str().expect("file"))).expect("read");
+    refused(
+        "cut.parquet",
+        &stored[..stored.len() * 2 / 3],
+        &["cut.parquet", "not a readable Parquet file"],
+    );
 }
 
 #[test]

@@ -23,7 +23,9 @@ fn basic_motions_imports_with_its_shape() {
     let classes = show["class_counts"].as_array().expect("classes");
     let counts: Vec<(String, i64)> = classes
         .iter()
-        .map(|c| (c["label"].as_str().unwrap_or("").to_string(), c["objects"].as_i64().unwrap_or(0)))
+        .map(|c| {
+            (c["label"].as_str().unwrap_or("").to_string(), c["objects"].as_i64().unwrap_or(0))
+        })
         .collect();
     assert_eq!(
         counts,
@@ -94,7 +96,10 @@ fn ts_and_arff_import() {
     t.dfr().args(["import"]).arg(&ts).ok();
     let list = t.dfr().args(["datasets", "--json"]).json();
     let d = dataset(&list, "Toy_TRAIN");
-    assert_eq!((d["objects"].as_i64(), d["sensors"].as_i64(), d["classes"].as_i64()), (Some(2), Some(2), Some(2)));
+    assert_eq!(
+        (d["objects"].as_i64(), d["sensors"].as_i64(), d["classes"].as_i64()),
+        (Some(2), Some(2), Some(2))
+    );
     assert_eq!((d["min_length"].as_i64(), d["max_length"].as_i64()), (Some(3), Some(4)));
 
     let arff = t.write(
@@ -105,7 +110,10 @@ fn ts_and_arff_import() {
     t.dfr().args(["import"]).arg(&arff).ok();
     let list = t.dfr().args(["datasets", "--json"]).json();
     let d = dataset(&list, "Toy");
-    assert_eq!((d["objects"].as_i64(), d["sensors"].as_i64(), d["classes"].as_i64()), (Some(3), Some(2), Some(2)));
+    assert_eq!(
+        (d["objects"].as_i64(), d["sensors"].as_i64(), d["classes"].as_i64()),
+        (Some(3), Some(2), Some(2))
+    );
     assert_eq!(d["max_length"], 2);
 }
 

@@ -4,5 +4,5 @@ mod util;
 
 mod bad_input;
 mod import;
-mod simulate;
 mod plugin_host;
+mod simulate;

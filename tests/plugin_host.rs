@@ -26,9 +26,8 @@ fn fresh_build_lists_stock_stages_and_the_example_with_checksums() {
         assert_eq!(p["sha256"], hex::encode(Sha256::digest(&bytes)), "checksum of {path}");
         assert!(p["parameters"].is_array());
     }
-    let eps = by_name(&list, "dfr").and_then(|p| {
-        p["parameters"].as_array()?.iter().find(|q| q["name"] == "epsilon").cloned()
-    });
+    let eps = by_name(&list, "dfr")
+        .and_then(|p| p["parameters"].as_array()?.iter().find(|q| q["name"] == "epsilon").cloned());
     assert_eq!(eps.map(|e| e["default"].clone()), Some(serde_json::json!(0.01)));
     assert!(by_name(&list, "panicky").is_none(), "test plugins are not named as plugins");
 }
@@ -93,7 +92,8 @@ fn parameters_are_checked_before_the_plugin_runs() {
     t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
     let err = t.dfr().args(["plugins", "run", "dfr", "BasicMotions", "--set", "nope=1"]).fails();
     assert!(err.contains("no parameter 'nope'") && err.contains("epsilon"), "{err}");
-    let err = t.dfr().args(["plugins", "run", "dfr", "BasicMotions", "--set", "epsilon=-1"]).fails();
+    let err =
+        t.dfr().args(["plugins", "run", "dfr", "BasicMotions", "--set", "epsilon=-1"]).fails();
     assert!(err.contains("'epsilon'") && err.contains("minimum"), "{err}");
     let err = t.dfr().args(["plugins", "run", "nosuch", "BasicMotions"]).fails();
     assert!(err.contains("no plugin named 'nosuch'"), "{err}");
@@ -106,7 +106,12 @@ fn a_plugin_of_another_abi_version_is_refused_naming_both_versions() {
     let out = t.dfr().arg("--plugin-dir").arg(&dir).args(["plugins", "--json"]).output();
     assert!(out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("dfr_plugin_future") && stderr.contains("ABI version 99") && stderr.contains("version 1"), "{stderr}");
+    assert!(
+        stderr.contains("dfr_plugin_future")
+            && stderr.contains("ABI version 99")
+            && stderr.contains("version 1"),
+        "{stderr}"
+    );
     let list: Value = serde_json::from_slice(&out.stdout).expect("json");
     assert!(by_name(&list, "future").is_none());
     let err = t.dfr().args(["plugins", "check"]).arg(t.plugin_file("future", "bad")).fails();
@@ -145,7 +150,12 @@ fn a_plugin_returning_the_wrong_schema_is_refused() {
     let t = TestDir::new();
     let dir = t.install_plugin("dfr_testplugin_wrongschema", "liar", "bad");
     t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
-    let err = t.dfr().arg("--plugin-dir").arg(&dir).args(["plugins", "run", "liar", "BasicMotions"]).fails();
+    let err = t
+        .dfr()
+        .arg("--plugin-dir")
+        .arg(&dir)
+        .args(["plugins", "run", "liar", "BasicMotions"])
+        .fails();
     assert!(err.contains("plugin 'liar'") && err.contains("declared kind 'trends'"), "{err}");
     let err = t.dfr().args(["plugins", "check"]).arg(t.plugin_file("liar", "bad")).fails();
     assert!(err.contains("failed"), "{err}");
@@ -167,10 +177,18 @@ fn files_that_are_not_plugins_are_refused_clearly() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stdout).contains("no `dfr_plugin_entry` symbol"));
 
-    let out = t.dfr().args(["plugins", "--plugin-dir"]).arg(t.path().join("bad")).args(["--json"]).output();
+    let out = t
+        .dfr()
+        .args(["plugins", "--plugin-dir"])
+        .arg(t.path().join("bad"))
+        .args(["--json"])
+        .output();
     assert!(out.status.success(), "listing survives bad files");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("dfr_plugin_garbage") && stderr.contains("dfr_plugin_noentry"), "{stderr}");
+    assert!(
+        stderr.contains("dfr_plugin_garbage") && stderr.contains("dfr_plugin_noentry"),
+        "{stderr}"
+    );
 }
 
 #[cfg(unix)]

@@ -16,8 +16,12 @@ fn simulate_mira_gives_the_papers_shape() {
     assert!(min >= 10 && min < max, "lengths vary: {min}..{max}");
 
     let show = t.dfr().args(["show", "mira", "--json"]).json();
-    let kinds: Vec<&str> =
-        show["sensor_list"].as_array().expect("sensors").iter().filter_map(|s| s["kind"].as_str()).collect();
+    let kinds: Vec<&str> = show["sensor_list"]
+        .as_array()
+        .expect("sensors")
+        .iter()
+        .filter_map(|s| s["kind"].as_str())
+        .collect();
     assert!(kinds.contains(&"continuous") && kinds.contains(&"discrete"), "{kinds:?}");
     for class in show["class_counts"].as_array().expect("classes") {
         assert_eq!(class["objects"], 20, "{class}");

@@ -126,7 +126,7 @@ impl TestCommand {
         let stderr = String::from_utf8_lossy(&out.stderr).to_string();
         assert!(!out.status.success(), "{description} succeeded but should have failed");
         assert_eq!(out.status.code(), Some(1), "{description}: exit code, stderr:\n{stderr}");
-        assert!(!stderr.contains("panicked"), "{description} panicked:\n{stderr}");
+        assert!(!stderr.contains("panicked at"), "{description} panicked:\n{stderr}");
         assert!(stderr.starts_with("error: "), "{description}: stderr:\n{stderr}");
         stderr
     }
@@ -134,7 +134,8 @@ impl TestCommand {
     /// Runs it, expecting success and JSON on stdout.
     pub fn json(self) -> Value {
         let stdout = self.ok();
-        serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{stdout}"))
+        serde_json::from_str(&stdout)
+            .unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{stdout}"))
     }
 }
 
@@ -180,14 +181,19 @@ pub fn plugin_build_dir() -> &'static Path {
             cmd.args(["-p", p]);
         }
         let out = cmd.output().expect("run cargo build for the plugins");
-        assert!(out.status.success(), "building the plugins failed:\n{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "building the plugins failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         dir
     })
 }
 
 /// The built library of crate `lib_name` (e.g. `dfr_testplugin_panics`).
 pub fn built_library(lib_name: &str) -> PathBuf {
-    let file = format!("{}{lib_name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let file =
+        format!("{}{lib_name}{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
     let path = plugin_build_dir().join(file);
     assert!(path.is_file(), "{} was not built", path.display());
     path

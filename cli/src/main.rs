@@ -58,7 +58,7 @@ fn main() -> ExitCode {
     match runtime.block_on(run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
     }
@@ -73,6 +73,21 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Show(args) => commands::datasets::show(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
     }
+}
+
+/// The error and its causes, each cause shown only if the message so far does not already say it.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+    }
+    text
 }
 
 fn init_logging(verbose: u8) {

@@ -228,7 +228,10 @@ pub fn sensors_from_schema(schema: &Schema) -> Result<Vec<SensorMeta>, String> {
         }
         let meta = field.metadata();
         let kind = match field.data_type() {
-            DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View | DataType::Dictionary(..) => {
+            DataType::Utf8
+            | DataType::LargeUtf8
+            | DataType::Utf8View
+            | DataType::Dictionary(..) => {
                 let states = match meta.get(META_STATES) {
                     Some(json) => serde_json::from_str::<Vec<String>>(json).map_err(|e| {
                         format!("column '{}': bad {META_STATES} metadata: {e}", field.name())

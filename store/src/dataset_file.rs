@@ -87,12 +87,14 @@ pub(crate) fn write_temp(
     // A dataset file is data, not a secret: readable as any file the user writes (not 0600).
     #[cfg(unix)]
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-    let temp = builder
-        .tempfile_in(dir)
-        .map_err(io(dir))?;
+    let temp = builder.tempfile_in(dir).map_err(io(dir))?;
     let temp_path: PathBuf = temp.path().to_path_buf();
     let file = temp.as_file().try_clone().map_err(io(&temp_path))?;
-    let sink = HashingWriter { inner: BufWriter::with_capacity(1 << 20, file), hasher: Sha256::new(), bytes: 0 };
+    let sink = HashingWriter {
+        inner: BufWriter::with_capacity(1 << 20, file),
+        hasher: Sha256::new(),
+        bytes: 0,
+    };
 
     let sensors = source.sensors().to_vec();
     let mut builder = PanelBatchBuilder::new(&sensors);
@@ -130,7 +132,9 @@ pub(crate) fn write_temp(
     let mut sink = writer.into_inner().map_err(parquet_err)?;
     sink.flush().map_err(io(&temp_path))?;
     let HashingWriter { inner, hasher: file_hasher, bytes } = sink;
-    let file = inner.into_inner().map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
+    let file = inner
+        .into_inner()
+        .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
     file.sync_all().map_err(io(&temp_path))?;
     Ok(WrittenDataset {
         temp,

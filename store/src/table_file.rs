@@ -55,7 +55,10 @@ pub fn write_table_file(
     let file = temp.as_file().try_clone().map_err(io)?;
     let arrow_err = |e: arrow::error::ArrowError| StoreError::Io {
         path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
+        source: std::io::Error::other(format!(
+            "not written: {}",
+            e.to_string().trim_start_matches("External error: ")
+        )),
     };
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let mut rows = 0u64;

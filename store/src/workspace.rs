@@ -397,7 +397,13 @@ impl Workspace {
 
     /// Objects per class of a dataset, by label.
     pub async fn class_counts(&self, name: &str) -> Result<BTreeMap<String, i64>, StoreError> {
-        Ok(self.detail(name).await?.class_counts.into_iter().map(|c| (c.label, c.objects)).collect())
+        Ok(self
+            .detail(name)
+            .await?
+            .class_counts
+            .into_iter()
+            .map(|c| (c.label, c.objects))
+            .collect())
     }
 
     /// The dataset's panel as Arrow record batches, straight from its Parquet file.
@@ -462,11 +468,16 @@ mod tests {
     async fn import_is_recorded_and_reimport_is_a_no_op_unless_content_changes() {
         let dir = tempfile::tempdir().expect("tempdir");
         let root = dir.path().join("ws");
-        let a = csv(dir.path(), "a.csv", "object_id,label,t,v,g\n1,x,0,1,on\n1,x,1,2,off\n2,y,0,3,on\n");
+        let a = csv(
+            dir.path(),
+            "a.csv",
+            "object_id,label,t,v,g\n1,x,0,1,on\n1,x,1,2,off\n2,y,0,3,on\n",
+        );
         let b = csv(dir.path(), "b.csv", "object_id,label,t,v,g\n1,x,0,1,on\n1,x,1,9,off\n");
         let ws = Workspace::open_or_create(&root).await.expect("workspace");
         let mut src = CsvSource::open(&a, &ImportOptions::default()).expect("valid");
-        let outcome = ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect("imports");
+        let outcome =
+            ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect("imports");
         let ImportOutcome::Imported(summary) = outcome else { panic!("expected a new dataset") };
         assert_eq!((summary.objects, summary.sensors, summary.classes), (2, 2, 2));
         assert_eq!((summary.min_length, summary.max_length, summary.readings), (1, 2, 3));
@@ -482,7 +493,8 @@ mod tests {
         let e = ws.import(&mut src, "demo", "csv", false, &mut |_| {}).await.expect_err("taken");
         assert!(e.to_string().contains("--replace"), "{e}");
         let mut src = CsvSource::open(&b, &ImportOptions::default()).expect("valid");
-        let outcome = ws.import(&mut src, "demo", "csv", true, &mut |_| {}).await.expect("replaces");
+        let outcome =
+            ws.import(&mut src, "demo", "csv", true, &mut |_| {}).await.expect("replaces");
         let ImportOutcome::Replaced(new) = outcome else { panic!("expected a replacement") };
         assert_eq!(new.objects, 1);
         assert!(!root.join(&summary.file).exists(), "the replaced file is removed");

@@ -38,11 +38,21 @@ pub async fn list(ctx: &Context, args: DatasetsArgs) -> anyhow::Result<()> {
         return output::json(&datasets);
     }
     if datasets.is_empty() {
-        eprintln!("no datasets in {}; add one with `dfr import FILE` or `dfr simulate mira`", ctx.workspace.display());
+        eprintln!(
+            "no datasets in {}; add one with `dfr import FILE` or `dfr simulate mira`",
+            ctx.workspace.display()
+        );
         return Ok(());
     }
     let mut table = output::table([
-        "name", "objects", "sensors", "classes", "min_length", "max_length", "format", "imported",
+        "name",
+        "objects",
+        "sensors",
+        "classes",
+        "min_length",
+        "max_length",
+        "format",
+        "imported",
     ]);
     for d in &datasets {
         table.add_row(vec![
@@ -88,8 +98,17 @@ pub async fn show(ctx: &Context, args: ShowArgs) -> anyhow::Result<()> {
     let s = &detail.summary;
     println!(
         "{}: {} objects, {} sensors, {} classes, lengths {}–{} ({} readings)\nfrom {} ({}), imported {}\ncontent sha256 {}",
-        s.name, s.objects, s.sensors, s.classes, s.min_length, s.max_length, s.readings, s.origin,
-        s.format, s.imported_at, s.content_hash
+        s.name,
+        s.objects,
+        s.sensors,
+        s.classes,
+        s.min_length,
+        s.max_length,
+        s.readings,
+        s.origin,
+        s.format,
+        s.imported_at,
+        s.content_hash
     );
     let mut sensors = output::table(["#", "sensor", "kind", "states"]);
     for (i, sensor) in detail.sensor_list.iter().enumerate() {

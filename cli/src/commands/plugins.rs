@@ -120,13 +120,20 @@ fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
         eprintln!("no plugins found; give a folder with --plugin-dir or DFR_PLUGIN_PATH");
         return Ok(());
     }
-    let mut table = output::table(["name", "version", "kind", "in → out", "parameters", "path", "sha256"]);
+    let mut table =
+        output::table(["name", "version", "kind", "in → out", "parameters", "path", "sha256"]);
     for p in &found.plugins {
         let m = p.library.metadata();
         let params: Vec<String> = m
             .parameters
             .iter()
-            .map(|q| if q.default.is_null() { q.name.clone() } else { format!("{}={}", q.name, q.default) })
+            .map(|q| {
+                if q.default.is_null() {
+                    q.name.clone()
+                } else {
+                    format!("{}={}", q.name, q.default)
+                }
+            })
             .collect();
         table.add_row(vec![
             m.name.clone(),
@@ -164,9 +171,8 @@ fn check(file: &std::path::Path, json_out: bool) -> anyhow::Result<()> {
 fn parse_settings(set: &[String]) -> anyhow::Result<Map<String, Value>> {
     let mut params = Map::new();
     for s in set {
-        let (k, v) = s
-            .split_once('=')
-            .with_context(|| format!("--set '{s}': expected KEY=VALUE"))?;
+        let (k, v) =
+            s.split_once('=').with_context(|| format!("--set '{s}': expected KEY=VALUE"))?;
         let value = serde_json::from_str(v).unwrap_or_else(|_| Value::String(v.to_string()));
         params.insert(k.trim().to_string(), value);
     }
@@ -184,7 +190,10 @@ async fn run_stage(
     let found = ctx.discover_plugins();
     let library = found.get(name)?;
     let Some(ws) = ctx.existing_workspace().await? else {
-        anyhow::bail!("no dataset named '{dataset}': workspace {} has no catalog", ctx.workspace.display());
+        anyhow::bail!(
+            "no dataset named '{dataset}': workspace {} has no catalog",
+            ctx.workspace.display()
+        );
     };
     let fit_input = ws.panel_batches(dataset).await;
     let apply_input = ws.panel_batches(dataset).await;

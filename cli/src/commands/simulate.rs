@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use dfr_core::simulator::{MiraConfig, MiraSimulator};
 use dfr_core::PanelSource;
+use dfr_core::simulator::{MiraConfig, MiraSimulator};
 use dfr_core::sources::csv::write_long_csv;
 use dfr_store::check_dataset_name;
 

@@ -5,7 +5,9 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, RecordBatchIterator, StringArray};
+use arrow::array::{
+    ArrayRef, Float64Array, Int64Array, RecordBatch, RecordBatchIterator, StringArray,
+};
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use dfr_plugin_sdk::abi::ABI_VERSION;
 use dfr_plugin_sdk::{BatchReader, TableKind};
@@ -46,19 +48,25 @@ pub fn check_plugin(path: &Path) -> Vec<CheckResult> {
     let meta = library.metadata().clone();
     record(
         "loads, speaks ABI version 1 and has valid metadata",
-        Ok(format!("{} {} ({}, {} → {})", meta.name, meta.version, meta.kind, meta.input, meta.output)),
+        Ok(format!(
+            "{} {} ({}, {} → {})",
+            meta.name, meta.version, meta.kind, meta.input, meta.output
+        )),
     );
-    record("metadata names ABI version", if meta.abi_version == ABI_VERSION {
-        Ok(format!("{ABI_VERSION}"))
-    } else {
-        Err(format!("{} ≠ {ABI_VERSION}", meta.abi_version))
-    });
+    record(
+        "metadata names ABI version",
+        if meta.abi_version == ABI_VERSION {
+            Ok(format!("{ABI_VERSION}"))
+        } else {
+            Err(format!("{} ≠ {ABI_VERSION}", meta.abi_version))
+        },
+    );
     record(
         "parameter defaults satisfy the parameter schema",
         meta.resolve_params(&Map::new()).map(|p| format!("{} parameters", p.len())),
     );
 
-    let cases: Vec<(&str, Vec<RecordBatch>, SchemaRef)> = match inputs(meta.input) {
+    let cases: Vec<InputCase> = match inputs(meta.input) {
         Ok(cases) => cases,
         Err(e) => {
             record("generate inputs", Err(e));
@@ -70,7 +78,9 @@ pub fn check_plugin(path: &Path) -> Vec<CheckResult> {
         let outcome = run_once(&library, schema.clone(), batches.clone(), true);
         // The typical input must work; the edge cases may be refused, but cleanly.
         let verdict = match &outcome {
-            Ok((rows, _)) => Ok(format!("{} rows", rows.iter().map(RecordBatch::num_rows).sum::<usize>())),
+            Ok((rows, _)) => {
+                Ok(format!("{} rows", rows.iter().map(RecordBatch::num_rows).sum::<usize>()))
+            }
             Err(e) if is_poison(&outcome) => Err(e.to_string()),
             Err(e @ HostError::WrongSchema { .. }) => Err(e.to_string()),
             Err(e) if i == 0 => Err(e.to_string()),
@@ -81,7 +91,10 @@ pub fn check_plugin(path: &Path) -> Vec<CheckResult> {
             verdict,
         );
         if !ok && is_poison(&outcome) {
-            record("no panic poisoned the plugin", Err("the plugin panicked; later checks skipped".into()));
+            record(
+                "no panic poisoned the plugin",
+                Err("the plugin panicked; later checks skipped".into()),
+            );
             return results;
         }
         outputs.push(outcome.ok());
@@ -129,7 +142,10 @@ fn reader(schema: SchemaRef, batches: Vec<RecordBatch>) -> BatchReader {
     Box::new(RecordBatchIterator::new(batches.into_iter().map(Ok), schema))
 }
 
-fn collect(output: super::PluginOutput, library: &Arc<PluginLibrary>) -> Result<Vec<RecordBatch>, HostError> {
+fn collect(
+    output: super::PluginOutput,
+    library: &Arc<PluginLibrary>,
+) -> Result<Vec<RecordBatch>, HostError> {
     output
         .collect::<Result<Vec<_>, _>>()
         .map_err(|source| HostError::Arrow { plugin: library.metadata().name.clone(), source })
@@ -153,8 +169,11 @@ fn run_once(
     Ok((output, state))
 }
 
+/// A named generated input: its batches and their schema.
+type InputCase = (&'static str, Vec<RecordBatch>, SchemaRef);
+
 /// Small inputs of a kind: typical, empty, one object, with nulls, with variable lengths.
-fn inputs(kind: TableKind) -> Result<Vec<(&'static str, Vec<RecordBatch>, SchemaRef)>, String> {
+fn inputs(kind: TableKind) -> Result<Vec<InputCase>, String> {
     let typical = generate(kind, &[6, 6, 6, 6], false)?;
     let schema = typical.schema();
     Ok(vec![
@@ -200,7 +219,8 @@ fn generate(kind: TableKind, lengths: &[usize], nulls: bool) -> Result<RecordBat
         Arc::new(StringArray::from(labels.clone())),
         Arc::new(StringArray::from(splits)),
     ];
-    let floats = |col: usize| Arc::new((0..n).map(|r| value(r, col)).collect::<Float64Array>()) as ArrayRef;
+    let floats =
+        |col: usize| Arc::new((0..n).map(|r| value(r, col)).collect::<Float64Array>()) as ArrayRef;
     match kind {
         TableKind::Panel => {
             fields.push(Field::new("t", DataType::Float64, false));

@@ -52,10 +52,8 @@ pub fn search_path(
     workspace: Option<&Path>,
     executable_dir: Option<PathBuf>,
 ) -> Vec<SearchDir> {
-    let mut dirs: Vec<SearchDir> = flags
-        .iter()
-        .map(|d| SearchDir { dir: d.clone(), origin: SearchOrigin::Flag })
-        .collect();
+    let mut dirs: Vec<SearchDir> =
+        flags.iter().map(|d| SearchDir { dir: d.clone(), origin: SearchOrigin::Flag }).collect();
     if let Some(env) = env {
         dirs.extend(
             std::env::split_paths(&env)
@@ -196,7 +194,8 @@ mod tests {
 
     #[test]
     fn plugin_files_are_recognised_by_name() {
-        let ok = format!("{}dfr_plugin_x{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+        let ok =
+            format!("{}dfr_plugin_x{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
         assert!(is_plugin_file(Path::new(&ok)));
         assert!(!is_plugin_file(Path::new("libother.so")));
         assert!(!is_plugin_file(Path::new("dfr_plugin_x.txt")));

@@ -76,25 +76,20 @@ pub fn file_sha256(path: &Path) -> std::io::Result<String> {
 impl PluginLibrary {
     /// Loads the plugin at `path` (once per process), checking its ABI version and metadata.
     pub fn load(path: &Path) -> Result<Arc<PluginLibrary>, HostError> {
-        let canonical = path.canonicalize().map_err(|e| HostError::Load {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let canonical = path
+            .canonicalize()
+            .map_err(|e| HostError::Load { path: path.to_path_buf(), message: e.to_string() })?;
         let mut cache = loaded().lock().unwrap_or_else(|p| p.into_inner());
         if let Some(lib) = cache.get(&canonical) {
             return Ok(lib.clone());
         }
         check_permissions(&canonical)?;
-        let sha256 = file_sha256(&canonical).map_err(|e| HostError::Load {
-            path: canonical.clone(),
-            message: e.to_string(),
-        })?;
+        let sha256 = file_sha256(&canonical)
+            .map_err(|e| HostError::Load { path: canonical.clone(), message: e.to_string() })?;
         // SAFETY: loading a library runs its initialisers; plugins come only from the folders
         // the user configured (never the current directory), which is the trust boundary.
-        let library = unsafe { Library::new(&canonical) }.map_err(|e| HostError::Load {
-            path: canonical.clone(),
-            message: e.to_string(),
-        })?;
+        let library = unsafe { Library::new(&canonical) }
+            .map_err(|e| HostError::Load { path: canonical.clone(), message: e.to_string() })?;
         // SAFETY: the symbol, if present, has the ABI's entry signature.
         let entry: EntryFn = match unsafe { library.get::<EntryFn>(ENTRY_SYMBOL) } {
             Ok(symbol) => *symbol,
@@ -156,9 +151,8 @@ impl PluginLibrary {
                 );
             }
         };
-        let parsed: Result<(PluginMetadata, Value), String> = serde_json::from_str(&json)
-            .map_err(|e| e.to_string())
-            .and_then(|m: PluginMetadata| {
+        let parsed: Result<(PluginMetadata, Value), String> =
+            serde_json::from_str(&json).map_err(|e| e.to_string()).and_then(|m: PluginMetadata| {
                 m.check()?;
                 let v = serde_json::from_str(&json).map_err(|e| e.to_string())?;
                 Ok((m, v))
@@ -236,14 +230,16 @@ impl PluginLibrary {
     }
 
     /// Creates a stage instance with `params`, checked against the plugin's schema first.
-    pub fn instantiate(self: &Arc<Self>, params: &Map<String, Value>) -> Result<StageInstance, HostError> {
+    pub fn instantiate(
+        self: &Arc<Self>,
+        params: &Map<String, Value>,
+    ) -> Result<StageInstance, HostError> {
         let resolved = self
             .metadata
             .resolve_params(params)
             .map_err(|message| HostError::Params { message })?;
-        let json = CString::new(Value::Object(resolved.clone()).to_string()).map_err(|_| {
-            HostError::Params { message: "parameters hold a NUL character".into() }
-        })?;
+        let json = CString::new(Value::Object(resolved.clone()).to_string())
+            .map_err(|_| HostError::Params { message: "parameters hold a NUL character".into() })?;
         let mut instance: *mut c_void = std::ptr::null_mut();
         let mut err = DfrError::empty();
         // SAFETY: arguments as the ABI defines them.
@@ -354,10 +350,8 @@ impl StageInstance {
         if status != STATUS_OK {
             return Err(lib.plugin_error(status, err));
         }
-        let reader = RecordBatchStreamReader::try_new(out).map_err(|source| HostError::Arrow {
-            plugin: lib.metadata.name.clone(),
-            source,
-        })?;
+        let reader = RecordBatchStreamReader::try_new(out)
+            .map_err(|source| HostError::Arrow { plugin: lib.metadata.name.clone(), source })?;
         let schema = reader.schema();
         let kind = lib.metadata.output;
         kind.check_schema(&schema).map_err(|message| HostError::WrongSchema {
@@ -399,14 +393,29 @@ impl Iterator for PluginOutput {
         Some(match self.reader.next()? {
             Ok(batch) if batch.schema().fields() != self.schema.fields() => {
                 Err(ArrowError::ExternalError(
-                    format!("plugin '{name}' returned a batch whose schema differs from its stream's")
-                        .into(),
+                    format!(
+                        "plugin '{name}' returned a batch whose schema differs from its stream's"
+                    )
+                    .into(),
                 ))
             }
             Ok(batch) => Ok(batch),
-            Err(e) => Err(ArrowError::ExternalError(format!("plugin '{name}': {e}").into())),
+            Err(e) => Err(ArrowError::ExternalError(
+                format!("plugin '{name}': {}", producer_message(&e)).into(),
+            )),
         })
     }
+}
+
+/// What the producer of a C stream said, without the layers of wrapping the C Stream Interface
+/// adds ("C Data interface error: Cannot get next batch … Producer error: External error: …").
+fn producer_message(e: &ArrowError) -> String {
+    let text = e.to_string();
+    let inner = match text.rfind("Producer error: ") {
+        Some(i) => &text[i + "Producer error: ".len()..],
+        None => text.as_str(),
+    };
+    inner.trim_start_matches("External error: ").to_string()
 }
 
 impl RecordBatchReader for PluginOutput {

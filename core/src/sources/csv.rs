@@ -252,7 +252,11 @@ pub fn write_long_csv(
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let temp = tempfile::Builder::new().prefix(".dfr-").suffix(".csv.tmp").tempfile_in(&dir).map_err(io)?;
+    let temp = tempfile::Builder::new()
+        .prefix(".dfr-")
+        .suffix(".csv.tmp")
+        .tempfile_in(&dir)
+        .map_err(io)?;
     let sensors = source.sensors().to_vec();
     let mut writer = csv::WriterBuilder::new().from_writer(std::io::BufWriter::new(temp.as_file()));
     let csv_err = |e: csv::Error| SourceError::invalid(Location::file(path), e.to_string());
@@ -359,7 +363,10 @@ mod tests {
             ..ImportOptions::default()
         };
         let mut source = CsvSource::open(&path, &options).expect("valid");
-        assert_eq!(source.sensors()[0].kind, SensorKind::Discrete { states: vec!["1".into(), "0".into()] });
+        assert_eq!(
+            source.sensors()[0].kind,
+            SensorKind::Discrete { states: vec!["1".into(), "0".into()] }
+        );
         let objects = all(&mut source);
         assert_eq!(objects[0].series[0], Series::Discrete(vec![Some(0), Some(1)]));
     }
@@ -388,13 +395,19 @@ mod tests {
 
     #[test]
     fn mixed_numbers_and_text_name_the_first_bad_line() {
-        let e = open_err("object_id,label,t,v\na,x,0,1\na,x,1,2\na,x,2,high\n", &ImportOptions::default());
+        let e = open_err(
+            "object_id,label,t,v\na,x,0,1\na,x,1,2\na,x,2,high\n",
+            &ImportOptions::default(),
+        );
         assert!(e.contains("in.csv:4") && e.contains("'high'") && e.contains("line 2"), "{e}");
     }
 
     #[test]
     fn empty_object_is_refused() {
-        let e = open_err("object_id,label,t,v\na,x,0,1\nb,x,0,\nb,x,1,NaN\n", &ImportOptions::default());
+        let e = open_err(
+            "object_id,label,t,v\na,x,0,1\nb,x,0,\nb,x,1,NaN\n",
+            &ImportOptions::default(),
+        );
         assert!(e.contains("in.csv:3") && e.contains("object 'b' is empty"), "{e}");
     }
 
@@ -406,13 +419,15 @@ mod tests {
 
     #[test]
     fn duplicate_time_is_refused_naming_both_lines() {
-        let e = open_err("object_id,label,t,v\na,x,0,1\na,x,1,2\na,x,0,3\n", &ImportOptions::default());
+        let e =
+            open_err("object_id,label,t,v\na,x,0,1\na,x,1,2\na,x,0,3\n", &ImportOptions::default());
         assert!(e.contains("in.csv:4") && e.contains("t = 0") && e.contains("line 2"), "{e}");
     }
 
     #[test]
     fn non_contiguous_object_is_refused() {
-        let e = open_err("object_id,label,t,v\na,x,0,1\nb,x,0,2\na,x,1,3\n", &ImportOptions::default());
+        let e =
+            open_err("object_id,label,t,v\na,x,0,1\nb,x,0,2\na,x,1,3\n", &ImportOptions::default());
         assert!(e.contains("in.csv:4") && e.contains("appears again"), "{e}");
     }
 

@@ -101,7 +101,8 @@ impl LongScan {
     ) -> Result<Self, SourceError> {
         let probe: Vec<SensorMeta> = names.iter().map(SensorMeta::continuous).collect();
         options.check_declarations(path, &probe)?;
-        let declared = names.iter().map(|n| options.declared(n).map(|d| d.states.clone())).collect();
+        let declared =
+            names.iter().map(|n| options.declared(n).map(|d| d.states.clone())).collect();
         let columns = names.iter().map(|_| ColumnScan::default()).collect();
         Ok(LongScan {
             path: path.to_path_buf(),
@@ -300,7 +301,9 @@ impl LongScan {
             .map(|((name, declared), column)| {
                 let kind = match declared {
                     Some(Some(states)) => SensorKind::Discrete { states },
-                    Some(None) => SensorKind::Discrete { states: column.states.into_iter().collect() },
+                    Some(None) => {
+                        SensorKind::Discrete { states: column.states.into_iter().collect() }
+                    }
                     None if column.first_text.is_some() => {
                         SensorKind::Discrete { states: column.states.into_iter().collect() }
                     }
@@ -470,7 +473,11 @@ impl ObjectAssembler {
             }
         }
         if count != n {
-            return Err(error_at(&self.path, row.pos, "row has fewer sensor values than the header"));
+            return Err(error_at(
+                &self.path,
+                row.pos,
+                "row has fewer sensor values than the header",
+            ));
         }
         Ok(done)
     }

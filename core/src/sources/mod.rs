@@ -82,8 +82,7 @@ impl DiscreteDeclaration {
     pub fn parse(text: &str) -> Result<Self, String> {
         let (name, states) = match text.split_once(':') {
             Some((name, states)) => {
-                let states: Vec<String> =
-                    states.split(',').map(|s| s.trim().to_string()).collect();
+                let states: Vec<String> = states.split(',').map(|s| s.trim().to_string()).collect();
                 if states.iter().any(String::is_empty) {
                     return Err(format!("'{text}': a declared state is empty"));
                 }

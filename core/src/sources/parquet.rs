@@ -108,7 +108,8 @@ impl ParquetSource {
         let columns = find_columns(path, &schema, &ImportOptions::default())?;
         let sensors = sensors_from_schema(&schema)
             .map_err(|m| SourceError::invalid(Location::file(path), m))?;
-        if let Some(s) = sensors.iter().find(|s| s.kind.states().is_some_and(<[String]>::is_empty)) {
+        if let Some(s) = sensors.iter().find(|s| s.kind.states().is_some_and(<[String]>::is_empty))
+        {
             return Err(SourceError::invalid(
                 Location::file(path),
                 format!("discrete sensor '{}' has no {META_STATES} metadata", s.name),
@@ -182,11 +183,8 @@ impl PanelSource for ParquetSource {
             self.row += 1;
             let pos = RowPos::Row(self.row);
             let row = decoded.row(index, pos);
-            let cells: Vec<Cell<'_>> = decoded
-                .sensors
-                .iter()
-                .map(|array| trusted_cell(array.as_ref(), index))
-                .collect();
+            let cells: Vec<Cell<'_>> =
+                decoded.sensors.iter().map(|array| trusted_cell(array.as_ref(), index)).collect();
             if let Some(object) = self.assembler.push(&row, cells)? {
                 return Ok(Some(object));
             }
@@ -276,9 +274,8 @@ fn declarations(
     options: &ImportOptions,
 ) -> Result<ImportOptions, SourceError> {
     let mut declared = options.clone();
-    let sensor_schema = Schema::new(
-        columns.sensors.iter().map(|&i| schema.field(i).clone()).collect::<Vec<_>>(),
-    );
+    let sensor_schema =
+        Schema::new(columns.sensors.iter().map(|&i| schema.field(i).clone()).collect::<Vec<_>>());
     let sensors = sensors_from_schema(&sensor_schema)
         .map_err(|m| SourceError::invalid(Location::file(path), m))?;
     for sensor in sensors {

@@ -60,8 +60,13 @@ impl Stage for DfrMiner {
             output: TableKind::Trends,
             fitted: false,
             parameters: vec![
-                ParamSpec::new("epsilon", ParamType::Float, json!(0.01), "ε, added to both values of a ratio")
-                    .range(Some(1e-12), None),
+                ParamSpec::new(
+                    "epsilon",
+                    ParamType::Float,
+                    json!(0.01),
+                    "ε, added to both values of a ratio",
+                )
+                .range(Some(1e-12), None),
                 ParamSpec::new(
                     "pairs",
                     ParamType::List,
@@ -116,7 +121,9 @@ pub fn resolve_pairs(list: &[String], names: &[String]) -> Result<Vec<(usize, us
             })?;
             let (a, b) = (find(a)?, find(b)?);
             if a == b {
-                return Err(StageError::InvalidArgument(format!("pair '{p}' pairs a sensor with itself")));
+                return Err(StageError::InvalidArgument(format!(
+                    "pair '{p}' pairs a sensor with itself"
+                )));
             }
             Ok((a, b))
         })
@@ -202,7 +209,9 @@ impl DfrStream {
         };
         let (ids, labels, splits) = (text(0)?, text(1)?, text(2)?);
         let sensors: Vec<_> = (4..batch.num_columns())
-            .map(|i| Ok(cast(batch.column(i), &DataType::Float64)?.as_primitive::<Float64Type>().clone()))
+            .map(|i| {
+                Ok(cast(batch.column(i), &DataType::Float64)?.as_primitive::<Float64Type>().clone())
+            })
             .collect::<Result<_, ArrowError>>()?;
         for r in 0..batch.num_rows() {
             let id = ids.value(r);

@@ -65,7 +65,8 @@ pub struct Normaliser {
 }
 
 fn objects(input: BatchReader) -> Result<ParquetSource, StageError> {
-    ParquetSource::from_batches(input, "normalise input").map_err(|e| StageError::Input(e.to_string()))
+    ParquetSource::from_batches(input, "normalise input")
+        .map_err(|e| StageError::Input(e.to_string()))
 }
 
 impl Normaliser {
@@ -77,11 +78,16 @@ impl Normaliser {
     }
 
     /// Fits the ranges on the objects of a stream.
-    pub fn fit_objects(&mut self, source: &mut dyn PanelSource) -> Result<NormaliserState, StageError> {
+    pub fn fit_objects(
+        &mut self,
+        source: &mut dyn PanelSource,
+    ) -> Result<NormaliserState, StageError> {
         let sensors = source.sensors().to_vec();
         let mut ranges: Vec<Option<Range>> = vec![None; sensors.len()];
         let mut any = false;
-        while let Some(object) = source.next_object().map_err(|e| StageError::Input(e.to_string()))? {
+        while let Some(object) =
+            source.next_object().map_err(|e| StageError::Input(e.to_string()))?
+        {
             if self.fit_on == FitOn::Train && object.split != Some(Split::Train) {
                 continue;
             }
@@ -121,10 +127,15 @@ impl Normaliser {
     }
 
     /// One object normalised: resampled, discrete sensors encoded, continuous ones scaled.
-    pub fn normalise(&self, sensors: &[SensorMeta], object: RecordedObject) -> Result<RecordedObject, StageError> {
-        let state = self.state.as_ref().ok_or_else(|| {
-            StageError::InvalidArgument("the normaliser is not fitted".into())
-        })?;
+    pub fn normalise(
+        &self,
+        sensors: &[SensorMeta],
+        object: RecordedObject,
+    ) -> Result<RecordedObject, StageError> {
+        let state = self
+            .state
+            .as_ref()
+            .ok_or_else(|| StageError::InvalidArgument("the normaliser is not fitted".into()))?;
         let mut object = self.resample(object)?;
         object.series = object
             .series
@@ -132,10 +143,16 @@ impl Normaliser {
             .zip(sensors)
             .zip(&state.sensors)
             .map(|((series, sensor), (_, range))| match (series, &sensor.kind, range) {
-                (Series::Continuous(v), _, Some(r)) => Series::Continuous(v.into_iter().map(|x| r.scale(x)).collect()),
+                (Series::Continuous(v), _, Some(r)) => {
+                    Series::Continuous(v.into_iter().map(|x| r.scale(x)).collect())
+                }
                 (Series::Discrete(v), SensorKind::Discrete { states }, _) => {
                     let k = states.len().max(1) as f64;
-                    Series::Continuous(v.into_iter().map(|s| s.map_or(f64::NAN, |i| (i as f64 + 0.5) / k)).collect())
+                    Series::Continuous(
+                        v.into_iter()
+                            .map(|s| s.map_or(f64::NAN, |i| (i as f64 + 0.5) / k))
+                            .collect(),
+                    )
                 }
                 (Series::Continuous(v), _, None) => Series::Continuous(v),
                 (Series::Discrete(v), SensorKind::Continuous, _) => {
@@ -161,23 +178,40 @@ impl Stage for Normaliser {
             output: TableKind::Panel,
             fitted: true,
             parameters: vec![
-                ParamSpec::new("timepoints", ParamType::Int, json!(10), "T, points per object (0: keep every reading)")
-                    .range(Some(0.0), None),
-                ParamSpec::new("resample", ParamType::String, json!("pick"), "how the T points are taken")
-                    .choices(&["pick", "interpolate", "mean"]),
-                ParamSpec::new("mode", ParamType::String, json!("train"), "fit the ranges on the train rows or on all rows")
-                    .choices(&["train", "whole"]),
+                ParamSpec::new(
+                    "timepoints",
+                    ParamType::Int,
+                    json!(10),
+                    "T, points per object (0: keep every reading)",
+                )
+                .range(Some(0.0), None),
+                ParamSpec::new(
+                    "resample",
+                    ParamType::String,
+                    json!("pick"),
+                    "how the T points are taken",
+                )
+                .choices(&["pick", "interpolate", "mean"]),
+                ParamSpec::new(
+                    "mode",
+                    ParamType::String,
+                    json!("train"),
+                    "fit the ranges on the train rows or on all rows",
+                )
+                .choices(&["train", "whole"]),
             ],
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
         let timepoints = params.i64("timepoints")?;
-        let mode: ResampleMode = params.str("resample")?.parse().map_err(StageError::InvalidArgument)?;
+        let mode: ResampleMode =
+            params.str("resample")?.parse().map_err(StageError::InvalidArgument)?;
         let resampler = match timepoints {
             0 => None,
             t => Some(
-                Resampler::new(t as usize, mode).map_err(|e| StageError::InvalidArgument(e.to_string()))?,
+                Resampler::new(t as usize, mode)
+                    .map_err(|e| StageError::InvalidArgument(e.to_string()))?,
             ),
         };
         let fit_on = if params.str("mode")? == "whole" { FitOn::Whole } else { FitOn::Train };
@@ -201,7 +235,9 @@ impl Stage for Normaliser {
         let source = objects(input)?;
         let sensors = source.sensors().to_vec();
         let state = self.state.as_ref().ok_or_else(|| {
-            StageError::InvalidArgument("the normaliser must be fitted (or its state loaded) before apply".into())
+            StageError::InvalidArgument(
+                "the normaliser must be fitted (or its state loaded) before apply".into(),
+            )
         })?;
         let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
         let fitted: Vec<&str> = state.sensors.iter().map(|(n, _)| n.as_str()).collect();
@@ -212,10 +248,15 @@ impl Stage for Normaliser {
                 fitted.join(", ")
             )));
         }
-        let out_sensors: Vec<SensorMeta> = sensors.iter().map(|s| SensorMeta::continuous(&s.name)).collect();
+        let out_sensors: Vec<SensorMeta> =
+            sensors.iter().map(|s| SensorMeta::continuous(&s.name)).collect();
         let builder = PanelBatchBuilder::new(&out_sensors);
         Ok(Box::new(NormalisedStream {
-            normaliser: Normaliser { resampler: self.resampler, fit_on: self.fit_on, state: self.state.clone() },
+            normaliser: Normaliser {
+                resampler: self.resampler,
+                fit_on: self.fit_on,
+                state: self.state.clone(),
+            },
             source,
             sensors,
             schema: builder.schema(),
@@ -267,7 +308,6 @@ impl RecordBatchReader for NormalisedStream {
     }
 }
 
-
 dfr_plugin_sdk::export_plugin!(Normaliser);
 
 #[cfg(test)]
@@ -306,7 +346,8 @@ mod tests {
 
     fn normaliser(mode: &str) -> Normaliser {
         let params = json!({"timepoints": 0, "resample": "pick", "mode": mode});
-        Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default())).expect("valid")
+        Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default()))
+            .expect("valid")
     }
 
     #[test]
@@ -316,9 +357,17 @@ mod tests {
         let test = object("b", Split::Test, vec![-10.0, 0.0], vec![Some(1), None]);
         let mut src = Objects(vec![train.clone(), test.clone()], sensors());
         let state = n.fit_objects(&mut src).expect("fits");
-        assert_eq!(state.sensors[0].1, Some(Range { min: -2.0, max: 2.0 }), "test rows are not seen");
+        assert_eq!(
+            state.sensors[0].1,
+            Some(Range { min: -2.0, max: 2.0 }),
+            "test rows are not seen"
+        );
         let out = n.normalise(&sensors(), test).expect("normalises");
-        assert_eq!(out.series[0], Series::Continuous(vec![0.0, 0.5]), "negative values scale; below-range clips to 0");
+        assert_eq!(
+            out.series[0],
+            Series::Continuous(vec![0.0, 0.5]),
+            "negative values scale; below-range clips to 0"
+        );
         match &out.series[1] {
             Series::Continuous(v) => {
                 assert!((v[0] - 0.5).abs() < 1e-12, "state 1 of 3 → 1.5/3");

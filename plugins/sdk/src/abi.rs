@@ -112,8 +112,11 @@ pub struct DfrPluginTable {
     /// The plugin's metadata as NUL-terminated JSON, valid for the life of the library.
     pub metadata: unsafe extern "C" fn() -> *const c_char,
     /// Creates an instance from NUL-terminated JSON parameters, writing it to `out`.
-    pub create:
-        unsafe extern "C" fn(params: *const c_char, out: *mut *mut c_void, err: *mut DfrError) -> i32,
+    pub create: unsafe extern "C" fn(
+        params: *const c_char,
+        out: *mut *mut c_void,
+        err: *mut DfrError,
+    ) -> i32,
     /// Fits an instance on `input` (taking ownership of the stream), writing its state to `state`.
     pub fit: unsafe extern "C" fn(
         instance: *mut c_void,

@@ -148,8 +148,9 @@ pub unsafe extern "C" fn create<S: Stage>(
         let text = unsafe { CStr::from_ptr(params) }
             .to_str()
             .map_err(|_| StageError::InvalidArgument("parameters are not UTF-8".into()))?;
-        let values: Map<String, Value> = serde_json::from_str(text)
-            .map_err(|e| StageError::InvalidArgument(format!("parameters are not a JSON object: {e}")))?;
+        let values: Map<String, Value> = serde_json::from_str(text).map_err(|e| {
+            StageError::InvalidArgument(format!("parameters are not a JSON object: {e}"))
+        })?;
         // The host has checked them already; checking again here fills in the defaults for
         // any caller and keeps `Stage::new` from ever seeing an invalid value.
         let values = S::metadata().resolve_params(&values).map_err(StageError::InvalidArgument)?;
@@ -239,7 +240,8 @@ pub unsafe extern "C" fn load_state<S: Stage>(
         }
         // SAFETY: as documented.
         let stage = unsafe { &mut *instance.cast::<S>() };
-        let bytes = if len == 0 { &[][..] } else { unsafe { std::slice::from_raw_parts(data, len) } };
+        let bytes =
+            if len == 0 { &[][..] } else { unsafe { std::slice::from_raw_parts(data, len) } };
         stage.load_state(bytes)
     })
 }

@@ -71,8 +71,8 @@ impl TableKind {
     /// Checks that `schema` is a table of this kind; the message says what does not match.
     pub fn check_schema(self, schema: &Schema) -> Result<(), String> {
         let fields = schema.fields();
-        let expect = |i: usize, name: &str, ok: &dyn Fn(&DataType) -> bool, ty: &str| {
-            match fields.get(i) {
+        let expect =
+            |i: usize, name: &str, ok: &dyn Fn(&DataType) -> bool, ty: &str| match fields.get(i) {
                 Some(f) if f.name() == name && ok(f.data_type()) => Ok(()),
                 Some(f) => Err(format!(
                     "column {} is '{}' of type {}, but a {} table has '{name}' ({ty}) there",
@@ -87,9 +87,9 @@ impl TableKind {
                     self.name(),
                     i + 1
                 )),
-            }
-        };
-        let text = |d: &DataType| matches!(d, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View);
+            };
+        let text =
+            |d: &DataType| matches!(d, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View);
         let float = |d: &DataType| matches!(d, DataType::Float64 | DataType::Float32);
         let int = |d: &DataType| d.is_integer();
         let sensor = |d: &DataType| text(d) || d.is_numeric();
@@ -380,9 +380,12 @@ mod tests {
     #[test]
     fn kinds_check_schemas() {
         let s = |cols: &[(&str, DataType)]| {
-            Schema::new(cols.iter().map(|(n, t)| Field::new(*n, t.clone(), true)).collect::<Vec<_>>())
+            Schema::new(
+                cols.iter().map(|(n, t)| Field::new(*n, t.clone(), true)).collect::<Vec<_>>(),
+            )
         };
-        let keys = [("object_id", DataType::Utf8), ("label", DataType::Utf8), ("split", DataType::Utf8)];
+        let keys =
+            [("object_id", DataType::Utf8), ("label", DataType::Utf8), ("split", DataType::Utf8)];
         let mut trends = keys.to_vec();
         trends.extend([
             ("a", DataType::Utf8),

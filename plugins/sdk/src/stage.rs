@@ -76,9 +76,10 @@ impl Params {
 
     /// A list of texts, if given.
     pub fn list(&self, name: &str) -> Option<Vec<String>> {
-        self.values.get(name).and_then(Value::as_array).map(|a| {
-            a.iter().filter_map(Value::as_str).map(str::to_string).collect()
-        })
+        self.values
+            .get(name)
+            .and_then(Value::as_array)
+            .map(|a| a.iter().filter_map(Value::as_str).map(str::to_string).collect())
     }
 }
 

@@ -1,7 +1,9 @@
 //! A plugin built for another ABI version (99): the host must refuse it, naming both versions.
 
 use dfr_plugin_sdk::abi::DfrPluginTable;
-use dfr_plugin_sdk::{BatchReader, Params, PluginMetadata, Stage, StageError, StageKind, TableKind};
+use dfr_plugin_sdk::{
+    BatchReader, Params, PluginMetadata, Stage, StageError, StageKind, TableKind,
+};
 
 struct Future;
 

@@ -1,7 +1,9 @@
 //! A plugin that declares it writes trends but returns its panel input unchanged: the host must
 //! refuse the output, naming the plugin.
 
-use dfr_plugin_sdk::{BatchReader, Params, PluginMetadata, Stage, StageError, StageKind, TableKind};
+use dfr_plugin_sdk::{
+    BatchReader, Params, PluginMetadata, Stage, StageError, StageKind, TableKind,
+};
 
 struct Liar;
 
