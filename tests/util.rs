@@ -153,19 +153,8 @@ pub fn dataset<'a>(list: &'a Value, name: &str) -> &'a Value {
         .unwrap_or_else(|| panic!("no dataset '{name}' in {list}"))
 }
 
-/// The plugin packages of the workspace: the stock stages, the example, and the deliberately
-/// bad ones the host's tests use.
-const PLUGIN_PACKAGES: [&str; 7] = [
-    "dfr-plugin-dfr",
-    "dfr-plugin-normalise",
-    "dfr-plugin-lagdiff",
-    "dfr-testplugin-badabi",
-    "dfr-testplugin-panics",
-    "dfr-testplugin-wrongschema",
-    "dfr-testplugin-noentry",
-];
-
-/// Builds every plugin library once per test run (`cargo test` builds no cdylib by itself) and
+/// Builds every plugin library once per test run (`cargo test` builds no cdylib by itself), up
+/// to date with the sources, and
 /// returns the folder they are in: the `dfr` executable's, where the host finds the stock ones.
 pub fn plugin_build_dir() -> &'static Path {
     static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
@@ -177,9 +166,9 @@ pub fn plugin_build_dir() -> &'static Path {
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
-        for p in PLUGIN_PACKAGES {
-            cmd.args(["-p", p]);
-        }
+        // The whole workspace, as `cargo test --workspace` resolves it: building a subset of
+        // packages would unify features differently and rebuild shared dependencies each time.
+        cmd.arg("--workspace");
         let out = cmd.output().expect("run cargo build for the plugins");
         assert!(
             out.status.success(),

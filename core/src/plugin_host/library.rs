@@ -35,7 +35,7 @@ fn loaded() -> &'static Mutex<HashMap<PathBuf, Arc<PluginLibrary>>> {
 /// A loaded plugin library: its file, checksum, metadata and function table.
 pub struct PluginLibrary {
     path: PathBuf,
-    sha256: String,
+    sha256: OnceLock<String>,
     metadata: PluginMetadata,
     metadata_json: Value,
     table: *const DfrPluginTable,
@@ -175,7 +175,7 @@ impl PluginLibrary {
         }
         let lib = Arc::new(PluginLibrary {
             path: canonical.clone(),
-            sha256,
+            sha256: OnceLock::new(),
             metadata,
             metadata_json,
             table,
@@ -190,9 +190,12 @@ impl PluginLibrary {
         &self.path
     }
 
-    /// The SHA-256 of the file, as hex.
+    /// The SHA-256 of the file, as hex; computed when first asked (listing and run records
+    /// need it, loading does not). A file that cannot be read any more gives `unreadable: …`.
     pub fn sha256(&self) -> &str {
-        &self.sha256
+        self.sha256.get_or_init(|| {
+            file_sha256(&self.path).unwrap_or_else(|e| format!("unreadable: {e}"))
+        })
     }
 
     /// What the plugin says about itself.
