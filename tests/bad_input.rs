@@ -22,7 +22,11 @@ fn refused(name: &str, contents: &[u8], expected: &[&str]) {
     for fragment in expected {
         assert!(err.contains(fragment), "message lacks {fragment:?}:\n{err}");
     }
-    assert_eq!(t.snapshot(), before, "a failed import must leave the workspace as it was");
+    crate::util::assert_unchanged(
+        &before,
+        &t.snapshot(),
+        "a failed import must leave the workspace as it was",
+    );
 }
 
 #[test]

@@ -4,5 +4,6 @@ mod util;
 
 mod bad_input;
 mod import;
+mod mine;
 mod plugin_host;
 mod simulate;

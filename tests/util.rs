@@ -77,6 +77,25 @@ pub fn snapshot(root: &Path) -> BTreeMap<PathBuf, Option<Vec<u8>>> {
     out
 }
 
+/// A workspace snapshot.
+pub type Snapshot = BTreeMap<PathBuf, Option<Vec<u8>>>;
+
+/// Fails, naming the paths that differ, unless two snapshots are identical.
+pub fn assert_unchanged(before: &Snapshot, after: &Snapshot, what: &str) {
+    let mut differ: Vec<String> = Vec::new();
+    for (path, content) in before {
+        match after.get(path) {
+            None => differ.push(format!("removed {}", path.display())),
+            Some(c) if c != content => differ.push(format!("changed {}", path.display())),
+            _ => {}
+        }
+    }
+    for path in after.keys().filter(|p| !before.contains_key(*p)) {
+        differ.push(format!("added {}", path.display()));
+    }
+    assert!(differ.is_empty(), "{what}: {}", differ.join(", "));
+}
+
 /// A command line being built.
 pub struct TestCommand {
     cmd: Command,

@@ -40,6 +40,8 @@ enum Command {
     Datasets(commands::datasets::DatasetsArgs),
     /// Show a dataset: its sensors with kinds and states, and objects per class.
     Show(commands::datasets::ShowArgs),
+    /// Normalise a dataset and mine the dFr trends of every sensor pair (records a run).
+    Mine(commands::mine::MineArgs),
     /// List the plugins found (name, version, kind, path, checksum, parameters), check one, or
     /// run one on a dataset.
     Plugins(commands::plugins::PluginsArgs),
@@ -71,6 +73,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => commands::simulate::run(&ctx, args).await,
         Command::Datasets(args) => commands::datasets::list(&ctx, args).await,
         Command::Show(args) => commands::datasets::show(&ctx, args).await,
+        Command::Mine(args) => commands::mine::run(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
     }
 }

@@ -5,6 +5,7 @@
 
 pub mod error;
 pub mod panel;
+pub mod pipeline;
 pub mod plugin_host;
 pub mod resample;
 pub mod simulator;

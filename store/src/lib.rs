@@ -7,11 +7,14 @@
 
 mod dataset_file;
 mod error;
+mod runs;
 mod table_file;
 mod workspace;
 
 pub use error::StoreError;
+pub use runs::{NewRun, RunRecord};
 pub use table_file::{TableFormat, write_table_file};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
+    open_panel_file,
 };

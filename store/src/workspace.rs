@@ -167,6 +167,24 @@ impl Workspace {
         move |source| StoreError::Catalog { path: self.root.join(CATALOG_FILE), source }
     }
 
+    /// The error mapper for catalog queries, for the crate's other modules.
+    pub(crate) fn catalog_error(&self) -> impl Fn(sqlx::Error) -> StoreError + '_ {
+        self.catalog_err()
+    }
+
+    /// The catalog's connection pool, for the crate's other modules.
+    pub(crate) fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// Where a run's files go: `runs/<id>/` under the workspace (created on demand).
+    pub fn run_dir(&self, id: i64) -> Result<PathBuf, StoreError> {
+        let dir = self.root.join("runs").join(id.to_string());
+        std::fs::create_dir_all(&dir)
+            .map_err(|source| StoreError::Io { path: dir.clone(), source })?;
+        Ok(dir)
+    }
+
     /// Imports every object of `source` as dataset `name`.
     ///
     /// The source has validated its input already, so what can fail here is the disk or the
@@ -406,22 +424,17 @@ impl Workspace {
             .collect())
     }
 
+    /// The dataset's Parquet file (absolute).
+    pub async fn dataset_file(&self, name: &str) -> Result<PathBuf, StoreError> {
+        Ok(self.root.join(self.require(name).await?.file))
+    }
+
     /// The dataset's panel as Arrow record batches, straight from its Parquet file.
     pub async fn panel_batches(
         &self,
         name: &str,
     ) -> Result<Box<dyn arrow::array::RecordBatchReader + Send>, StoreError> {
-        let summary = self.require(name).await?;
-        let path = self.root.join(&summary.file);
-        let file = std::fs::File::open(&path)
-            .map_err(|source| StoreError::Io { path: path.clone(), source })?;
-        let parquet_err = |source| StoreError::Parquet { path: path.clone(), source };
-        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-            .map_err(parquet_err)?
-            .with_batch_size(8192)
-            .build()
-            .map_err(parquet_err)?;
-        Ok(Box::new(reader))
+        open_panel_file(&self.dataset_file(name).await?)
     }
 
     /// The dataset's panel, streamed object by object from its Parquet file.
@@ -429,6 +442,21 @@ impl Workspace {
         let summary = self.require(name).await?;
         Ok(ParquetSource::open_trusted(&self.root.join(&summary.file))?)
     }
+}
+
+/// Streams a stored panel file as Arrow record batches.
+pub fn open_panel_file(
+    path: &Path,
+) -> Result<Box<dyn arrow::array::RecordBatchReader + Send>, StoreError> {
+    let file = std::fs::File::open(path)
+        .map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
+    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(parquet_err)?
+        .with_batch_size(8192)
+        .build()
+        .map_err(parquet_err)?;
+    Ok(Box::new(reader))
 }
 
 const SUMMARY_SELECT: &str = "SELECT name, objects, sensors, classes, min_length, max_length, \

@@ -84,8 +84,6 @@ impl PluginLibrary {
             return Ok(lib.clone());
         }
         check_permissions(&canonical)?;
-        let sha256 = file_sha256(&canonical)
-            .map_err(|e| HostError::Load { path: canonical.clone(), message: e.to_string() })?;
         // SAFETY: loading a library runs its initialisers; plugins come only from the folders
         // the user configured (never the current directory), which is the trust boundary.
         let library = unsafe { Library::new(&canonical) }
@@ -193,9 +191,8 @@ impl PluginLibrary {
     /// The SHA-256 of the file, as hex; computed when first asked (listing and run records
     /// need it, loading does not). A file that cannot be read any more gives `unreadable: …`.
     pub fn sha256(&self) -> &str {
-        self.sha256.get_or_init(|| {
-            file_sha256(&self.path).unwrap_or_else(|e| format!("unreadable: {e}"))
-        })
+        self.sha256
+            .get_or_init(|| file_sha256(&self.path).unwrap_or_else(|e| format!("unreadable: {e}")))
     }
 
     /// What the plugin says about itself.

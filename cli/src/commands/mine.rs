@@ -1,0 +1,385 @@
+//! `dfr mine DATASET`: normalise then mine every sensor pair with the dFr miner, both loaded as
+//! plugins, recording the run in the catalog and keeping its trends in the workspace.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+use arrow::array::{Array, AsArray, RecordBatch, RecordBatchIterator, RecordBatchReader};
+use arrow::datatypes::SchemaRef;
+use clap::Args;
+use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
+use dfr_core::pipeline::{FittedChain, StageSpec, check_kinds};
+use dfr_plugin_sdk::{BatchReader, TableKind};
+use dfr_store::{NewRun, Workspace, open_panel_file, write_table_file};
+use serde_json::{Map, Value, json};
+
+use super::Context;
+use crate::output;
+use crate::progress;
+
+/// Options of `dfr mine`.
+#[derive(Debug, Args)]
+pub struct MineArgs {
+    /// The dataset.
+    dataset: String,
+    /// Time points per object T, or `all` to mine the original readings without resampling.
+    #[arg(long, default_value = "10")]
+    timepoints: String,
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
+    #[arg(long, default_value = "pick")]
+    resample: String,
+    /// ε, added to both values of every ratio.
+    #[arg(long, default_value_t = 0.01)]
+    epsilon: f64,
+    /// Fit the min-max ranges on all objects (`whole`, the paper's setting for mining) or on
+    /// the objects whose split is `train`.
+    #[arg(long, default_value = "whole", value_parser = ["whole", "train"])]
+    normalise: String,
+    /// Mine only this pair, `A,B` (repeatable; default: every pair, a before b).
+    #[arg(long = "pair", value_name = "A,B")]
+    pairs: Vec<String>,
+    /// Print the counts of the paper's eq. 6 and an estimated duration, without mining.
+    #[arg(long)]
+    dry_run: bool,
+    /// Also write the trends to this file: `object_id,label,a,b,t,dfr` (.csv or .parquet).
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Print one JSON object (run id and counts) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The paper's eq. 6 counts over a normalised panel.
+#[derive(Debug, Default, Clone, Copy)]
+struct Counts {
+    objects: u64,
+    ratios: u64,
+    dfr_values: u64,
+    min_t: u64,
+    max_t: u64,
+}
+
+/// Counts objects, time points and the ratios `Σ_t v_t(v_t − 1)/2` (v_t the sensors present).
+fn count(reader: BatchReader, pairs: u64) -> anyhow::Result<Counts> {
+    let mut counts = Counts { min_t: u64::MAX, ..Counts::default() };
+    let mut current: Option<String> = None;
+    let mut t = 0u64;
+    let close = |counts: &mut Counts, t: u64| {
+        counts.objects += 1;
+        counts.dfr_values += pairs * t.saturating_sub(1);
+        counts.min_t = counts.min_t.min(t);
+        counts.max_t = counts.max_t.max(t);
+    };
+    for batch in reader {
+        let batch = batch?;
+        let ids = batch.column(0).as_string::<i32>();
+        for r in 0..batch.num_rows() {
+            let id = ids.value(r);
+            if current.as_deref() != Some(id) {
+                if current.is_some() {
+                    close(&mut counts, t);
+                }
+                current = Some(id.to_string());
+                t = 0;
+            }
+            t += 1;
+            let v =
+                (4..batch.num_columns()).filter(|&c| !batch.column(c).is_null(r)).count() as u64;
+            counts.ratios += v * v.saturating_sub(1) / 2;
+        }
+    }
+    if current.is_some() {
+        close(&mut counts, t);
+    }
+    if counts.objects == 0 {
+        counts.min_t = 0;
+    }
+    Ok(counts)
+}
+
+fn param_map(value: Value) -> Map<String, Value> {
+    value.as_object().cloned().unwrap_or_default()
+}
+
+/// Runs `dfr mine`.
+pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out
+        && dfr_store::TableFormat::from_path(out).is_none()
+    {
+        bail!("--out {}: the file must end in .csv or .parquet", out.display());
+    }
+    let timepoints: i64 = match args.timepoints.as_str() {
+        "all" => 0,
+        t => match t.parse::<i64>() {
+            Ok(n) if n >= 2 => n,
+            _ => bail!("--timepoints must be a whole number of at least 2, or `all` (got '{t}')"),
+        },
+    };
+    let Some(ws) = ctx.existing_workspace().await? else {
+        bail!(
+            "no dataset named '{}': workspace {} has no catalog",
+            args.dataset,
+            ctx.workspace.display()
+        );
+    };
+    let result = mine(ctx, &ws, &args, timepoints).await;
+    ws.close().await;
+    result
+}
+
+async fn mine(
+    ctx: &Context,
+    ws: &Workspace,
+    args: &MineArgs,
+    timepoints: i64,
+) -> anyhow::Result<()> {
+    let summary = ws.require(&args.dataset).await?;
+    let sensors = ws.sensors(&args.dataset).await?;
+    let file = ws.dataset_file(&args.dataset).await?;
+    let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
+    for pair in &args.pairs {
+        let ok = pair.split_once(',').is_some_and(|(a, b)| {
+            a.trim() != b.trim() && names.contains(&a.trim()) && names.contains(&b.trim())
+        });
+        if !ok {
+            bail!(
+                "--pair '{pair}': a pair is two different sensors of '{}', written A,B (sensors: {})",
+                args.dataset,
+                names.join(", ")
+            );
+        }
+    }
+    let found = ctx.discover_plugins();
+    let mut dfr_params = json!({"epsilon": args.epsilon});
+    if !args.pairs.is_empty() {
+        dfr_params["pairs"] = json!(args.pairs);
+    }
+    let stages = vec![
+        StageSpec {
+            plugin: found.get("normalise")?,
+            params: param_map(json!({
+                "timepoints": timepoints, "resample": args.resample, "mode": args.normalise
+            })),
+        },
+        StageSpec { plugin: found.get("dfr")?, params: param_map(dfr_params) },
+    ];
+    check_kinds(&stages, TableKind::Panel)?;
+    let pairs = if args.pairs.is_empty() {
+        (sensors.len() * sensors.len().saturating_sub(1) / 2) as u64
+    } else {
+        args.pairs.len() as u64
+    };
+    let source = {
+        let file = file.clone();
+        move || open_panel_file(&file).map_err(|e| e.to_string())
+    };
+    let started = Instant::now();
+    let mut chain = FittedChain::fit(&stages, &source).with_context(|| {
+        if args.normalise == "train" {
+            format!(
+                "dataset '{}': --normalise train fits on the objects whose split is train",
+                args.dataset
+            )
+        } else {
+            format!("dataset '{}'", args.dataset)
+        }
+    })?;
+    let counts = count(chain.stream_through(1, &source)?, pairs)?;
+    let timepoints_json = if timepoints == 0 { json!("all") } else { json!(timepoints) };
+
+    if args.dry_run {
+        let per_value = calibrate(&stages[1].plugin, sensors.len())?;
+        let estimate = per_value * counts.dfr_values as f64;
+        let report = json!({
+            "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),
+            "pairs": pairs, "timepoints": timepoints_json, "ratios": counts.ratios,
+            "dfr_values": counts.dfr_values, "estimated_seconds": estimate, "dry_run": true,
+        });
+        if args.json {
+            return output::json(&report);
+        }
+        println!(
+            "{}: {} objects, {} sensors, {} pairs, T = {}\nratios (eq. 6): {}\ndFr values: {}\nestimated mining time: {:.3} s (not mined: --dry-run)",
+            args.dataset,
+            counts.objects,
+            sensors.len(),
+            pairs,
+            timepoints_json,
+            counts.ratios,
+            counts.dfr_values,
+            estimate
+        );
+        return Ok(());
+    }
+
+    let (plugins, parameters) = chain.catalog_json();
+    let run_id = ws
+        .start_run(&NewRun {
+            kind: "mine",
+            dataset: &args.dataset,
+            dataset_hash: &summary.content_hash,
+            parameters: &parameters,
+            plugins: &plugins,
+            pipeline: None,
+            seed: None,
+        })
+        .await?;
+    let outcome = mine_into(ws, &mut chain, &source, run_id, args.out.as_deref(), counts);
+    let (rows, trends_file) = match outcome {
+        Ok(done) => done,
+        Err(e) => {
+            ws.fail_run(run_id, &format!("{e:#}")).await?;
+            return Err(e.context(format!("run {run_id} failed")));
+        }
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let mut report = json!({
+        "run": run_id, "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),
+        "pairs": pairs, "timepoints": timepoints_json, "ratios": counts.ratios,
+        "dfr_values": counts.dfr_values, "rows": rows, "epsilon": args.epsilon,
+        "normalise": args.normalise, "resample": args.resample, "seconds": seconds,
+        "trends_file": trends_file,
+    });
+    if let Some(out) = &args.out {
+        report["out"] = json!(out.display().to_string());
+    }
+    let timings: Value = chain
+        .records()
+        .iter()
+        .map(|r| (format!("{}_fit", r.name), json!(r.fit_seconds)))
+        .chain([("total".to_string(), json!(seconds))])
+        .collect::<Map<_, _>>()
+        .into();
+    ws.finish_run(
+        run_id,
+        &timings,
+        &report,
+        &[("ratios", counts.ratios as f64), ("dfr_values", counts.dfr_values as f64)],
+    )
+    .await?;
+    if args.json {
+        return output::json(&report);
+    }
+    println!(
+        "run {run_id}: mined {} objects × {} pairs × {} time points of '{}' → {} dFr values ({} ratios) in {:.2} s",
+        counts.objects,
+        pairs,
+        timepoints_json,
+        args.dataset,
+        counts.dfr_values,
+        counts.ratios,
+        seconds
+    );
+    if let Some(out) = &args.out {
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// Streams the trends into the run's folder (and `out`); returns the rows and the stored file.
+fn mine_into(
+    ws: &Workspace,
+    chain: &mut FittedChain,
+    source: &dyn Fn() -> Result<BatchReader, String>,
+    run_id: i64,
+    out: Option<&Path>,
+    counts: Counts,
+) -> anyhow::Result<(u64, String)> {
+    let dir = ws.run_dir(run_id)?;
+    let stored = dir.join("trends.parquet");
+    let bar = progress::objects("mining", Some(counts.objects as usize));
+    let reader = chain.stream(source)?;
+    let mut reader = Progress { inner: reader, bar: bar.clone(), current: None, done: 0 };
+    let rows = write_table_file(&stored, &mut reader);
+    bar.finish_and_clear();
+    let rows = rows?;
+    if let Some(out) = out {
+        // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
+        let mut back = open_panel_file(&stored)?;
+        let schema = back.schema();
+        let keep: Vec<usize> = ["object_id", "label", "a", "b", "t", "dfr"]
+            .iter()
+            .filter_map(|n| schema.index_of(n).ok())
+            .collect();
+        let projected: SchemaRef = Arc::new(schema.project(&keep)?);
+        let batches =
+            std::iter::from_fn(move || back.next()).map(move |b| b.and_then(|b| b.project(&keep)));
+        let mut reader = RecordBatchIterator::new(batches, projected);
+        write_table_file(out, &mut reader)?;
+    }
+    let relative = stored.strip_prefix(ws.root()).unwrap_or(&stored).display().to_string();
+    Ok((rows, relative))
+}
+
+/// Advances a progress bar as objects stream past.
+struct Progress {
+    inner: BatchReader,
+    bar: indicatif::ProgressBar,
+    current: Option<String>,
+    done: u64,
+}
+
+impl Iterator for Progress {
+    type Item = Result<RecordBatch, arrow::error::ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let item = self.inner.next()?;
+        if let Ok(batch) = &item {
+            let ids = batch.column(0).as_string::<i32>();
+            for i in 0..batch.num_rows() {
+                if self.current.as_deref() != Some(ids.value(i)) {
+                    self.current = Some(ids.value(i).to_string());
+                    self.done += 1;
+                }
+            }
+            self.bar.set_position(self.done);
+        }
+        Some(item)
+    }
+}
+
+impl RecordBatchReader for Progress {
+    fn schema(&self) -> SchemaRef {
+        self.inner.schema()
+    }
+}
+
+/// Seconds per dFr value of the miner plugin on this machine, measured on a generated panel
+/// with as many sensors as the dataset (for `--dry-run`'s estimate).
+fn calibrate(
+    miner: &Arc<dfr_core::plugin_host::PluginLibrary>,
+    sensors: usize,
+) -> anyhow::Result<f64> {
+    let sensors = sensors.max(2);
+    let meta: Vec<SensorMeta> =
+        (0..sensors).map(|i| SensorMeta::continuous(format!("s{i}"))).collect();
+    let mut builder = PanelBatchBuilder::new(&meta);
+    let (objects, t) = (200usize, 10usize);
+    for o in 0..objects {
+        builder.push(&RecordedObject {
+            id: o.to_string(),
+            label: "x".into(),
+            split: None,
+            t: (0..t).map(|i| i as f64).collect(),
+            series: (0..sensors)
+                .map(|s| {
+                    Series::Continuous(
+                        (0..t).map(|i| ((o + s * 7 + i * 3) % 11) as f64 / 10.0).collect(),
+                    )
+                })
+                .collect(),
+        });
+    }
+    let batch = builder.finish();
+    let schema = batch.schema();
+    let mut stage = miner.instantiate(&Map::new())?;
+    let started = Instant::now();
+    let reader: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
+    let mut values = 0usize;
+    for b in stage.apply(reader)? {
+        values += b?.num_rows();
+    }
+    Ok(started.elapsed().as_secs_f64() / values.max(1) as f64)
+}

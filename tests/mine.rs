@@ -1,0 +1,168 @@
+//! `dfr mine`: the normaliser and the dFr miner loaded as plugins, checked against the
+//! definition computed independently here.
+
+use std::collections::BTreeMap;
+
+use crate::util::{TestDir, plugin_build_dir, shared_dataset};
+
+/// BasicMotions as objects: id → (label, readings[t][sensor]).
+fn basic_motions() -> BTreeMap<String, (String, Vec<Vec<f64>>)> {
+    let text = std::fs::read_to_string(shared_dataset("BasicMotions.csv")).expect("read");
+    let mut objects: BTreeMap<String, (String, Vec<Vec<f64>>)> = BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let fields: Vec<&str> = line.split(',').collect();
+        let entry =
+            objects.entry(fields[0].to_string()).or_insert((fields[1].to_string(), Vec::new()));
+        entry.1.push(fields[3..].iter().map(|x| x.parse().expect("number")).collect());
+    }
+    objects
+}
+
+/// The expected trends: resample by picking round(linspace(0, L−1, T)), min-max over all
+/// objects, then dFr_t = ln(r_t / r_{t+1}) with r = (min + ε) / (max + ε).
+fn expected(t_points: usize, eps: f64) -> BTreeMap<(String, usize, usize, usize), f64> {
+    let objects = basic_motions();
+    let picked: BTreeMap<String, Vec<Vec<f64>>> = objects
+        .iter()
+        .map(|(id, (_, rows))| {
+            let l = rows.len();
+            let step = (l - 1) as f64 / (t_points - 1) as f64;
+            (
+                id.clone(),
+                (0..t_points).map(|j| rows[(j as f64 * step).round() as usize].clone()).collect(),
+            )
+        })
+        .collect();
+    let v = 6;
+    let mut lo = vec![f64::INFINITY; v];
+    let mut hi = vec![f64::NEG_INFINITY; v];
+    for rows in picked.values() {
+        for row in rows {
+            for s in 0..v {
+                lo[s] = lo[s].min(row[s]);
+                hi[s] = hi[s].max(row[s]);
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    for (id, rows) in &picked {
+        let norm: Vec<Vec<f64>> = rows
+            .iter()
+            .map(|r| (0..v).map(|s| (r[s] - lo[s]) / (hi[s] - lo[s])).collect())
+            .collect();
+        for a in 0..v {
+            for b in a + 1..v {
+                let r: Vec<f64> =
+                    norm.iter().map(|x| (x[a].min(x[b]) + eps) / (x[a].max(x[b]) + eps)).collect();
+                for t in 0..t_points - 1 {
+                    out.insert((id.clone(), a, b, t + 1), (r[t] / r[t + 1]).ln());
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn basic_motions_trends_match_the_definition() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    let out = t.path().join("t.csv");
+    let report = t
+        .dfr()
+        .args(["mine", "BasicMotions", "--normalise", "whole", "--json", "--out"])
+        .arg(&out)
+        .json();
+    assert_eq!(report["objects"], 80);
+    assert_eq!(report["pairs"], 15);
+    assert_eq!(report["timepoints"], 10);
+    assert_eq!(report["dfr_values"], 80 * 15 * 9);
+    assert_eq!(report["ratios"], 80 * 10 * 15, "6 sensors present at every point: 15 ratios each");
+    assert!(report["run"].as_i64().is_some_and(|r| r >= 1), "{report}");
+
+    let text = std::fs::read_to_string(&out).expect("trends");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("object_id,label,a,b,t,dfr"));
+    let want = expected(10, 0.01);
+    let mut seen = 0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let sensor = |s: &str| s.trim_start_matches("dim_").parse::<usize>().expect("dim_N");
+        let (a, b) = (sensor(f[2]), sensor(f[3]));
+        assert!(a < b, "a before b: {line}");
+        let key = (f[0].to_string(), a, b, f[4].parse().expect("t"));
+        let got: f64 = f[5].parse().expect("value");
+        let exp = want[&key];
+        assert!((got - exp).abs() < 1e-9, "{line}: expected {exp}");
+        seen += 1;
+    }
+    assert_eq!(seen, 10_800);
+}
+
+#[test]
+fn dry_run_counts_without_mining_or_writing() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    let before = t.snapshot();
+    let report =
+        t.dfr().args(["mine", "BasicMotions", "--dry-run", "--timepoints", "20", "--json"]).json();
+    assert_eq!(report["dfr_values"], 80 * 15 * 19);
+    assert_eq!(report["ratios"], 80 * 20 * 15);
+    assert!(report["estimated_seconds"].as_f64().is_some_and(|s| s > 0.0), "{report}");
+    assert!(report.get("run").is_none(), "a dry run records no run");
+    crate::util::assert_unchanged(&before, &t.snapshot(), "a dry run writes nothing");
+}
+
+#[test]
+fn missing_readings_shrink_the_counts_and_give_empty_values() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    let f = t.write(
+        "m.csv",
+        "object_id,label,t,x,y,z\na,c,0,0.0,1.0,0.5\na,c,1,0.5,,0.5\na,c,2,1.0,0.0,0.5\n",
+    );
+    t.dfr().args(["import"]).arg(&f).ok();
+    let out = t.path().join("m-trends.csv");
+    let report =
+        t.dfr().args(["mine", "m", "--timepoints", "all", "--json", "--out"]).arg(&out).json();
+    // v = 3, 2, 3 → ratios 3 + 1 + 3; 3 pairs × 2 values.
+    assert_eq!(report["ratios"], 7);
+    assert_eq!(report["dfr_values"], 6);
+    let text = std::fs::read_to_string(&out).expect("trends");
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(rows.len(), 6);
+    for row in &rows {
+        let needs_y = row.contains(",y,");
+        assert_eq!(
+            row.ends_with(','),
+            needs_y,
+            "a value needing y's missing reading is empty: {row}"
+        );
+    }
+    // x normalises to 0, 0.5, 1 and the constant z to 0: at t=1, r1 = 1 and r2 = 0.01/0.51.
+    let xz1 = rows.iter().find(|r| r.contains(",x,z,1,")).expect("x,z at t=1");
+    let got: f64 = xz1.rsplit(',').next().and_then(|v| v.parse().ok()).expect("value");
+    let exp = (1.0f64 / (0.01 / 0.51)).ln();
+    assert!((got - exp).abs() < 1e-12, "{got} vs {exp}");
+}
+
+#[test]
+fn mining_errors_are_clear_and_record_nothing() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    let before = t.snapshot();
+    let err = t.dfr().args(["mine", "nothing"]).fails();
+    assert!(err.contains("no dataset named 'nothing'") && err.contains("BasicMotions"), "{err}");
+    let err = t.dfr().args(["mine", "BasicMotions", "--normalise", "train"]).fails();
+    assert!(err.contains("split = train"), "{err}");
+    let err = t.dfr().args(["mine", "BasicMotions", "--timepoints", "1"]).fails();
+    assert!(err.contains("at least 2"), "{err}");
+    let err = t.dfr().args(["mine", "BasicMotions", "--pair", "dim_0,nope"]).fails();
+    assert!(err.contains("'dim_0,nope'"), "{err}");
+    let err = t.dfr().args(["mine", "BasicMotions", "--epsilon", "0"]).fails();
+    assert!(err.contains("epsilon"), "{err}");
+    crate::util::assert_unchanged(&before, &t.snapshot(), "refused runs write nothing");
+}
