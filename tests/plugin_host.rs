@@ -15,7 +15,9 @@ fn fresh_build_lists_stock_stages_and_the_example_with_checksums() {
     plugin_build_dir();
     let t = TestDir::new();
     let list = t.dfr().args(["plugins", "--json"]).json();
-    for (name, kind) in [("dfr", "miner"), ("normalise", "transform"), ("lagdiff", "miner")] {
+    for (name, kind) in
+        [("dfr", "miner"), ("normalise", "transform"), ("filter", "filter"), ("lagdiff", "miner")]
+    {
         let p = by_name(&list, name).unwrap_or_else(|| panic!("no plugin '{name}' in {list}"));
         assert_eq!(p["kind"], kind);
         assert_eq!(p["abi_version"], 1);
@@ -35,7 +37,9 @@ fn fresh_build_lists_stock_stages_and_the_example_with_checksums() {
 #[test]
 fn every_stock_plugin_and_the_example_pass_the_conformance_suite() {
     let t = TestDir::new();
-    for lib in ["dfr_plugin_dfr", "dfr_plugin_normalise", "dfr_plugin_lagdiff"] {
+    for lib in
+        ["dfr_plugin_dfr", "dfr_plugin_normalise", "dfr_plugin_filters", "dfr_plugin_lagdiff"]
+    {
         let out = t.dfr().args(["plugins", "check"]).arg(built_library(lib)).ok();
         assert!(out.contains(" 0 failed"), "{lib}:\n{out}");
         assert!(!out.contains("FAIL"), "{lib}:\n{out}");

@@ -10,6 +10,7 @@ pub mod plugin_host;
 pub mod resample;
 pub mod simulator;
 pub mod sources;
+pub mod trends;
 
 pub use error::{Location, SourceError};
 pub use panel::{RecordedObject, SensorKind, SensorMeta, Series, Split};

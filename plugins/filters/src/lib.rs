@@ -1,0 +1,481 @@
+//! The stock trend filters (DESIGN.md 2.5, the paper's III.B), one plugin named `filter`:
+//!
+//! - `method = "threshold"`: a trend (object, pair) passes if `max_t |dFr_t| ≥ θ`;
+//! - `method = "mean"`: it passes if `mean_t |dFr_t| ≥ θ`;
+//! - `signed = true` uses dFr itself instead of its magnitude.
+//!
+//! In `mode = "analysis"` failing trends are dropped. In `mode = "select"` (feature selection
+//! before a classifier) the stage is fitted: a pair is kept if at least a share `share` of the
+//! *training* objects' trends of that pair pass, and `apply` keeps the kept pairs' rows for
+//! every object. Missing dFr values are left out of the max and the mean; a trend with no value
+//! does not pass.
+
+use std::collections::{BTreeSet, HashMap};
+
+use dfr_plugin_sdk::arrow::array::{
+    Array, AsArray, BooleanArray, RecordBatch, RecordBatchReader, StringArray,
+};
+use dfr_plugin_sdk::arrow::compute::{cast, concat_batches, filter_record_batch};
+use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
+use dfr_plugin_sdk::arrow::error::ArrowError;
+use dfr_plugin_sdk::serde_json::json;
+use dfr_plugin_sdk::{
+    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
+    TableKind,
+};
+use serde::{Deserialize, Serialize};
+
+/// How a trend is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The largest value over t.
+    Threshold,
+    /// The mean value over t.
+    Mean,
+}
+
+/// A checked filter configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrendFilter {
+    /// How a trend is scored.
+    pub method: Method,
+    /// θ.
+    pub theta: f64,
+    /// Score dFr itself rather than |dFr|.
+    pub signed: bool,
+}
+
+impl TrendFilter {
+    /// Whether a trend with these values passes (missing values are skipped).
+    pub fn passes(&self, values: &[Option<f64>]) -> bool {
+        let xs = values.iter().flatten().map(|&v| if self.signed { v } else { v.abs() });
+        match self.method {
+            Method::Threshold => xs.fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x)))),
+            Method::Mean => {
+                let (sum, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+                (n > 0).then(|| sum / n as f64)
+            }
+        }
+        .is_some_and(|score| score >= self.theta)
+    }
+}
+
+/// The pairs kept by feature selection (the fitted state, as JSON).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Selection {
+    /// Kept pairs as `[a, b]`, in the order first seen.
+    pub pairs: Vec<(String, String)>,
+}
+
+/// The `filter` stage.
+#[derive(Debug)]
+pub struct FilterStage {
+    filter: TrendFilter,
+    select: Option<f64>,
+    selection: Option<Selection>,
+}
+
+/// The rows of one object: a batch and, per pair, the row indices and values.
+struct ObjectRows {
+    batch: RecordBatch,
+    trends: Vec<((String, String), Vec<usize>, Vec<Option<f64>>)>,
+}
+
+/// Splits a trends batch into its objects (runs of rows with the same id) with their trends.
+fn objects_of(
+    batch: &RecordBatch,
+) -> Result<Vec<(String, Option<String>, ObjectRows)>, ArrowError> {
+    let text = |i: usize| -> Result<StringArray, ArrowError> {
+        Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
+    };
+    let (ids, splits, a, b) = (text(0)?, text(2)?, text(3)?, text(4)?);
+    let dfr = cast(batch.column(6), &DataType::Float64)?;
+    let dfr = dfr.as_primitive::<Float64Type>();
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < batch.num_rows() {
+        let id = ids.value(start);
+        let mut end = start;
+        while end < batch.num_rows() && ids.value(end) == id {
+            end += 1;
+        }
+        let mut index: HashMap<(String, String), usize> = HashMap::new();
+        let mut trends: Vec<((String, String), Vec<usize>, Vec<Option<f64>>)> = Vec::new();
+        for r in start..end {
+            let key = (a.value(r).to_string(), b.value(r).to_string());
+            let slot = *index.entry(key.clone()).or_insert_with(|| {
+                trends.push((key, Vec::new(), Vec::new()));
+                trends.len() - 1
+            });
+            trends[slot].1.push(r - start);
+            trends[slot].2.push((!dfr.is_null(r)).then(|| dfr.value(r)));
+        }
+        let split = (!splits.is_null(start)).then(|| splits.value(start).to_string());
+        out.push((
+            id.to_string(),
+            split,
+            ObjectRows { batch: batch.slice(start, end - start), trends },
+        ));
+        start = end;
+    }
+    Ok(out)
+}
+
+/// Re-groups a trends stream so that each batch holds whole objects.
+struct WholeObjects {
+    input: BatchReader,
+    pending: Option<RecordBatch>,
+    done: bool,
+}
+
+impl WholeObjects {
+    fn next_objects(&mut self) -> Option<Result<RecordBatch, ArrowError>> {
+        loop {
+            if self.done {
+                return self.pending.take().map(Ok);
+            }
+            match self.input.next() {
+                None => self.done = true,
+                Some(Err(e)) => return Some(Err(e)),
+                Some(Ok(batch)) if batch.num_rows() == 0 => {}
+                Some(Ok(batch)) => {
+                    let joined = match self.pending.take() {
+                        Some(p) => match concat_batches(&batch.schema(), [&p, &batch]) {
+                            Ok(j) => j,
+                            Err(e) => return Some(Err(e)),
+                        },
+                        None => batch,
+                    };
+                    // Keep the last object back: it may continue in the next batch.
+                    let ids = match cast(joined.column(0), &DataType::Utf8) {
+                        Ok(ids) => ids,
+                        Err(e) => return Some(Err(e)),
+                    };
+                    let ids = ids.as_string::<i32>();
+                    let last = ids.value(joined.num_rows() - 1);
+                    let mut cut = joined.num_rows();
+                    while cut > 0 && ids.value(cut - 1) == last {
+                        cut -= 1;
+                    }
+                    if cut == 0 {
+                        self.pending = Some(joined);
+                        continue;
+                    }
+                    self.pending = Some(joined.slice(cut, joined.num_rows() - cut));
+                    return Some(Ok(joined.slice(0, cut)));
+                }
+            }
+        }
+    }
+}
+
+/// Keeps the rows of trends that `keep` accepts.
+struct Filtered<F> {
+    objects: WholeObjects,
+    schema: SchemaRef,
+    keep: F,
+}
+
+impl<F: FnMut(Option<&str>, &(String, String), &[Option<f64>]) -> bool> Iterator for Filtered<F> {
+    type Item = Result<RecordBatch, ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let batch = match self.objects.next_objects()? {
+            Ok(b) => b,
+            Err(e) => return Some(Err(e)),
+        };
+        let objects = match objects_of(&batch) {
+            Ok(o) => o,
+            Err(e) => return Some(Err(e)),
+        };
+        let mut mask = vec![false; batch.num_rows()];
+        let mut offset = 0;
+        for (_, split, rows) in &objects {
+            for (pair, indices, values) in &rows.trends {
+                if (self.keep)(split.as_deref(), pair, values) {
+                    for &i in indices {
+                        mask[offset + i] = true;
+                    }
+                }
+            }
+            offset += rows.batch.num_rows();
+        }
+        Some(filter_record_batch(&batch, &BooleanArray::from(mask)))
+    }
+}
+
+impl<F: FnMut(Option<&str>, &(String, String), &[Option<f64>]) -> bool> RecordBatchReader
+    for Filtered<F>
+{
+    fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+}
+
+impl Stage for FilterStage {
+    fn metadata() -> PluginMetadata {
+        PluginMetadata {
+            abi_version: dfr_plugin_sdk::abi::ABI_VERSION,
+            name: "filter".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            kind: StageKind::Filter,
+            description: "threshold or mean trend filter: drop weak trends (analysis) or keep \
+                          the pairs that pass for a share of the training objects (select)"
+                .into(),
+            input: TableKind::Trends,
+            output: TableKind::Trends,
+            fitted: true,
+            parameters: vec![
+                ParamSpec::new("method", ParamType::String, json!("threshold"), "threshold: max_t |dFr| ≥ θ; mean: mean_t |dFr| ≥ θ")
+                    .choices(&["threshold", "mean"]),
+                ParamSpec::new("theta", ParamType::Float, json!(0.1), "θ").range(Some(f64::MIN), None),
+                ParamSpec::new("signed", ParamType::Bool, json!(false), "score dFr itself, not its magnitude"),
+                ParamSpec::new("mode", ParamType::String, json!("analysis"), "analysis: drop failing trends; select: keep pairs passing for a share of training objects")
+                    .choices(&["analysis", "select"]),
+                ParamSpec::new("share", ParamType::Float, json!(0.5), "select: the share s of training objects whose trend must pass")
+                    .range(Some(0.0), Some(1.0)),
+            ],
+        }
+    }
+
+    fn new(params: Params) -> Result<Self, StageError> {
+        let method = if params.str("method")? == "mean" { Method::Mean } else { Method::Threshold };
+        let filter =
+            TrendFilter { method, theta: params.f64("theta")?, signed: params.bool("signed")? };
+        let select = (params.str("mode")? == "select").then(|| params.f64("share")).transpose()?;
+        Ok(FilterStage { filter, select, selection: None })
+    }
+
+    fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
+        let Some(share) = self.select else {
+            drop(input);
+            return Ok(Vec::new());
+        };
+        TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
+        let mut whole = WholeObjects { input, pending: None, done: false };
+        let mut order: Vec<(String, String)> = Vec::new();
+        let mut tally: HashMap<(String, String), (usize, usize)> = HashMap::new();
+        let mut train_objects = BTreeSet::new();
+        while let Some(batch) = whole.next_objects() {
+            for (id, split, rows) in objects_of(&batch?)? {
+                if split.as_deref() != Some("train") {
+                    continue;
+                }
+                train_objects.insert(id);
+                for (pair, _, values) in rows.trends {
+                    let passes = self.filter.passes(&values);
+                    let entry = tally.entry(pair.clone()).or_insert_with(|| {
+                        order.push(pair);
+                        (0, 0)
+                    });
+                    entry.0 += usize::from(passes);
+                    entry.1 += 1;
+                }
+            }
+        }
+        if train_objects.is_empty() {
+            return Err(StageError::Input(
+                "no trends have split = train to select pairs on".into(),
+            ));
+        }
+        let n = train_objects.len() as f64;
+        let pairs = order
+            .into_iter()
+            .filter(|p| tally.get(p).is_some_and(|&(pass, _)| pass as f64 >= share * n))
+            .collect();
+        let selection = Selection { pairs };
+        let bytes = serde_json::to_vec(&selection)
+            .map_err(|e| StageError::InvalidArgument(e.to_string()))?;
+        self.selection = Some(selection);
+        Ok(bytes)
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), StageError> {
+        if self.select.is_some() {
+            self.selection = Some(serde_json::from_slice(state).map_err(|e| {
+                StageError::InvalidArgument(format!("not a filter selection: {e}"))
+            })?);
+        }
+        Ok(())
+    }
+
+    fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
+        let schema = input.schema();
+        TableKind::Trends.check_schema(&schema).map_err(StageError::Input)?;
+        let objects = WholeObjects { input, pending: None, done: false };
+        match self.select {
+            None => {
+                let filter = self.filter;
+                Ok(Box::new(Filtered {
+                    objects,
+                    schema,
+                    keep: move |_: Option<&str>, _: &(String, String), v: &[Option<f64>]| {
+                        filter.passes(v)
+                    },
+                }))
+            }
+            Some(_) => {
+                let selection = self.selection.clone().ok_or_else(|| {
+                    StageError::InvalidArgument(
+                        "select mode: fit the filter (or load its state) before apply".into(),
+                    )
+                })?;
+                let kept: BTreeSet<(String, String)> = selection.pairs.into_iter().collect();
+                Ok(Box::new(Filtered {
+                    objects,
+                    schema,
+                    keep: move |_: Option<&str>, p: &(String, String), _: &[Option<f64>]| {
+                        kept.contains(p)
+                    },
+                }))
+            }
+        }
+    }
+}
+
+dfr_plugin_sdk::export_plugin!(FilterStage);
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use dfr_plugin_sdk::arrow::array::{Float64Array, Int64Array, RecordBatchIterator};
+    use dfr_plugin_sdk::arrow::datatypes::{Field, Schema};
+
+    use super::*;
+
+    fn trends(rows: &[(&str, &str, &str, &str, i64, Option<f64>)]) -> RecordBatch {
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::Utf8, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("split", DataType::Utf8, true),
+            Field::new("a", DataType::Utf8, false),
+            Field::new("b", DataType::Utf8, false),
+            Field::new("t", DataType::Int64, false),
+            Field::new("dfr", DataType::Float64, true),
+        ]));
+        let col = |i: usize| {
+            let values: Vec<&str> = rows
+                .iter()
+                .map(|r| match i {
+                    0 => r.0,
+                    1 => r.1,
+                    2 => r.2,
+                    _ => r.3,
+                })
+                .collect();
+            Arc::new(StringArray::from(values))
+        };
+        RecordBatch::try_new(
+            schema,
+            vec![
+                col(0),
+                Arc::new(StringArray::from(vec!["c"; rows.len()])),
+                col(1),
+                col(2),
+                col(3),
+                Arc::new(Int64Array::from(rows.iter().map(|r| r.4).collect::<Vec<_>>())),
+                Arc::new(Float64Array::from(rows.iter().map(|r| r.5).collect::<Vec<_>>())),
+            ],
+        )
+        .expect("batch")
+    }
+
+    fn reader(batches: Vec<RecordBatch>) -> BatchReader {
+        let schema = batches[0].schema();
+        Box::new(RecordBatchIterator::new(batches.into_iter().map(Ok), schema))
+    }
+
+    fn stage(params: serde_json::Value) -> FilterStage {
+        let meta = FilterStage::metadata();
+        let map = params.as_object().cloned().unwrap_or_default();
+        let resolved = meta.resolve_params(&map).expect("valid");
+        FilterStage::new(Params::new(resolved)).expect("stage")
+    }
+
+    fn rows_of(out: BatchReader) -> Vec<(String, String, String)> {
+        let mut rows = Vec::new();
+        for b in out {
+            let b = b.expect("batch");
+            let ids = b.column(0).as_string::<i32>().clone();
+            let a = b.column(3).as_string::<i32>().clone();
+            let bb = b.column(4).as_string::<i32>().clone();
+            for i in 0..b.num_rows() {
+                rows.push((
+                    ids.value(i).to_string(),
+                    a.value(i).to_string(),
+                    bb.value(i).to_string(),
+                ));
+            }
+        }
+        rows.dedup();
+        rows
+    }
+
+    #[test]
+    fn threshold_and_mean_scores() {
+        let f = TrendFilter { method: Method::Threshold, theta: 0.5, signed: false };
+        assert!(f.passes(&[Some(0.1), Some(-0.6)]), "magnitude reaches θ once");
+        assert!(!f.passes(&[Some(0.1), Some(0.4), None]));
+        assert!(!f.passes(&[None, None]), "no value never passes");
+        let signed = TrendFilter { signed: true, ..f };
+        assert!(!signed.passes(&[Some(0.1), Some(-0.6)]), "signed: −0.6 < 0.5");
+        let mean = TrendFilter { method: Method::Mean, theta: 0.3, signed: false };
+        assert!(mean.passes(&[Some(0.2), Some(-0.4)]), "mean |dFr| = 0.3");
+        assert!(!mean.passes(&[Some(0.2), Some(0.39)]));
+        let signed_mean = TrendFilter { signed: true, ..mean };
+        assert!(!signed_mean.passes(&[Some(0.2), Some(-0.4)]), "mean dFr = −0.1");
+    }
+
+    #[test]
+    fn analysis_drops_failing_trends_across_batch_boundaries() {
+        let b1 = trends(&[
+            ("o1", "train", "x", "y", 1, Some(0.9)),
+            ("o1", "train", "x", "z", 1, Some(0.0)),
+        ]);
+        let b2 = trends(&[
+            ("o1", "train", "x", "y", 2, Some(0.0)),
+            ("o1", "train", "x", "z", 2, Some(0.05)),
+            ("o2", "test", "x", "y", 1, Some(0.0)),
+            ("o2", "test", "x", "z", 1, Some(-0.7)),
+        ]);
+        let mut s = stage(json!({"theta": 0.5}));
+        let kept = rows_of(s.apply(reader(vec![b1, b2])).expect("applies"));
+        let want: Vec<(String, String, String)> = [("o1", "x", "y"), ("o2", "x", "z")]
+            .map(|(o, a, b)| (o.into(), a.into(), b.into()))
+            .into();
+        assert_eq!(kept, want);
+    }
+
+    #[test]
+    fn selection_keeps_pairs_passing_for_a_share_of_training_objects() {
+        let batch = trends(&[
+            ("o1", "train", "x", "y", 1, Some(0.9)),
+            ("o1", "train", "x", "z", 1, Some(0.0)),
+            ("o2", "train", "x", "y", 1, Some(0.0)),
+            ("o2", "train", "x", "z", 1, Some(0.0)),
+            ("o3", "test", "x", "y", 1, Some(0.0)),
+            ("o3", "test", "x", "z", 1, Some(9.0)),
+        ]);
+        // x,y passes for 1 of 2 training objects (share 0.5 → kept); x,z for none; the test
+        // object's strong x,z trend must not count.
+        let mut s = stage(json!({"theta": 0.5, "mode": "select", "share": 0.5}));
+        let state = s.fit(reader(vec![batch.clone()])).expect("fits");
+        let selection: Selection = serde_json::from_slice(&state).expect("json");
+        assert_eq!(selection.pairs, vec![("x".to_string(), "y".to_string())]);
+        let mut restored = stage(json!({"theta": 0.5, "mode": "select", "share": 0.5}));
+        restored.load_state(&state).expect("loads");
+        let kept = rows_of(restored.apply(reader(vec![batch])).expect("applies"));
+        assert_eq!(kept.len(), 3, "x,y kept for every object: {kept:?}");
+        assert!(kept.iter().all(|(_, a, b)| (a.as_str(), b.as_str()) == ("x", "y")));
+        let mut strict = stage(json!({"theta": 0.5, "mode": "select", "share": 0.75}));
+        let state = strict
+            .fit(reader(vec![trends(&[
+                ("o1", "train", "x", "y", 1, Some(0.9)),
+                ("o2", "train", "x", "y", 1, Some(0.0)),
+            ])]))
+            .expect("fits");
+        let selection: Selection = serde_json::from_slice(&state).expect("json");
+        assert!(selection.pairs.is_empty());
+    }
+}
