@@ -75,10 +75,16 @@ pub struct FilterStage {
     selection: Option<Selection>,
 }
 
-/// The rows of one object: a batch and, per pair, the row indices and values.
+/// A sensor pair, by name.
+type Pair = (String, String);
+
+/// One trend of an object: its pair, its rows in the object's batch, and its values.
+type TrendRows = (Pair, Vec<usize>, Vec<Option<f64>>);
+
+/// The rows of one object: a batch and its trends.
 struct ObjectRows {
     batch: RecordBatch,
-    trends: Vec<((String, String), Vec<usize>, Vec<Option<f64>>)>,
+    trends: Vec<TrendRows>,
 }
 
 /// Splits a trends batch into its objects (runs of rows with the same id) with their trends.
@@ -100,7 +106,7 @@ fn objects_of(
             end += 1;
         }
         let mut index: HashMap<(String, String), usize> = HashMap::new();
-        let mut trends: Vec<((String, String), Vec<usize>, Vec<Option<f64>>)> = Vec::new();
+        let mut trends: Vec<TrendRows> = Vec::new();
         for r in start..end {
             let key = (a.value(r).to_string(), b.value(r).to_string());
             let slot = *index.entry(key.clone()).or_insert_with(|| {
