@@ -350,7 +350,10 @@ mod tests {
 
     use super::*;
 
-    fn trends(rows: &[(&str, &str, &str, &str, i64, Option<f64>)]) -> RecordBatch {
+    /// A trends row: object, split, a, b, t, dfr.
+    type Row<'a> = (&'a str, &'a str, &'a str, &'a str, i64, Option<f64>);
+
+    fn trends(rows: &[Row<'_>]) -> RecordBatch {
         let schema = Arc::new(Schema::new(vec![
             Field::new("object_id", DataType::Utf8, false),
             Field::new("label", DataType::Utf8, false),
