@@ -6,11 +6,12 @@
 
 pub mod miner;
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use dfr_plugin_sdk::arrow::array::{
-    Array, AsArray, Float64Builder, Int64Builder, RecordBatch, RecordBatchReader, StringArray,
-    StringBuilder,
+    Array, AsArray, Float64Array, Float64Builder, Int64Builder, RecordBatch, RecordBatchReader,
+    StringArray, StringBuilder,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
 use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Float64Type, Schema, SchemaRef};
@@ -18,13 +19,11 @@ use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
     BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind,
+    TableKind, WholeObjects, object_ranges,
 };
+use rayon::prelude::*;
 
 use crate::miner::{PairSweep, Pairs};
-
-/// Rows per output batch.
-const BATCH_ROWS: usize = 64 * 1024;
 
 /// The dFr miner stage.
 #[derive(Debug)]
@@ -130,17 +129,16 @@ pub fn resolve_pairs(list: &[String], names: &[String]) -> Result<Vec<(usize, us
         .collect()
 }
 
+/// The miner's output stream: whole-object input batches, each mined in parallel chunks of
+/// objects (every core), the chunks' outputs handed out in input order.
 struct DfrStream {
-    input: BatchReader,
+    objects: WholeObjects,
     names: Vec<String>,
-    sweep: PairSweep,
-    pair_columns: Vec<(usize, usize)>,
-    readings: Vec<f64>,
-    current: Option<(String, String, Option<String>)>,
-    t: i64,
-    out: Builders,
+    pairs: Pairs,
+    epsilon: f64,
+    queue: VecDeque<RecordBatch>,
     schema: SchemaRef,
-    done: bool,
+    failed: bool,
 }
 
 struct Builders {
@@ -151,25 +149,22 @@ struct Builders {
     b: StringBuilder,
     t: Int64Builder,
     dfr: Float64Builder,
-    rows: usize,
 }
 
 impl Builders {
-    fn new() -> Self {
+    fn with_capacity(rows: usize) -> Self {
         Builders {
-            id: StringBuilder::new(),
-            label: StringBuilder::new(),
-            split: StringBuilder::new(),
-            a: StringBuilder::new(),
-            b: StringBuilder::new(),
-            t: Int64Builder::new(),
-            dfr: Float64Builder::new(),
-            rows: 0,
+            id: StringBuilder::with_capacity(rows, rows * 8),
+            label: StringBuilder::with_capacity(rows, rows * 8),
+            split: StringBuilder::with_capacity(rows, rows * 5),
+            a: StringBuilder::with_capacity(rows, rows * 8),
+            b: StringBuilder::with_capacity(rows, rows * 8),
+            t: Int64Builder::with_capacity(rows),
+            dfr: Float64Builder::with_capacity(rows),
         }
     }
 
-    fn finish(&mut self, schema: &SchemaRef) -> Result<RecordBatch, ArrowError> {
-        self.rows = 0;
+    fn finish(mut self, schema: &SchemaRef) -> Result<RecordBatch, ArrowError> {
         RecordBatch::try_new(
             schema.clone(),
             vec![
@@ -185,43 +180,49 @@ impl Builders {
     }
 }
 
-impl DfrStream {
-    fn new(input: BatchReader, names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
-        let sensors = names.len();
-        let pair_columns = (0..pairs.len()).map(|p| pairs.get(p)).collect();
-        DfrStream {
-            input,
-            pair_columns,
-            sweep: PairSweep::new(pairs, sensors, epsilon),
-            readings: vec![0.0; sensors],
-            names,
-            current: None,
-            t: 0,
-            out: Builders::new(),
-            schema: trends_schema(),
-            done: false,
-        }
-    }
+/// The columns of a panel batch the miner reads.
+struct PanelColumns {
+    ids: StringArray,
+    labels: StringArray,
+    splits: StringArray,
+    sensors: Vec<Float64Array>,
+}
 
-    fn mine_batch(&mut self, batch: &RecordBatch) -> Result<(), ArrowError> {
+impl PanelColumns {
+    fn of(batch: &RecordBatch) -> Result<Self, ArrowError> {
         let text = |i: usize| -> Result<StringArray, ArrowError> {
             Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
         };
-        let (ids, labels, splits) = (text(0)?, text(1)?, text(2)?);
-        let sensors: Vec<_> = (4..batch.num_columns())
+        let sensors = (4..batch.num_columns())
             .map(|i| {
                 Ok(cast(batch.column(i), &DataType::Float64)?.as_primitive::<Float64Type>().clone())
             })
             .collect::<Result<_, ArrowError>>()?;
-        for r in 0..batch.num_rows() {
-            let id = ids.value(r);
-            if self.current.as_ref().is_none_or(|c| c.0 != id) {
-                let split = (!splits.is_null(r)).then(|| splits.value(r).to_string());
-                self.current = Some((id.to_string(), labels.value(r).to_string(), split));
-                self.sweep.reset();
-                self.t = 0;
-            }
-            for (x, column) in self.readings.iter_mut().zip(&sensors) {
+        Ok(PanelColumns { ids: text(0)?, labels: text(1)?, splits: text(2)?, sensors })
+    }
+}
+
+/// Mines the objects at `ranges` (row ranges of one object each) in one sweep per object.
+fn mine_objects(
+    cols: &PanelColumns,
+    ranges: &[(usize, usize)],
+    names: &[String],
+    pairs: &Pairs,
+    epsilon: f64,
+    schema: &SchemaRef,
+) -> Result<RecordBatch, ArrowError> {
+    let rows: usize = ranges.iter().map(|(s, e)| (e - s).saturating_sub(1) * pairs.len()).sum();
+    let mut out = Builders::with_capacity(rows);
+    let mut sweep = PairSweep::new(pairs.clone(), names.len(), epsilon);
+    let mut readings = vec![0.0; names.len()];
+    let pair_columns: Vec<(usize, usize)> = (0..pairs.len()).map(|p| pairs.get(p)).collect();
+    for &(start, end) in ranges {
+        sweep.reset();
+        let id = cols.ids.value(start);
+        let label = cols.labels.value(start);
+        let split = (!cols.splits.is_null(start)).then(|| cols.splits.value(start));
+        for r in start..end {
+            for (x, column) in readings.iter_mut().zip(&cols.sensors) {
                 *x = if column.is_null(r) { f64::NAN } else { column.value(r) };
                 if *x < 0.0 {
                     return Err(ArrowError::InvalidArgumentError(format!(
@@ -230,21 +231,51 @@ impl DfrStream {
                     )));
                 }
             }
-            self.t += 1;
-            let Some(values) = self.sweep.push(&self.readings) else { continue };
-            let Some((id, label, split)) = &self.current else { continue };
-            let t = self.t - 1;
-            for (&v, &(a, b)) in values.iter().zip(&self.pair_columns) {
-                let o = &mut self.out;
-                o.id.append_value(id);
-                o.label.append_value(label);
-                o.split.append_option(split.as_deref());
-                o.a.append_value(&self.names[a]);
-                o.b.append_value(&self.names[b]);
-                o.t.append_value(t);
-                o.dfr.append_option(v.is_finite().then_some(v));
+            let Some(values) = sweep.push(&readings) else { continue };
+            let t = (r - start) as i64;
+            for (&v, &(a, b)) in values.iter().zip(&pair_columns) {
+                out.id.append_value(id);
+                out.label.append_value(label);
+                out.split.append_option(split);
+                out.a.append_value(&names[a]);
+                out.b.append_value(&names[b]);
+                out.t.append_value(t);
+                out.dfr.append_option(v.is_finite().then_some(v));
             }
-            self.out.rows += values.len();
+        }
+    }
+    out.finish(schema)
+}
+
+impl DfrStream {
+    fn new(input: BatchReader, names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
+        DfrStream {
+            objects: WholeObjects::new(input),
+            names,
+            pairs,
+            epsilon,
+            queue: VecDeque::new(),
+            schema: trends_schema(),
+            failed: false,
+        }
+    }
+
+    /// Mines one batch of whole objects, split in chunks across the cores.
+    fn mine_batch(&mut self, batch: &RecordBatch) -> Result<(), ArrowError> {
+        let cols = PanelColumns::of(batch)?;
+        let ranges = object_ranges(batch)?;
+        let chunks = (rayon::current_num_threads() * 4).max(1);
+        let per_chunk = ranges.len().div_ceil(chunks).max(1);
+        let (names, pairs, eps, schema) = (&self.names, &self.pairs, self.epsilon, &self.schema);
+        let outputs: Vec<Result<RecordBatch, ArrowError>> = ranges
+            .par_chunks(per_chunk)
+            .map(|chunk| mine_objects(&cols, chunk, names, pairs, eps, schema))
+            .collect();
+        for out in outputs {
+            let out = out?;
+            if out.num_rows() > 0 {
+                self.queue.push_back(out);
+            }
         }
         Ok(())
     }
@@ -254,25 +285,25 @@ impl Iterator for DfrStream {
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        while !self.done && self.out.rows < BATCH_ROWS {
-            match self.input.next() {
-                Some(Ok(batch)) => {
-                    if let Err(e) = self.mine_batch(&batch) {
-                        self.done = true;
-                        return Some(Err(e));
-                    }
-                }
-                Some(Err(e)) => {
-                    self.done = true;
+        loop {
+            if let Some(batch) = self.queue.pop_front() {
+                return Some(Ok(batch));
+            }
+            if self.failed {
+                return None;
+            }
+            let batch = match self.objects.next()? {
+                Ok(b) => b,
+                Err(e) => {
+                    self.failed = true;
                     return Some(Err(e));
                 }
-                None => self.done = true,
+            };
+            if let Err(e) = self.mine_batch(&batch) {
+                self.failed = true;
+                return Some(Err(e));
             }
         }
-        if self.out.rows == 0 {
-            return None;
-        }
-        Some(self.out.finish(&self.schema))
     }
 }
 

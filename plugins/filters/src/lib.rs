@@ -15,13 +15,13 @@ use std::collections::{BTreeSet, HashMap};
 use dfr_plugin_sdk::arrow::array::{
     Array, AsArray, BooleanArray, RecordBatch, RecordBatchReader, StringArray,
 };
-use dfr_plugin_sdk::arrow::compute::{cast, concat_batches, filter_record_batch};
+use dfr_plugin_sdk::arrow::compute::{cast, filter_record_batch};
 use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
     BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind,
+    TableKind, WholeObjects,
 };
 use serde::{Deserialize, Serialize};
 
@@ -127,54 +127,6 @@ fn objects_of(
     Ok(out)
 }
 
-/// Re-groups a trends stream so that each batch holds whole objects.
-struct WholeObjects {
-    input: BatchReader,
-    pending: Option<RecordBatch>,
-    done: bool,
-}
-
-impl WholeObjects {
-    fn next_objects(&mut self) -> Option<Result<RecordBatch, ArrowError>> {
-        loop {
-            if self.done {
-                return self.pending.take().map(Ok);
-            }
-            match self.input.next() {
-                None => self.done = true,
-                Some(Err(e)) => return Some(Err(e)),
-                Some(Ok(batch)) if batch.num_rows() == 0 => {}
-                Some(Ok(batch)) => {
-                    let joined = match self.pending.take() {
-                        Some(p) => match concat_batches(&batch.schema(), [&p, &batch]) {
-                            Ok(j) => j,
-                            Err(e) => return Some(Err(e)),
-                        },
-                        None => batch,
-                    };
-                    // Keep the last object back: it may continue in the next batch.
-                    let ids = match cast(joined.column(0), &DataType::Utf8) {
-                        Ok(ids) => ids,
-                        Err(e) => return Some(Err(e)),
-                    };
-                    let ids = ids.as_string::<i32>();
-                    let last = ids.value(joined.num_rows() - 1);
-                    let mut cut = joined.num_rows();
-                    while cut > 0 && ids.value(cut - 1) == last {
-                        cut -= 1;
-                    }
-                    if cut == 0 {
-                        self.pending = Some(joined);
-                        continue;
-                    }
-                    self.pending = Some(joined.slice(cut, joined.num_rows() - cut));
-                    return Some(Ok(joined.slice(0, cut)));
-                }
-            }
-        }
-    }
-}
-
 /// Keeps the rows of trends that `keep` accepts.
 struct Filtered<F> {
     objects: WholeObjects,
@@ -186,7 +138,7 @@ impl<F: FnMut(Option<&str>, &(String, String), &[Option<f64>]) -> bool> Iterator
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let batch = match self.objects.next_objects()? {
+        let batch = match self.objects.next()? {
             Ok(b) => b,
             Err(e) => return Some(Err(e)),
         };
@@ -258,11 +210,11 @@ impl Stage for FilterStage {
             return Ok(Vec::new());
         };
         TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
-        let mut whole = WholeObjects { input, pending: None, done: false };
+        let mut whole = WholeObjects::new(input);
         let mut order: Vec<(String, String)> = Vec::new();
         let mut tally: HashMap<(String, String), (usize, usize)> = HashMap::new();
         let mut train_objects = BTreeSet::new();
-        while let Some(batch) = whole.next_objects() {
+        while let Some(batch) = whole.next() {
             for (id, split, rows) in objects_of(&batch?)? {
                 if split.as_deref() != Some("train") {
                     continue;
@@ -308,7 +260,7 @@ impl Stage for FilterStage {
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
         let schema = input.schema();
         TableKind::Trends.check_schema(&schema).map_err(StageError::Input)?;
-        let objects = WholeObjects { input, pending: None, done: false };
+        let objects = WholeObjects::new(input);
         match self.select {
             None => {
                 let filter = self.filter;

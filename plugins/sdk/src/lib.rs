@@ -14,10 +14,12 @@
 pub mod abi;
 pub mod export;
 pub mod metadata;
+mod objects;
 mod stage;
 
 pub use arrow;
 pub use metadata::{ParamSpec, ParamType, PluginMetadata, StageKind, TableKind};
+pub use objects::{WholeObjects, object_ranges};
 pub use serde_json;
 pub use stage::{BatchReader, Params, Stage, StageError, train_rows};
 
