@@ -210,11 +210,11 @@ impl Stage for FilterStage {
             return Ok(Vec::new());
         };
         TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
-        let mut whole = WholeObjects::new(input);
+        let whole = WholeObjects::new(input);
         let mut order: Vec<(String, String)> = Vec::new();
         let mut tally: HashMap<(String, String), (usize, usize)> = HashMap::new();
         let mut train_objects = BTreeSet::new();
-        while let Some(batch) = whole.next() {
+        for batch in whole {
             for (id, split, rows) in objects_of(&batch?)? {
                 if split.as_deref() != Some("train") {
                     continue;
