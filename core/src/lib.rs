@@ -4,9 +4,11 @@
 //! that each piece is unit-tested on its own.
 
 pub mod error;
+pub mod evaluation;
 pub mod panel;
 pub mod pipeline;
 pub mod plugin_host;
+pub mod protocol;
 pub mod resample;
 pub mod simulator;
 pub mod sources;

@@ -12,7 +12,8 @@ use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
-use crate::plugin_host::{HostError, PluginLibrary, StageInstance};
+use crate::plugin_host::{Discovery, HostError, PluginLibrary, StageInstance};
+use crate::protocol::{Pivot, PivotKind};
 
 /// One stage of a chain: a plugin and the parameters it is given.
 #[derive(Debug, Clone)]
@@ -21,6 +22,47 @@ pub struct StageSpec {
     pub plugin: Arc<PluginLibrary>,
     /// Its parameters as given (checked and completed with defaults when instantiated).
     pub params: Map<String, Value>,
+}
+
+/// One step of a planned chain: a plugin stage, or a host-side pivot of a long table into one
+/// feature row per object (inserted where a stage reads features).
+#[derive(Debug, Clone)]
+pub enum Step {
+    /// A plugin stage.
+    Plugin(StageSpec),
+    /// A pivot.
+    Pivot(PivotKind),
+}
+
+/// The steps for `stages` over a source of `source` tables: each stage must read what the one
+/// before it writes, except that a stage reading features may follow a panel or trends, which
+/// are then pivoted into one feature row per object.
+pub fn plan(stages: Vec<StageSpec>, source: TableKind) -> Result<Vec<Step>, PipelineError> {
+    let mut steps = Vec::new();
+    let mut previous = ("the dataset".to_string(), source);
+    for (i, stage) in stages.into_iter().enumerate() {
+        let meta = stage.plugin.metadata().clone();
+        let pivot = match (meta.input, previous.1) {
+            (a, b) if a == b => None,
+            (TableKind::Features, TableKind::Panel) => Some(PivotKind::Panel),
+            (TableKind::Features, TableKind::Trends) => Some(PivotKind::Trends),
+            _ => {
+                return Err(PipelineError::KindMismatch {
+                    position: i + 1,
+                    name: meta.name.clone(),
+                    expected: meta.input,
+                    got: previous.1,
+                    previous: previous.0,
+                });
+            }
+        };
+        if let Some(kind) = pivot {
+            steps.push(Step::Pivot(kind));
+        }
+        previous = (format!("stage {} ('{}')", i + 1, meta.name), meta.output);
+        steps.push(Step::Plugin(stage));
+    }
+    Ok(steps)
 }
 
 /// What the catalog records of a stage that ran.
@@ -42,12 +84,20 @@ pub struct StageRecord {
     pub state_bytes: usize,
 }
 
-/// A chain of stages, instantiated and fitted.
+/// A step, instantiated.
+#[derive(Debug)]
+enum StepInstance {
+    Plugin(StageInstance),
+    Pivot(PivotKind),
+}
+
+/// A chain of steps, instantiated and fitted.
 #[derive(Debug)]
 pub struct FittedChain {
-    stages: Vec<StageInstance>,
+    stages: Vec<StepInstance>,
     states: Vec<Vec<u8>>,
     records: Vec<StageRecord>,
+    kinds: Vec<Option<PivotKind>>,
 }
 
 /// Why a chain cannot run.
@@ -103,8 +153,31 @@ impl FittedChain {
         stages: &[StageSpec],
         source: &dyn Fn() -> Result<BatchReader, String>,
     ) -> Result<FittedChain, PipelineError> {
-        let mut chain = FittedChain { stages: Vec::new(), states: Vec::new(), records: Vec::new() };
-        for spec in stages {
+        let steps: Vec<Step> = stages.iter().cloned().map(Step::Plugin).collect();
+        Self::fit_steps(&steps, source)
+    }
+
+    /// Like [`fit`](Self::fit), over planned steps (with pivots).
+    pub fn fit_steps(
+        steps: &[Step],
+        source: &dyn Fn() -> Result<BatchReader, String>,
+    ) -> Result<FittedChain, PipelineError> {
+        let mut chain = FittedChain {
+            stages: Vec::new(),
+            states: Vec::new(),
+            records: Vec::new(),
+            kinds: Vec::new(),
+        };
+        for step in steps {
+            let spec = match step {
+                Step::Pivot(kind) => {
+                    chain.stages.push(StepInstance::Pivot(*kind));
+                    chain.states.push(Vec::new());
+                    chain.kinds.push(Some(*kind));
+                    continue;
+                }
+                Step::Plugin(spec) => spec,
+            };
             let mut instance = spec.plugin.instantiate(&spec.params)?;
             let started = Instant::now();
             let state = if spec.plugin.metadata().fitted {
@@ -124,9 +197,88 @@ impl FittedChain {
                 state_bytes: state.len(),
             });
             chain.states.push(state);
-            chain.stages.push(instance);
+            chain.stages.push(StepInstance::Plugin(instance));
+            chain.kinds.push(None);
         }
         Ok(chain)
+    }
+
+    /// Restores a saved model: every plugin found by name, given its parameters and state.
+    pub fn restore(model: &SavedModel, plugins: &Discovery) -> Result<FittedChain, PipelineError> {
+        let mut chain = FittedChain {
+            stages: Vec::new(),
+            states: Vec::new(),
+            records: Vec::new(),
+            kinds: Vec::new(),
+        };
+        for step in &model.steps {
+            match step {
+                SavedStep::Pivot { pivot } => {
+                    let kind = if pivot == "trends" { PivotKind::Trends } else { PivotKind::Panel };
+                    chain.stages.push(StepInstance::Pivot(kind));
+                    chain.states.push(Vec::new());
+                    chain.kinds.push(Some(kind));
+                }
+                SavedStep::Plugin { plugin, version, params, state, .. } => {
+                    let library = plugins.get(plugin)?;
+                    let found = &library.metadata().version;
+                    if found != version {
+                        return Err(PipelineError::Source(format!(
+                            "the model was made with plugin '{plugin}' version {version}, but \
+                             version {found} is installed ({})",
+                            library.path().display()
+                        )));
+                    }
+                    let mut instance = library.instantiate(params)?;
+                    let bytes = hex::decode(state).map_err(|e| {
+                        PipelineError::Source(format!(
+                            "the model's state for '{plugin}' is corrupt: {e}"
+                        ))
+                    })?;
+                    if !bytes.is_empty() {
+                        instance.load_state(&bytes)?;
+                    }
+                    chain.states.push(bytes);
+                    chain.stages.push(StepInstance::Plugin(instance));
+                    chain.kinds.push(None);
+                }
+            }
+        }
+        Ok(chain)
+    }
+
+    /// The fitted chain as a model to save.
+    pub fn to_model(&self, dataset: &str, description: Value) -> SavedModel {
+        let mut records = self.records.iter();
+        let steps = self
+            .stages
+            .iter()
+            .zip(&self.states)
+            .map(|(stage, state)| match stage {
+                StepInstance::Pivot(kind) => SavedStep::Pivot {
+                    pivot: match kind {
+                        PivotKind::Panel => "panel".into(),
+                        PivotKind::Trends => "trends".into(),
+                    },
+                },
+                StepInstance::Plugin(instance) => {
+                    let record = records.next();
+                    SavedStep::Plugin {
+                        plugin: instance.library().metadata().name.clone(),
+                        version: instance.library().metadata().version.clone(),
+                        sha256: record.map(|r| r.sha256.clone()).unwrap_or_default(),
+                        params: instance.params().clone(),
+                        state: hex::encode(state),
+                    }
+                }
+            })
+            .collect();
+        SavedModel {
+            format: MODEL_FORMAT.to_string(),
+            dataset: dataset.to_string(),
+            description,
+            steps,
+        }
     }
 
     /// One streaming pass of a fresh source through every stage fitted so far.
@@ -145,7 +297,12 @@ impl FittedChain {
     ) -> Result<BatchReader, PipelineError> {
         let mut reader = source().map_err(PipelineError::Source)?;
         for stage in self.stages.iter_mut().take(stages) {
-            reader = Box::new(stage.apply(reader)?);
+            reader = match stage {
+                StepInstance::Plugin(instance) => Box::new(instance.apply(reader)?),
+                StepInstance::Pivot(kind) => Box::new(
+                    Pivot::new(*kind, reader).map_err(|e| PipelineError::Source(e.to_string()))?,
+                ),
+            };
         }
         Ok(reader)
     }
@@ -171,4 +328,45 @@ impl FittedChain {
             self.records.iter().map(|r| json!({"stage": r.name, "params": r.params})).collect();
         (Value::Array(plugins), Value::Array(params))
     }
+}
+
+/// The format tag of a saved model file.
+pub const MODEL_FORMAT: &str = "dfr-model-1";
+
+/// A fitted chain saved to a file (JSON): what it was trained on, and each step with the
+/// plugin's name, version and checksum, the resolved parameters and the fitted state (hex).
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct SavedModel {
+    /// [`MODEL_FORMAT`].
+    pub format: String,
+    /// The dataset it was trained on.
+    pub dataset: String,
+    /// What the model is (feature set, seed, metrics on its test split).
+    pub description: Value,
+    /// The steps, in order.
+    pub steps: Vec<SavedStep>,
+}
+
+/// One saved step.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum SavedStep {
+    /// A plugin stage with its state.
+    Plugin {
+        /// The plugin's name.
+        plugin: String,
+        /// Its version.
+        version: String,
+        /// The file's checksum when the model was made.
+        sha256: String,
+        /// The resolved parameters.
+        params: Map<String, Value>,
+        /// The fitted state, hex-encoded (empty for stages that are not fitted).
+        state: String,
+    },
+    /// A host-side pivot (`panel` or `trends`).
+    Pivot {
+        /// Which table it pivots.
+        pivot: String,
+    },
 }

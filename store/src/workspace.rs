@@ -385,6 +385,22 @@ impl Workspace {
             .map_err(self.catalog_err())
     }
 
+    /// The objects of a dataset as (object id, label), in file order.
+    pub async fn objects(&self, name: &str) -> Result<Vec<(String, String)>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT o.object_id, o.label FROM objects o JOIN datasets d ON d.id = o.dataset_id \
+             WHERE d.name = ? ORDER BY o.position",
+        )
+        .bind(name)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(self.catalog_err())?;
+        rows.iter()
+            .map(|r| Ok((r.try_get("object_id")?, r.try_get("label")?)))
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(self.catalog_err())
+    }
+
     /// Sensors and objects per class of a dataset.
     pub async fn detail(&self, name: &str) -> Result<DatasetDetail, StoreError> {
         let summary = self.require(name).await?;
