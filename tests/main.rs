@@ -5,5 +5,6 @@ mod util;
 mod bad_input;
 mod import;
 mod mine;
+mod model;
 mod plugin_host;
 mod simulate;

@@ -7,6 +7,7 @@ use dfr_store::Workspace;
 pub mod datasets;
 pub mod import;
 pub mod mine;
+pub mod model;
 pub mod plugins;
 pub mod simulate;
 

@@ -17,7 +17,7 @@ pub mod parquet;
 pub mod ts;
 
 /// A panel read object by object.
-pub trait PanelSource {
+pub trait PanelSource: Send {
     /// The sensors, in column order; every object has one series per sensor.
     fn sensors(&self) -> &[SensorMeta];
 

@@ -1,0 +1,324 @@
+//! `dfr train DATASET` (fit a feature set and an MLP on a stratified split, report the test
+//! scores, save the model) and `dfr predict MODEL FILE` (classify new recordings with it).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context as _, bail};
+use arrow::array::{Array, AsArray, RecordBatch, RecordBatchReader};
+use arrow::datatypes::{Float64Type, SchemaRef};
+use clap::{Args, ValueEnum};
+use dfr_core::PanelSource;
+use dfr_core::evaluation::{Evaluation, Scored, evaluate};
+use dfr_core::panel::{PanelBatchBuilder, panel_schema};
+use dfr_core::pipeline::{FittedChain, MODEL_FORMAT, SavedModel, StageSpec, plan};
+use dfr_core::plugin_host::Discovery;
+use dfr_core::protocol::{WithSplit, stratified_split};
+use dfr_core::sources::{self, ImportOptions};
+use dfr_plugin_sdk::{BatchReader, TableKind};
+use dfr_store::open_panel_file;
+use serde_json::{Map, Value, json};
+
+use super::Context;
+use crate::output;
+
+/// The feature sets a model can be trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FeatureSet {
+    /// The normalised readings (V·T inputs).
+    Raw,
+    /// Principal components of the normalised readings.
+    Pca,
+    /// The selected dFr trends (pairs·(T−1) inputs before selection).
+    Dfr,
+}
+
+impl FeatureSet {
+    /// The name as the CLI spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            FeatureSet::Raw => "raw",
+            FeatureSet::Pca => "pca",
+            FeatureSet::Dfr => "dfr",
+        }
+    }
+}
+
+/// Options of `dfr train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The dataset.
+    dataset: String,
+    /// The features the MLP learns from.
+    #[arg(long, value_enum, default_value = "dfr")]
+    features: FeatureSet,
+    /// Where to save the model (JSON).
+    #[arg(long, value_name = "FILE")]
+    model: PathBuf,
+    /// The split's seed (stratified, the paper's 75 % / 25 %).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The share of each class held out for testing.
+    #[arg(long, default_value_t = 0.25)]
+    test_share: f64,
+    /// Time points per object.
+    #[arg(long, default_value_t = 10)]
+    timepoints: i64,
+    /// Hidden layer sizes, e.g. `60` or `60,30` (Weka's wildcards a, i, o, t allowed).
+    #[arg(long, default_value = "a")]
+    hidden: String,
+    /// Training epochs.
+    #[arg(long, default_value_t = 500)]
+    epochs: i64,
+    /// Learning rate.
+    #[arg(long, default_value_t = 0.3)]
+    learning_rate: f64,
+    /// sgd (with momentum) or adam.
+    #[arg(long, default_value = "sgd")]
+    optimizer: String,
+    /// θ of the dFr feature-selection filter (threshold method, share 0.5).
+    #[arg(long, default_value_t = 0.05)]
+    theta: f64,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Options of `dfr predict`.
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// A model saved by `dfr train`.
+    model: PathBuf,
+    /// The recordings to classify (any format `dfr import` reads).
+    file: PathBuf,
+    /// The file's format (default: from its extension).
+    #[arg(long, value_enum)]
+    format: Option<super::import::FormatArg>,
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn params(value: Value) -> Map<String, Value> {
+    value.as_object().cloned().unwrap_or_default()
+}
+
+/// The stages of a feature set followed by the MLP.
+pub fn feature_stages(
+    plugins: &Discovery,
+    features: FeatureSet,
+    timepoints: i64,
+    mlp: Map<String, Value>,
+    theta: f64,
+) -> anyhow::Result<Vec<StageSpec>> {
+    let stage = |name: &str, p: Value| -> anyhow::Result<StageSpec> {
+        Ok(StageSpec { plugin: plugins.get(name)?, params: params(p) })
+    };
+    let mut stages = vec![stage("normalise", json!({"timepoints": timepoints, "mode": "train"}))?];
+    match features {
+        FeatureSet::Raw => {}
+        FeatureSet::Pca => stages.push(stage("pca", json!({}))?),
+        FeatureSet::Dfr => {
+            stages.push(stage("dfr", json!({}))?);
+            stages.push(stage("filter", json!({"mode": "select", "theta": theta, "share": 0.5}))?);
+        }
+    }
+    stages.push(StageSpec { plugin: plugins.get("mlp")?, params: mlp });
+    Ok(stages)
+}
+
+/// Reads a predictions stream into scored objects (restricted to `split` when given) and the
+/// class order of its score columns.
+pub fn read_predictions(
+    reader: BatchReader,
+    split: Option<&str>,
+) -> anyhow::Result<(Vec<(String, Option<String>, Scored)>, Vec<String>)> {
+    let schema = reader.schema();
+    let classes: Vec<String> = schema.fields()[4..].iter().map(|f| f.name().clone()).collect();
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch?;
+        let ids = batch.column(0).as_string::<i32>();
+        let labels = batch.column(1).as_string::<i32>();
+        let splits = batch.column(2).as_string::<i32>();
+        let predicted = batch.column(3).as_string::<i32>();
+        let scores: Vec<_> = (4..batch.num_columns())
+            .map(|c| batch.column(c).as_primitive::<Float64Type>().clone())
+            .collect();
+        for r in 0..batch.num_rows() {
+            let s = (!splits.is_null(r)).then(|| splits.value(r).to_string());
+            if split.is_some() && s.as_deref() != split {
+                continue;
+            }
+            out.push((
+                ids.value(r).to_string(),
+                s,
+                Scored {
+                    label: labels.value(r).to_string(),
+                    predicted: predicted.value(r).to_string(),
+                    outputs: scores
+                        .iter()
+                        .map(|c| if c.is_null(r) { 0.0 } else { c.value(r) })
+                        .collect(),
+                },
+            ));
+        }
+    }
+    Ok((out, classes))
+}
+
+/// Runs `dfr train`.
+pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
+    let Some(ws) = ctx.existing_workspace().await? else {
+        bail!(
+            "no dataset named '{}': workspace {} has no catalog",
+            args.dataset,
+            ctx.workspace.display()
+        );
+    };
+    let file = ws.dataset_file(&args.dataset).await;
+    let objects = ws.objects(&args.dataset).await;
+    ws.close().await;
+    let (file, objects) = (file?, objects?);
+    let split = Arc::new(
+        stratified_split(&objects, args.test_share, args.seed)
+            .with_context(|| format!("dataset '{}'", args.dataset))?,
+    );
+    let plugins = ctx.discover_plugins();
+    let mlp = params(json!({
+        "hidden": args.hidden, "epochs": args.epochs, "learning_rate": args.learning_rate,
+        "optimizer": args.optimizer, "seed": args.seed,
+    }));
+    let stages = feature_stages(&plugins, args.features, args.timepoints, mlp, args.theta)?;
+    let steps = plan(stages, TableKind::Panel)?;
+    let source = {
+        let split = split.clone();
+        move || -> Result<BatchReader, String> {
+            let reader = open_panel_file(&file).map_err(|e| e.to_string())?;
+            Ok(Box::new(WithSplit::new(reader, split.clone())))
+        }
+    };
+    let started = std::time::Instant::now();
+    let mut chain = FittedChain::fit_steps(&steps, &source)?;
+    let (scored, classes) = read_predictions(chain.stream(&source)?, Some("test"))?;
+    let eval = evaluate(&scored.iter().map(|(_, _, s)| s.clone()).collect::<Vec<_>>(), &classes);
+    let seconds = started.elapsed().as_secs_f64();
+    let description = json!({
+        "features": args.features.name(), "seed": args.seed, "test_share": args.test_share,
+        "timepoints": args.timepoints, "classes": classes, "test": eval, "seconds": seconds,
+    });
+    let model = chain.to_model(&args.dataset, description.clone());
+    write_model(&args.model, &model)?;
+    if args.json {
+        let mut report = description;
+        report["model"] = json!(args.model.display().to_string());
+        report["dataset"] = json!(args.dataset);
+        return output::json(&report);
+    }
+    print_evaluation(&args.dataset, args.features.name(), &eval);
+    println!("saved model to {}", args.model.display());
+    Ok(())
+}
+
+fn print_evaluation(dataset: &str, features: &str, e: &Evaluation) {
+    println!(
+        "{dataset} / {features}: {} test objects — accuracy {:.1} %, boundary 0.1 {:.1} %, boundary 0.2 {:.1} %, MSE {:.3}",
+        e.objects,
+        100.0 * e.accuracy,
+        100.0 * e.boundary_01,
+        100.0 * e.boundary_02,
+        e.mse
+    );
+}
+
+fn write_model(path: &Path, model: &SavedModel) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let temp = tempfile::Builder::new()
+        .prefix(".dfr-model-")
+        .tempfile_in(&dir)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    serde_json::to_writer(std::io::BufWriter::new(temp.as_file()), model)?;
+    temp.as_file().sync_all()?;
+    temp.persist(path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// The objects of a panel source as record batches, one object per push.
+struct SourceBatches {
+    source: Box<dyn PanelSource>,
+    builder: PanelBatchBuilder,
+    schema: SchemaRef,
+}
+
+impl Iterator for SourceBatches {
+    type Item = Result<RecordBatch, arrow::error::ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while self.builder.rows() < 64 * 1024 {
+            match self.source.next_object() {
+                Ok(Some(o)) => self.builder.push(&o),
+                Ok(None) => break,
+                Err(e) => return Some(Err(arrow::error::ArrowError::ExternalError(Box::new(e)))),
+            }
+        }
+        (self.builder.rows() > 0).then(|| Ok(self.builder.finish()))
+    }
+}
+
+impl RecordBatchReader for SourceBatches {
+    fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+}
+
+/// Runs `dfr predict`.
+pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.model)
+        .with_context(|| format!("cannot read model {}", args.model.display()))?;
+    let model: SavedModel = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a dfr model", args.model.display()))?;
+    if model.format != MODEL_FORMAT {
+        bail!(
+            "{}: model format '{}', this dfr reads '{MODEL_FORMAT}'",
+            args.model.display(),
+            model.format
+        );
+    }
+    let plugins = ctx.discover_plugins();
+    let mut chain = FittedChain::restore(&model, &plugins)
+        .with_context(|| format!("cannot restore model {}", args.model.display()))?;
+    let format = args.format.map(sources::Format::from);
+    // Validate the whole file first; then stream it once through the model.
+    let check = sources::open(&args.file, format, &ImportOptions::default())?;
+    let sensors = check.sensors().to_vec();
+    drop(check);
+    let file = args.file.clone();
+    let source = move || -> Result<BatchReader, String> {
+        let source =
+            sources::open(&file, format, &ImportOptions::default()).map_err(|e| e.to_string())?;
+        let builder = PanelBatchBuilder::new(&sensors);
+        Ok(Box::new(SourceBatches { source, builder, schema: panel_schema(&sensors) }))
+    };
+    let (scored, classes) = read_predictions(chain.stream(&source)?, None)?;
+    if args.json {
+        let rows: Vec<Value> = scored
+            .iter()
+            .map(|(id, _, s)| {
+                let scores: Map<String, Value> =
+                    classes.iter().cloned().zip(s.outputs.iter().map(|&x| json!(x))).collect();
+                json!({"object_id": id, "label": s.label, "predicted": s.predicted, "scores": scores})
+            })
+            .collect();
+        return output::json(&rows);
+    }
+    let mut table = output::table(["object_id", "label", "predicted", "score"]);
+    for (id, _, s) in &scored {
+        let best = s.outputs.iter().cloned().fold(f64::NAN, f64::max);
+        table.add_row(vec![id.clone(), s.label.clone(), s.predicted.clone(), format!("{best:.3}")]);
+    }
+    println!("{table}");
+    Ok(())
+}
