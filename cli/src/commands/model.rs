@@ -127,12 +127,15 @@ pub fn feature_stages(
     Ok(stages)
 }
 
+/// One predicted object: its id, its split, and its scores.
+pub type PredictionRow = (String, Option<String>, Scored);
+
 /// Reads a predictions stream into scored objects (restricted to `split` when given) and the
 /// class order of its score columns.
 pub fn read_predictions(
     reader: BatchReader,
     split: Option<&str>,
-) -> anyhow::Result<(Vec<(String, Option<String>, Scored)>, Vec<String>)> {
+) -> anyhow::Result<(Vec<PredictionRow>, Vec<String>)> {
     let schema = reader.schema();
     let classes: Vec<String> = schema.fields()[4..].iter().map(|f| f.name().clone()).collect();
     let mut out = Vec::new();
