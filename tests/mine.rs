@@ -166,3 +166,87 @@ fn mining_errors_are_clear_and_record_nothing() {
     assert!(err.contains("epsilon"), "{err}");
     crate::util::assert_unchanged(&before, &t.snapshot(), "refused runs write nothing");
 }
+
+#[test]
+fn class_level_peaks_at_t6_match_an_independent_computation() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    let report = t.dfr().args(["mine", "BasicMotions", "--normalise", "whole", "--json"]).json();
+    let run = report["run"].as_i64().expect("run").to_string();
+    let got = t.dfr().args(["trends", &run, "--peak-at", "6", "--json"]).json();
+
+    // Independently: the class mean trend of every (class, pair), its first argmax |mean|, and
+    // the share of the class's objects whose own trend peaks at the same t.
+    let labels: BTreeMap<String, String> =
+        basic_motions().into_iter().map(|(id, (label, _))| (id, label)).collect();
+    let values = expected(10, 0.01);
+    let names = ["dim_0", "dim_1", "dim_2", "dim_3", "dim_4", "dim_5"];
+    let peak = |v: &[f64]| {
+        v.iter()
+            .enumerate()
+            .fold((0, -1.0f64), |best, (i, x)| if x.abs() > best.1 { (i, x.abs()) } else { best })
+            .0
+            + 1
+    };
+    let mut want: Vec<(String, String, String, f64)> = Vec::new();
+    let classes: std::collections::BTreeSet<&String> = labels.values().collect();
+    for class in classes {
+        let members: Vec<&String> =
+            labels.iter().filter(|(_, l)| *l == class).map(|(id, _)| id).collect();
+        for a in 0..6 {
+            for b in a + 1..6 {
+                let trend = |id: &String| {
+                    (1..10).map(|t| values[&(id.clone(), a, b, t)]).collect::<Vec<_>>()
+                };
+                let mean: Vec<f64> = (0..9)
+                    .map(|i| {
+                        members.iter().map(|id| trend(id)[i]).sum::<f64>() / members.len() as f64
+                    })
+                    .collect();
+                if peak(&mean) == 6 {
+                    let agree = members.iter().filter(|id| peak(&trend(id)) == 6).count();
+                    want.push((
+                        class.clone(),
+                        names[a].into(),
+                        names[b].into(),
+                        agree as f64 / members.len() as f64,
+                    ));
+                }
+            }
+        }
+    }
+    let mut got_rows: Vec<(String, String, String, f64)> = got
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|r| {
+            assert_eq!(r["peak_t"], 6, "{r}");
+            (
+                r["class"].as_str().unwrap_or("").to_string(),
+                r["a"].as_str().unwrap_or("").to_string(),
+                r["b"].as_str().unwrap_or("").to_string(),
+                r["support"].as_f64().unwrap_or(-1.0),
+            )
+        })
+        .collect();
+    got_rows.sort_by(|x, y| (&x.0, &x.1, &x.2).cmp(&(&y.0, &y.1, &y.2)));
+    assert!(!want.is_empty(), "the data has pairs peaking at t = 6");
+    assert_eq!(got_rows.len(), want.len(), "got {got_rows:?}, want {want:?}");
+    for (g, w) in got_rows.iter().zip(&want) {
+        assert_eq!((&g.0, &g.1, &g.2), (&w.0, &w.1, &w.2));
+        assert!((g.3 - w.3).abs() < 1e-12, "support of {g:?} vs {w:?}");
+    }
+
+    // Object level: every (object, pair) whose own trend peaks at 6, with its class.
+    let objects =
+        t.dfr().args(["trends", &run, "--level", "object", "--peak-at", "6", "--json"]).json();
+    let n = values
+        .keys()
+        .filter(|(_, _, _, t)| *t == 1)
+        .filter(|(id, a, b, _)| {
+            peak(&(1..10).map(|t| values[&(id.clone(), *a, *b, t)]).collect::<Vec<_>>()) == 6
+        })
+        .count();
+    assert_eq!(objects.as_array().map(Vec::len), Some(n));
+}

@@ -132,6 +132,123 @@ impl ClassTrendBuilder {
     }
 }
 
+/// One (object, pair) trend's summary, with its identity.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObjectTrend {
+    /// The object.
+    pub object_id: String,
+    /// Its class.
+    pub class: String,
+    /// The pair's first sensor.
+    pub a: String,
+    /// The pair's second sensor.
+    pub b: String,
+    /// The summary.
+    #[serde(flatten)]
+    pub summary: TrendSummary,
+}
+
+/// One (class, pair)'s class-level trend, with its identity.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassPairTrend {
+    /// The class.
+    pub class: String,
+    /// The pair's first sensor.
+    pub a: String,
+    /// The pair's second sensor.
+    pub b: String,
+    /// The class-level trend.
+    #[serde(flatten)]
+    pub trend: ClassTrend,
+}
+
+/// Collects summaries from a trends stream (rows grouped by object, in any t and pair order
+/// within an object) as it streams past: per-object summaries as each object completes, and
+/// per-(class, pair) accumulators for the class-level trends. Memory holds one object's trends
+/// plus one accumulator per (class, pair).
+#[derive(Debug, Default)]
+pub struct TrendCollector {
+    local_threshold: f64,
+    current: Option<(String, String)>,
+    values: Vec<((String, String), Vec<Option<f64>>)>,
+    index: std::collections::HashMap<(String, String), usize>,
+    objects: Vec<ObjectTrend>,
+    classes: std::collections::BTreeMap<(String, String, String), ClassTrendBuilder>,
+}
+
+impl TrendCollector {
+    /// A collector whose local peaks must reach `local_threshold` in magnitude.
+    pub fn new(local_threshold: f64) -> Self {
+        TrendCollector { local_threshold, ..Self::default() }
+    }
+
+    /// Observes one trends batch (`object_id, label, split, a, b, t, dfr`).
+    pub fn observe(
+        &mut self,
+        batch: &arrow::array::RecordBatch,
+    ) -> Result<(), arrow::error::ArrowError> {
+        use arrow::array::{Array, AsArray};
+        use arrow::compute::cast;
+        use arrow::datatypes::{DataType, Float64Type, Int64Type};
+        let text = |i: usize| -> Result<arrow::array::StringArray, arrow::error::ArrowError> {
+            Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
+        };
+        let (ids, labels, a, b) = (text(0)?, text(1)?, text(3)?, text(4)?);
+        let t = cast(batch.column(5), &DataType::Int64)?;
+        let t = t.as_primitive::<Int64Type>();
+        let dfr = cast(batch.column(6), &DataType::Float64)?;
+        let dfr = dfr.as_primitive::<Float64Type>();
+        for r in 0..batch.num_rows() {
+            if self.current.as_ref().is_none_or(|(id, _)| id != ids.value(r)) {
+                self.end_object();
+                self.current = Some((ids.value(r).to_string(), labels.value(r).to_string()));
+            }
+            let pair = (a.value(r).to_string(), b.value(r).to_string());
+            let slot = match self.index.get(&pair) {
+                Some(&i) => i,
+                None => {
+                    self.index.insert(pair.clone(), self.values.len());
+                    self.values.push((pair, Vec::new()));
+                    self.values.len() - 1
+                }
+            };
+            let index = (t.value(r).max(1) - 1) as usize;
+            let values = &mut self.values[slot].1;
+            if values.len() <= index {
+                values.resize(index + 1, None);
+            }
+            values[index] = (!dfr.is_null(r)).then(|| dfr.value(r));
+        }
+        Ok(())
+    }
+
+    fn end_object(&mut self) {
+        let Some((id, class)) = self.current.take() else { return };
+        self.index.clear();
+        for ((a, b), values) in self.values.drain(..) {
+            self.classes.entry((class.clone(), a.clone(), b.clone())).or_default().add(&values);
+            self.objects.push(ObjectTrend {
+                object_id: id.clone(),
+                class: class.clone(),
+                a,
+                b,
+                summary: TrendSummary::of(&values, self.local_threshold),
+            });
+        }
+    }
+
+    /// The object-level summaries (in stream order) and the class-level trends (by class, pair).
+    pub fn finish(mut self) -> (Vec<ObjectTrend>, Vec<ClassPairTrend>) {
+        self.end_object();
+        let classes = self
+            .classes
+            .into_iter()
+            .map(|((class, a, b), builder)| ClassPairTrend { class, a, b, trend: builder.finish() })
+            .collect();
+        (self.objects, classes)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

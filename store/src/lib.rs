@@ -9,11 +9,15 @@ mod dataset_file;
 mod error;
 mod runs;
 mod table_file;
+mod trends;
 mod workspace;
 
 pub use error::StoreError;
 pub use runs::{NewRun, RunRecord};
 pub use table_file::{TableFormat, write_table_file};
+pub use trends::{
+    ClassTrendRow, ObjectTrendRow, TrendQuery, read_object_summaries, write_object_summaries,
+};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
     open_panel_file,

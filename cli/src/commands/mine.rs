@@ -11,8 +11,9 @@ use arrow::datatypes::SchemaRef;
 use clap::Args;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
 use dfr_core::pipeline::{FittedChain, StageSpec, check_kinds};
+use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::{NewRun, Workspace, open_panel_file, write_table_file};
+use dfr_store::{NewRun, Workspace, open_panel_file, write_object_summaries, write_table_file};
 use serde_json::{Map, Value, json};
 
 use super::Context;
@@ -227,13 +228,17 @@ async fn mine(
         })
         .await?;
     let outcome = mine_into(ws, &mut chain, &source, run_id, args.out.as_deref(), counts);
-    let (rows, trends_file) = match outcome {
+    let (rows, trends_file, class_trends) = match outcome {
         Ok(done) => done,
         Err(e) => {
             ws.fail_run(run_id, &format!("{e:#}")).await?;
             return Err(e.context(format!("run {run_id} failed")));
         }
     };
+    if let Err(e) = ws.save_class_trends(run_id, &class_trends).await {
+        ws.fail_run(run_id, &e.to_string()).await?;
+        return Err(anyhow::Error::new(e).context(format!("run {run_id} failed")));
+    }
     let seconds = started.elapsed().as_secs_f64();
     let mut report = json!({
         "run": run_id, "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),
@@ -286,15 +291,23 @@ fn mine_into(
     run_id: i64,
     out: Option<&Path>,
     counts: Counts,
-) -> anyhow::Result<(u64, String)> {
+) -> anyhow::Result<(u64, String, Vec<ClassPairTrend>)> {
     let dir = ws.run_dir(run_id)?;
     let stored = dir.join("trends.parquet");
     let bar = progress::objects("mining", Some(counts.objects as usize));
     let reader = chain.stream(source)?;
-    let mut reader = Progress { inner: reader, bar: bar.clone(), current: None, done: 0 };
+    let mut reader = Progress {
+        inner: reader,
+        bar: bar.clone(),
+        current: None,
+        done: 0,
+        collector: TrendCollector::new(0.0),
+    };
     let rows = write_table_file(&stored, &mut reader);
     bar.finish_and_clear();
     let rows = rows?;
+    let (objects, classes) = reader.collector.finish();
+    write_object_summaries(&dir.join("summaries.parquet"), &objects)?;
     if let Some(out) = out {
         // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
         let mut back = open_panel_file(&stored)?;
@@ -310,7 +323,7 @@ fn mine_into(
         write_table_file(out, &mut reader)?;
     }
     let relative = stored.strip_prefix(ws.root()).unwrap_or(&stored).display().to_string();
-    Ok((rows, relative))
+    Ok((rows, relative, classes))
 }
 
 /// Advances a progress bar as objects stream past.
@@ -319,6 +332,7 @@ struct Progress {
     bar: indicatif::ProgressBar,
     current: Option<String>,
     done: u64,
+    collector: TrendCollector,
 }
 
 impl Iterator for Progress {
@@ -327,6 +341,9 @@ impl Iterator for Progress {
     fn next(&mut self) -> Option<Self::Item> {
         let item = self.inner.next()?;
         if let Ok(batch) = &item {
+            if let Err(e) = self.collector.observe(batch) {
+                return Some(Err(e));
+            }
             let ids = batch.column(0).as_string::<i32>();
             for i in 0..batch.num_rows() {
                 if self.current.as_deref() != Some(ids.value(i)) {

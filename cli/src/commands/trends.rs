@@ -1,0 +1,120 @@
+//! `dfr trends RUN`: what a mining run found — class-level trends (their peaks and support) from
+//! the catalog, or object-level summaries from the run's Parquet file.
+
+use anyhow::bail;
+use clap::{Args, ValueEnum};
+use dfr_store::{TrendQuery, read_object_summaries};
+
+use super::Context;
+use crate::output;
+
+/// Which trends a query reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Level {
+    /// The mean trend of each (class, pair), with its support.
+    Class,
+    /// Each (object, pair) trend.
+    Object,
+}
+
+/// Options of `dfr trends`.
+#[derive(Debug, Args)]
+pub struct TrendsArgs {
+    /// The run's id (as `dfr mine` printed it).
+    run: i64,
+    /// Trends whose peak is at this t (1-based).
+    #[arg(long)]
+    peak_at: Option<i64>,
+    /// Only this pair, `A,B`.
+    #[arg(long, value_name = "A,B")]
+    pair: Option<String>,
+    /// Only this class.
+    #[arg(long)]
+    class: Option<String>,
+    /// The K strongest by peak magnitude.
+    #[arg(long)]
+    top: Option<usize>,
+    /// At least this support (class level).
+    #[arg(long)]
+    min_support: Option<f64>,
+    /// Class-level (default) or object-level trends.
+    #[arg(long, value_enum, default_value = "class")]
+    level: Level,
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `dfr trends`.
+pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
+    let pair = match &args.pair {
+        None => None,
+        Some(p) => match p.split_once(',') {
+            Some((a, b)) => Some((a.trim().to_string(), b.trim().to_string())),
+            None => bail!("--pair '{p}': write a pair as A,B"),
+        },
+    };
+    let query = TrendQuery {
+        peak_at: args.peak_at,
+        pair,
+        class: args.class.clone(),
+        min_support: args.min_support,
+        top: args.top,
+    };
+    let Some(ws) = ctx.existing_workspace().await? else {
+        bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
+    };
+    let record = ws.run_record(args.run).await;
+    let rows = match (&record, args.level) {
+        (Ok(Some(r)), _) if r.kind != "mine" || r.status != "done" => Err(anyhow::anyhow!(
+            "run {} is a {} run with status {}: it has no trends",
+            r.id,
+            r.kind,
+            r.status
+        )),
+        (Ok(Some(_)), Level::Class) => ws
+            .class_trends(args.run, &query)
+            .await
+            .map(|v| serde_json::to_value(v).unwrap_or_default())
+            .map_err(Into::into),
+        (Ok(Some(_)), Level::Object) => {
+            let path = ws.root().join("runs").join(args.run.to_string()).join("summaries.parquet");
+            read_object_summaries(&path, &query)
+                .map(|v| serde_json::to_value(v).unwrap_or_default())
+                .map_err(Into::into)
+        }
+        (Ok(None), _) => {
+            Err(anyhow::anyhow!("no run {} in workspace {}", args.run, ctx.workspace.display()))
+        }
+        (Err(_), _) => Err(anyhow::anyhow!("cannot read run {}", args.run)),
+    };
+    ws.close().await;
+    let rows = rows?;
+    if args.json {
+        return output::json(&rows);
+    }
+    let list = rows.as_array().cloned().unwrap_or_default();
+    if list.is_empty() {
+        println!("no trends match");
+        return Ok(());
+    }
+    let fmt = |v: &serde_json::Value| match v {
+        serde_json::Value::Number(n) => n.as_f64().map_or(n.to_string(), |x| {
+            if x.fract() == 0.0 && x.abs() < 1e15 { format!("{x}") } else { format!("{x:.4}") }
+        }),
+        serde_json::Value::Null => String::new(),
+        other => other.as_str().map_or(other.to_string(), str::to_string),
+    };
+    let columns: &[&str] = match args.level {
+        Level::Class => &["class", "a", "b", "peak_t", "peak_value", "support", "objects"],
+        Level::Object => {
+            &["object_id", "class", "a", "b", "peak_t", "peak_value", "mean", "max_abs"]
+        }
+    };
+    let mut table = output::table(columns.iter().copied());
+    for row in &list {
+        table.add_row(columns.iter().map(|c| fmt(&row[*c])).collect::<Vec<_>>());
+    }
+    println!("{table}");
+    Ok(())
+}

@@ -1,0 +1,681 @@
+//! The network itself, on ndarray matrices (no Arrow): a feed-forward MLP trained by
+//! back-propagation of the squared error.
+//!
+//! - Layers: inputs → ≥ 1 hidden layer (sigmoid, tanh or relu) → one sigmoid output per class.
+//! - Targets are one-hot. The loss of one object is E = ½ Σ_k (y_k − t_k)², the constant ½ of
+//!   the back-propagation literature (Rumelhart et al. 1986, Weka), so the output delta is
+//!   (y − t) ⊙ y(1 − y) without a factor 2. A mini-batch's gradient is the *mean* of its objects'
+//!   gradients, so batch size 1 is exactly Weka's online update and larger batches keep the
+//!   same scale of learning rate.
+//! - Weights start uniform in [−0.05, 0.05] (Weka), biases too, drawn from a
+//!   [`ChaCha8Rng`] seeded with the seed: layer by layer, the weight matrix row by row (inputs ×
+//!   units) then the biases. Every epoch visits the training objects in an order shuffled by the
+//!   same generator. Nothing runs on other threads, so a seed gives the same network bit for bit
+//!   (on one machine and build: matrixmultiply picks its kernel, FMA or not, by CPU).
+//!
+//! Where the time goes: per mini-batch of m objects and each layer of k inputs and n units,
+//! three matrix products of m·k·n multiply-adds each — forward `A·W`, backward `Δ·Wᵀ` (not for
+//! the first layer: inputs need no delta) and the gradient `Aᵀ·Δ` — through matrixmultiply's
+//! `general_mat_mul` into buffers allocated once per fit ([`Workspace`]); then one element-wise
+//! pass over the activations (an `exp` per unit and object, the only transcendental work besides
+//! Adam's) and one over the weights for the update. With SGD the gradient product writes
+//! straight into the velocity (`V ← μ·V − (η/m)·AᵀΔ`), so the update is a single add. Nothing is
+//! allocated inside the epoch loop.
+//!
+//! Batch size 1 (online updates, the default) has its own path: a one-row GEMM would pad the
+//! row to the kernel's 4–8 and pack W on every call, so the forward pass is a sum of W's rows
+//! (skipping zero inputs), the backward pass row dot products, and the outer product `aᵀδ` is
+//! fused into the update — SGD touches W and V once per object, Adam W, M and V once. There the
+//! update's memory traffic (SGD) or Adam's √ and division per weight dominate. Measured on a
+//! paper-sized 240-166-14 network, 210 objects, release build, one core: ≈ 5 ms per epoch with
+//! SGD online, ≈ 20 ms with Adam online, ≈ 1.2 ms with batches of 200 (GEMM-bound); a busy
+//! machine adds up to half again.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{Array1, Array2, ArrayView2, Axis, Zip, s};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::errors::MlpError;
+use crate::hyperparams::{Activation, MlpValidParams, Optimizer, sigmoid};
+
+/// Initial weights and biases are uniform in [−INIT_RANGE, INIT_RANGE] (Weka).
+pub const INIT_RANGE: f64 = 0.05;
+/// Adam's β₁.
+pub const ADAM_BETA1: f64 = 0.9;
+/// Adam's β₂.
+pub const ADAM_BETA2: f64 = 0.999;
+/// Adam's ε.
+pub const ADAM_EPSILON: f64 = 1e-8;
+
+/// One layer of connections: `weights` is inputs × units, so a batch's net inputs are
+/// `A · weights + biases` (one row per object).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layer {
+    /// Inputs × units.
+    pub weights: Array2<f64>,
+    /// One per unit.
+    pub biases: Array1<f64>,
+}
+
+/// A trained (or restored) network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    activation: Activation,
+    layers: Vec<Layer>,
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainingReport {
+    /// The mean loss ½Σ(y − t)² per object in each epoch (measured on the forward passes of
+    /// the epoch, while the weights moved).
+    pub loss: Vec<f64>,
+    /// Weight updates made.
+    pub updates: u64,
+}
+
+impl TrainingReport {
+    /// The last epoch's mean loss.
+    pub fn final_loss(&self) -> f64 {
+        self.loss.last().copied().unwrap_or(f64::NAN)
+    }
+}
+
+impl Mlp {
+    /// A network from its layers; their shapes must chain (each layer's units are the next
+    /// one's inputs) and there must be at least one hidden layer.
+    pub fn from_layers(activation: Activation, layers: Vec<Layer>) -> Result<Self, MlpError> {
+        if layers.len() < 2 {
+            return Err(MlpError::Shape(format!(
+                "an MLP has at least one hidden layer, so at least 2 layers of weights; got {}",
+                layers.len()
+            )));
+        }
+        for (i, l) in layers.iter().enumerate() {
+            if l.weights.ncols() != l.biases.len() {
+                return Err(MlpError::Shape(format!(
+                    "layer {i} has {} units but {} biases",
+                    l.weights.ncols(),
+                    l.biases.len()
+                )));
+            }
+            if l.weights.nrows() == 0 || l.weights.ncols() == 0 {
+                return Err(MlpError::Shape(format!("layer {i} is empty")));
+            }
+            if i > 0 && layers[i - 1].weights.ncols() != l.weights.nrows() {
+                return Err(MlpError::Shape(format!(
+                    "layer {} has {} units but layer {i} takes {} inputs",
+                    i - 1,
+                    layers[i - 1].weights.ncols(),
+                    l.weights.nrows()
+                )));
+            }
+        }
+        Ok(Mlp { activation, layers })
+    }
+
+    /// Randomly initialised weights for these layer sizes (inputs, hidden…, outputs).
+    fn initialise(activation: Activation, sizes: &[usize], rng: &mut ChaCha8Rng) -> Self {
+        let layers = sizes
+            .windows(2)
+            .map(|w| {
+                let weights = Array2::from_shape_simple_fn((w[0], w[1]), || {
+                    rng.random_range(-INIT_RANGE..=INIT_RANGE)
+                });
+                let biases = Array1::from_shape_simple_fn(w[1], || {
+                    rng.random_range(-INIT_RANGE..=INIT_RANGE)
+                });
+                Layer { weights, biases }
+            })
+            .collect();
+        Mlp { activation, layers }
+    }
+
+    /// Trains a network on `x` (objects × inputs) with `targets[i]` the class index of object
+    /// `i`, for `classes` classes.
+    pub fn fit(
+        params: &MlpValidParams,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        classes: usize,
+    ) -> Result<(Mlp, TrainingReport), MlpError> {
+        let (n, inputs) = x.dim();
+        if targets.len() != n {
+            return Err(MlpError::Shape(format!("{n} objects but {} targets", targets.len())));
+        }
+        if n == 0 {
+            return Err(MlpError::NoTrainRows);
+        }
+        if inputs == 0 {
+            return Err(MlpError::NoFeatures);
+        }
+        if classes < 2 {
+            return Err(MlpError::Shape(format!("{classes} classes; the MLP needs at least 2")));
+        }
+        if let Some(&t) = targets.iter().find(|&&t| t >= classes) {
+            return Err(MlpError::Shape(format!("target {t} is not below {classes} classes")));
+        }
+        let mut sizes = vec![inputs];
+        sizes.extend(params.hidden().resolve(inputs, classes));
+        sizes.push(classes);
+
+        let mut rng = ChaCha8Rng::seed_from_u64(params.seed());
+        let mut net = Mlp::initialise(params.activation(), &sizes, &mut rng);
+        let batch = params.batch_size().min(n);
+        let mut ws = Workspace::new(&sizes, batch, params.optimizer());
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut report = TrainingReport { loss: Vec::with_capacity(params.epochs()), updates: 0 };
+        for _ in 0..params.epochs() {
+            order.shuffle(&mut rng);
+            let mut total = 0.0;
+            for chunk in order.chunks(batch) {
+                total += net.step(params, &mut ws, x, targets, chunk);
+                report.updates += 1;
+            }
+            report.loss.push(total / n as f64);
+        }
+        if !net.layers.iter().all(|l| l.weights.iter().chain(&l.biases).all(|w| w.is_finite())) {
+            return Err(MlpError::InvalidParameter {
+                name: "learning_rate",
+                reason: format!(
+                    "training diverged (weights became infinite or NaN) with learning rate {}; \
+                     lower it",
+                    params.learning_rate()
+                ),
+            });
+        }
+        Ok((net, report))
+    }
+
+    /// One forward and backward pass over the objects `rows` of `x`, and the weight update;
+    /// returns the summed loss of those objects.
+    fn step(
+        &mut self,
+        params: &MlpValidParams,
+        ws: &mut Workspace,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        rows: &[usize],
+    ) -> f64 {
+        let m = rows.len();
+        let depth = self.layers.len();
+        // Gather the batch's inputs and one-hot targets.
+        {
+            let mut input = ws.acts[0].slice_mut(s![..m, ..]);
+            let mut target = ws.target.slice_mut(s![..m, ..]);
+            target.fill(0.0);
+            for (r, &i) in rows.iter().enumerate() {
+                input.row_mut(r).assign(&x.row(i));
+                target[[r, targets[i]]] = 1.0;
+            }
+        }
+        // Forward: acts[l + 1] = f(acts[l] · W_l + b_l).
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (before, after) = ws.acts.split_at_mut(l + 1);
+            let a_in = before[l].slice(s![..m, ..]);
+            let mut z = after[0].slice_mut(s![..m, ..]);
+            z.assign(&layer.biases);
+            if m == 1 {
+                // z ← b + Σ_i a_i·W[i, :]: one contiguous pass over W (a GEMM with one row
+                // pads it to the kernel's 4–8 rows and packs W first), skipping zero inputs.
+                let mut z = z.row_mut(0);
+                for (&a, w) in a_in.row(0).iter().zip(layer.weights.rows()) {
+                    if a != 0.0 {
+                        z.scaled_add(a, &w);
+                    }
+                }
+            } else {
+                general_mat_mul(1.0, &a_in, &layer.weights, 1.0, &mut z);
+            }
+            let f = if l + 1 == depth { Activation::Sigmoid } else { self.activation };
+            match f {
+                Activation::Sigmoid => z.mapv_inplace(sigmoid),
+                f => z.mapv_inplace(|v| f.apply(v)),
+            }
+        }
+        // Output delta and loss: δ = (y − t) ⊙ y(1 − y).
+        let mut loss = 0.0;
+        Zip::from(ws.deltas[depth - 1].slice_mut(s![..m, ..]))
+            .and(ws.acts[depth].slice(s![..m, ..]))
+            .and(ws.target.slice(s![..m, ..]))
+            .for_each(|d, &y, &t| {
+                let e = y - t;
+                loss += e * e;
+                *d = e * y * (1.0 - y);
+            });
+        // Backward, with the weights before this update: δ_l = (δ_{l+1} · W_{l+1}ᵀ) ⊙ f′.
+        for l in (0..depth - 1).rev() {
+            let (before, after) = ws.deltas.split_at_mut(l + 1);
+            let d_next = after[0].slice(s![..m, ..]);
+            let mut d = before[l].slice_mut(s![..m, ..]);
+            let w_next = &self.layers[l + 1].weights;
+            if m == 1 {
+                let d_next = d_next.row(0);
+                for (d, w) in d.row_mut(0).iter_mut().zip(w_next.rows()) {
+                    *d = w.dot(&d_next);
+                }
+            } else {
+                general_mat_mul(1.0, &d_next, &w_next.t(), 0.0, &mut d);
+            }
+            let f = self.activation;
+            Zip::from(&mut d)
+                .and(ws.acts[l + 1].slice(s![..m, ..]))
+                .for_each(|d, &a| *d *= f.derivative_from_output(a));
+        }
+        // Update.
+        let scale = 1.0 / m as f64;
+        match &mut ws.optimizer {
+            OptimizerState::Sgd { vw, vb } => {
+                let (lr, mu) = (params.learning_rate(), params.momentum());
+                for (l, layer) in self.layers.iter_mut().enumerate() {
+                    let a = ws.acts[l].slice(s![..m, ..]);
+                    let d = ws.deltas[l].slice(s![..m, ..]);
+                    // V ← μ·V − (η/m)·Aᵀ·Δ, then W ← W + V.
+                    if m == 1 {
+                        // The outer product, the velocity and the weights in one pass.
+                        let d = d.row(0);
+                        let rows = vw[l].rows_mut().into_iter().zip(layer.weights.rows_mut());
+                        for ((mut v, mut w), &a) in rows.zip(a.row(0)) {
+                            let g = -lr * a;
+                            Zip::from(&mut v).and(&mut w).and(&d).for_each(|v, w, &d| {
+                                *v = mu * *v + g * d;
+                                *w += *v;
+                            });
+                        }
+                    } else {
+                        general_mat_mul(-lr * scale, &a.t(), &d, mu, &mut vw[l]);
+                        layer.weights += &vw[l];
+                    }
+                    vb[l] *= mu;
+                    for row in d.axis_iter(Axis(0)) {
+                        vb[l].scaled_add(-lr * scale, &row);
+                    }
+                    layer.biases += &vb[l];
+                }
+            }
+            OptimizerState::Adam { gw, gb, mw, vw, mb, vb, t } => {
+                *t += 1;
+                let t = *t as i32;
+                let step = params.learning_rate() * (1.0 - ADAM_BETA2.powi(t)).sqrt()
+                    / (1.0 - ADAM_BETA1.powi(t));
+                for (l, layer) in self.layers.iter_mut().enumerate() {
+                    let a = ws.acts[l].slice(s![..m, ..]);
+                    let d = ws.deltas[l].slice(s![..m, ..]);
+                    if m == 1 {
+                        // The outer product fused into the update: one pass over W, M, V.
+                        let d = d.row(0);
+                        let rows = layer.weights.rows_mut().into_iter().zip(mw[l].rows_mut());
+                        for (((mut w, mut m1), mut m2), &a) in
+                            rows.zip(vw[l].rows_mut()).zip(a.row(0))
+                        {
+                            Zip::from(&mut w)
+                                .and(&mut m1)
+                                .and(&mut m2)
+                                .and(&d)
+                                .for_each(|w, m1, m2, &d| adam_step(w, m1, m2, a * d, step));
+                        }
+                    } else {
+                        general_mat_mul(scale, &a.t(), &d, 0.0, &mut gw[l]);
+                        adam_update(&mut layer.weights, &gw[l], &mut mw[l], &mut vw[l], step);
+                    }
+                    gb[l].fill(0.0);
+                    for row in d.axis_iter(Axis(0)) {
+                        gb[l].scaled_add(scale, &row);
+                    }
+                    adam_update(&mut layer.biases, &gb[l], &mut mb[l], &mut vb[l], step);
+                }
+            }
+        }
+        0.5 * loss
+    }
+
+    /// The outputs (objects × classes, each in [0, 1]) for `x` (objects × inputs).
+    pub fn predict(&self, x: ArrayView2<'_, f64>) -> Result<Array2<f64>, MlpError> {
+        if x.ncols() != self.inputs() {
+            return Err(MlpError::Shape(format!(
+                "{} inputs given to a network of {}",
+                x.ncols(),
+                self.inputs()
+            )));
+        }
+        let depth = self.layers.len();
+        let mut a = x.to_owned();
+        for (l, layer) in self.layers.iter().enumerate() {
+            let mut z = Array2::zeros((a.nrows(), layer.weights.ncols()));
+            z.assign(&layer.biases);
+            general_mat_mul(1.0, &a, &layer.weights, 1.0, &mut z);
+            let f = if l + 1 == depth { Activation::Sigmoid } else { self.activation };
+            z.mapv_inplace(|v| f.apply(v));
+            a = z;
+        }
+        Ok(a)
+    }
+
+    /// The hidden units' activation.
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
+
+    /// The layers of weights, input side first.
+    pub fn layers(&self) -> &[Layer] {
+        &self.layers
+    }
+
+    /// Units per layer: inputs, hidden…, outputs.
+    pub fn layer_sizes(&self) -> Vec<usize> {
+        let mut sizes = vec![self.inputs()];
+        sizes.extend(self.layers.iter().map(|l| l.weights.ncols()));
+        sizes
+    }
+
+    /// The number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.layers[0].weights.nrows()
+    }
+
+    /// The number of outputs (classes).
+    pub fn outputs(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.weights.ncols())
+    }
+}
+
+/// One Adam step on `w` with gradient `g` and moments `m`, `v`.
+fn adam_update<D: ndarray::Dimension>(
+    w: &mut ndarray::Array<f64, D>,
+    g: &ndarray::Array<f64, D>,
+    m: &mut ndarray::Array<f64, D>,
+    v: &mut ndarray::Array<f64, D>,
+    step: f64,
+) {
+    Zip::from(w).and(g).and(m).and(v).for_each(|w, &g, m, v| adam_step(w, m, v, g, step));
+}
+
+/// One Adam step on one weight.
+#[inline(always)]
+fn adam_step(w: &mut f64, m: &mut f64, v: &mut f64, g: f64, step: f64) {
+    *m = ADAM_BETA1 * *m + (1.0 - ADAM_BETA1) * g;
+    *v = ADAM_BETA2 * *v + (1.0 - ADAM_BETA2) * g * g;
+    *w -= step * *m / (v.sqrt() + ADAM_EPSILON);
+}
+
+/// Buffers for one fit, sized for the largest batch: nothing is allocated per batch.
+#[derive(Debug)]
+struct Workspace {
+    /// acts[0] is the batch's inputs, acts[l + 1] the outputs of layer l (batch × units).
+    acts: Vec<Array2<f64>>,
+    /// deltas[l]: ∂E/∂(net input) of layer l's units (batch × units).
+    deltas: Vec<Array2<f64>>,
+    /// One-hot targets (batch × classes).
+    target: Array2<f64>,
+    optimizer: OptimizerState,
+}
+
+/// The optimiser's memory, one entry per layer.
+#[derive(Debug)]
+enum OptimizerState {
+    Sgd {
+        vw: Vec<Array2<f64>>,
+        vb: Vec<Array1<f64>>,
+    },
+    Adam {
+        gw: Vec<Array2<f64>>,
+        gb: Vec<Array1<f64>>,
+        mw: Vec<Array2<f64>>,
+        vw: Vec<Array2<f64>>,
+        mb: Vec<Array1<f64>>,
+        vb: Vec<Array1<f64>>,
+        t: u64,
+    },
+}
+
+impl Workspace {
+    fn new(sizes: &[usize], batch: usize, optimizer: Optimizer) -> Self {
+        let mats = || sizes.windows(2).map(|w| Array2::zeros((w[0], w[1]))).collect::<Vec<_>>();
+        let vecs = || sizes[1..].iter().map(|&n| Array1::zeros(n)).collect::<Vec<_>>();
+        let optimizer = match optimizer {
+            Optimizer::Sgd => OptimizerState::Sgd { vw: mats(), vb: vecs() },
+            Optimizer::Adam => OptimizerState::Adam {
+                gw: mats(),
+                gb: vecs(),
+                mw: mats(),
+                vw: mats(),
+                mb: vecs(),
+                vb: vecs(),
+                t: 0,
+            },
+        };
+        Workspace {
+            acts: sizes.iter().map(|&n| Array2::zeros((batch, n))).collect(),
+            deltas: sizes[1..].iter().map(|&n| Array2::zeros((batch, n))).collect(),
+            target: Array2::zeros((batch, sizes[sizes.len() - 1])),
+            optimizer,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::array;
+
+    use super::*;
+    use crate::hyperparams::MlpParams;
+    use crate::metrics;
+
+    fn xor() -> (Array2<f64>, Vec<usize>) {
+        (array![[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]], vec![0, 1, 1, 0])
+    }
+
+    /// Three linearly separable blobs in 2-D.
+    fn blobs() -> (Array2<f64>, Vec<usize>) {
+        let centres = [(0.15, 0.15), (0.85, 0.2), (0.5, 0.85)];
+        let offsets = [(0.0, 0.0), (0.05, 0.03), (-0.04, 0.05), (0.03, -0.05), (-0.05, -0.02)];
+        let mut x = Vec::new();
+        let mut t = Vec::new();
+        for (c, &(cx, cy)) in centres.iter().enumerate() {
+            for &(dx, dy) in &offsets {
+                x.extend([cx + dx, cy + dy]);
+                t.push(c);
+            }
+        }
+        (Array2::from_shape_vec((t.len(), 2), x).expect("shape"), t)
+    }
+
+    fn accuracy(net: &Mlp, x: &Array2<f64>, t: &[usize], classes: usize) -> f64 {
+        let names: Vec<String> = (0..classes).map(|c| c.to_string()).collect();
+        let labels: Vec<String> = t.iter().map(|c| c.to_string()).collect();
+        let scores = net.predict(x.view()).expect("predicts");
+        metrics::accuracy(&labels, &names, scores.view()).expect("accuracy")
+    }
+
+    #[test]
+    fn learns_xor_with_sgd_and_momentum() {
+        // 2-8-2, online updates; with these parameters every one of 200 seeds tried reaches
+        // 100 % (and outputs on the right side of 0.4/0.6) within 400 epochs.
+        let (x, t) = xor();
+        for seed in [0, 1] {
+            let params = MlpParams::new()
+                .hidden("8")
+                .learning_rate(0.3)
+                .momentum(0.9)
+                .epochs(600)
+                .seed(seed)
+                .check()
+                .expect("valid");
+            let (net, report) = Mlp::fit(&params, x.view(), &t, 2).expect("fits");
+            assert_eq!(net.layer_sizes(), vec![2, 8, 2]);
+            assert_eq!(accuracy(&net, &x, &t, 2), 1.0, "loss {}", report.final_loss());
+            assert!(report.final_loss() < report.loss[0]);
+        }
+    }
+
+    #[test]
+    fn learns_xor_with_adam() {
+        // As above: every one of 200 seeds tried reaches 100 % within 300 epochs.
+        let (x, t) = xor();
+        let params = MlpParams::new()
+            .hidden("8")
+            .optimizer(Optimizer::Adam)
+            .learning_rate(0.025)
+            .epochs(400)
+            .seed(1)
+            .check()
+            .expect("valid");
+        let (net, report) = Mlp::fit(&params, x.view(), &t, 2).expect("fits");
+        assert_eq!(accuracy(&net, &x, &t, 2), 1.0, "loss {}", report.final_loss());
+    }
+
+    #[test]
+    fn learns_three_separable_classes_with_sgd_and_adam() {
+        let (x, t) = blobs();
+        for (optimizer, lr, epochs, batch) in [
+            (Optimizer::Sgd, 0.5, 150, 1),
+            (Optimizer::Adam, 0.02, 150, 1),
+            (Optimizer::Sgd, 1.0, 600, 5),
+        ] {
+            let params = MlpParams::new()
+                .optimizer(optimizer)
+                .learning_rate(lr)
+                .momentum(0.5)
+                .epochs(epochs)
+                .batch_size(batch)
+                .seed(3)
+                .check()
+                .expect("valid");
+            let (net, report) = Mlp::fit(&params, x.view(), &t, 3).expect("fits");
+            assert_eq!(
+                accuracy(&net, &x, &t, 3),
+                1.0,
+                "{optimizer} batch {batch}: loss {}",
+                report.final_loss()
+            );
+        }
+    }
+
+    #[test]
+    fn tanh_and_relu_hidden_units_train() {
+        let (x, t) = blobs();
+        for activation in [Activation::Tanh, Activation::Relu] {
+            let params = MlpParams::new()
+                .hidden("6")
+                .activation(activation)
+                .learning_rate(0.5)
+                .epochs(100)
+                .seed(5)
+                .check()
+                .expect("valid");
+            let (net, _) = Mlp::fit(&params, x.view(), &t, 3).expect("fits");
+            assert_eq!(accuracy(&net, &x, &t, 3), 1.0, "{activation}");
+        }
+    }
+
+    #[test]
+    fn a_seed_fixes_the_network() {
+        let (x, t) = blobs();
+        let fit = |seed: u64, optimizer: Optimizer| {
+            let params = MlpParams::new()
+                .hidden("5,4")
+                .optimizer(optimizer)
+                .epochs(20)
+                .batch_size(4)
+                .seed(seed)
+                .check()
+                .expect("valid");
+            Mlp::fit(&params, x.view(), &t, 3).expect("fits")
+        };
+        for optimizer in [Optimizer::Sgd, Optimizer::Adam] {
+            assert_eq!(fit(7, optimizer), fit(7, optimizer));
+            assert_ne!(fit(7, optimizer).0, fit(8, optimizer).0);
+        }
+    }
+
+    /// One SGD step without momentum moves every weight by −η times the gradient of the mean
+    /// loss ½Σ(y − t)², which finite differences of `predict` confirm — for the online path
+    /// (one object) and the GEMM path (a batch of three).
+    #[test]
+    fn back_propagation_matches_finite_differences() {
+        let x = array![[0.2, 0.9, 0.4], [0.7, 0.1, 0.0], [0.5, 0.5, 1.0]];
+        let t = [1, 0, 1];
+        let lr = 0.1;
+        for activation in [Activation::Sigmoid, Activation::Tanh, Activation::Relu] {
+            for n in [1, 3] {
+                let x = x.slice(s![..n, ..]);
+                let params = MlpParams::new()
+                    .hidden("4")
+                    .activation(activation)
+                    .learning_rate(lr)
+                    .momentum(0.0)
+                    .epochs(1)
+                    .batch_size(n)
+                    .seed(11)
+                    .check()
+                    .expect("valid");
+                let mut rng = ChaCha8Rng::seed_from_u64(11);
+                let before = Mlp::initialise(activation, &[3, 4, 2], &mut rng);
+                let (after, _) = Mlp::fit(&params, x, &t[..n], 2).expect("fits");
+                let loss = |net: &Mlp| {
+                    let y = net.predict(x).expect("predicts");
+                    let mut e = 0.0;
+                    for (i, row) in y.rows().into_iter().enumerate() {
+                        for (j, &y) in row.iter().enumerate() {
+                            let target = if t[i] == j { 1.0 } else { 0.0 };
+                            e += 0.5 * (y - target) * (y - target);
+                        }
+                    }
+                    e / n as f64
+                };
+                let h = 1e-6;
+                for l in 0..2 {
+                    let (rows, cols) = before.layers[l].weights.dim();
+                    for (i, j) in (0..rows).flat_map(|i| (0..cols).map(move |j| (i, j))) {
+                        let mut plus = before.clone();
+                        plus.layers[l].weights[[i, j]] += h;
+                        let mut minus = before.clone();
+                        minus.layers[l].weights[[i, j]] -= h;
+                        let numeric = (loss(&plus) - loss(&minus)) / (2.0 * h);
+                        let step =
+                            after.layers[l].weights[[i, j]] - before.layers[l].weights[[i, j]];
+                        assert!(
+                            (step + lr * numeric).abs() < 1e-8,
+                            "{activation}, batch {n}, layer {l} weight ({i}, {j}): step {step}, \
+                             −η·gradient {}",
+                            -lr * numeric
+                        );
+                    }
+                    for j in 0..cols {
+                        let mut plus = before.clone();
+                        plus.layers[l].biases[j] += h;
+                        let mut minus = before.clone();
+                        minus.layers[l].biases[j] -= h;
+                        let numeric = (loss(&plus) - loss(&minus)) / (2.0 * h);
+                        let step = after.layers[l].biases[j] - before.layers[l].biases[j];
+                        assert!((step + lr * numeric).abs() < 1e-8, "{activation} bias {l}/{j}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn initial_weights_are_in_wekas_range() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let net = Mlp::initialise(Activation::Sigmoid, &[30, 20, 3], &mut rng);
+        let all: Vec<f64> =
+            net.layers.iter().flat_map(|l| l.weights.iter().chain(&l.biases).copied()).collect();
+        assert!(all.iter().all(|w| w.abs() <= INIT_RANGE));
+        assert!(all.iter().any(|w| w.abs() > 0.9 * INIT_RANGE), "spread over the range");
+    }
+
+    #[test]
+    fn bad_shapes_are_errors() {
+        let (x, t) = xor();
+        let params = MlpParams::new().epochs(1).check().expect("valid");
+        assert!(Mlp::fit(&params, x.view(), &t[..3], 2).is_err());
+        assert!(Mlp::fit(&params, x.view(), &t, 1).is_err());
+        assert!(Mlp::fit(&params, x.view(), &[0, 1, 2, 0], 2).is_err());
+        let (net, _) = Mlp::fit(&params, x.view(), &t, 2).expect("fits");
+        assert!(net.predict(Array2::zeros((1, 3)).view()).is_err());
+        assert!(Mlp::from_layers(Activation::Sigmoid, net.layers()[..1].to_vec()).is_err());
+    }
+}

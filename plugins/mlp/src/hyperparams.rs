@@ -1,0 +1,436 @@
+//! The MLP's hyper-parameters, in the manner of linfa: an [`MlpParams`] builder whose
+//! [`check`](MlpParams::check) returns the validated [`MlpValidParams`] the algorithm runs with.
+//!
+//! Defaults follow Weka's `MultilayerPerceptron`: hidden layer `"a"`, learning rate 0.3,
+//! momentum 0.2, 500 epochs, online updates (batch size 1), seed 0.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::errors::MlpError;
+
+/// The activation of the hidden units (the output units are always sigmoid).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// The logistic function 1 / (1 + e^−z) (the default, as classic back-propagation).
+    Sigmoid,
+    /// tanh z.
+    Tanh,
+    /// max(0, z).
+    Relu,
+}
+
+impl Activation {
+    /// Every activation, by name.
+    pub const NAMES: [&'static str; 3] = ["sigmoid", "tanh", "relu"];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Sigmoid => "sigmoid",
+            Activation::Tanh => "tanh",
+            Activation::Relu => "relu",
+        }
+    }
+
+    /// f(z).
+    #[inline]
+    pub fn apply(self, z: f64) -> f64 {
+        match self {
+            Activation::Sigmoid => sigmoid(z),
+            Activation::Tanh => z.tanh(),
+            Activation::Relu => z.max(0.0),
+        }
+    }
+
+    /// f′(z) expressed through the output a = f(z), which is what back-propagation has at hand.
+    #[inline]
+    pub fn derivative_from_output(self, a: f64) -> f64 {
+        match self {
+            Activation::Sigmoid => a * (1.0 - a),
+            Activation::Tanh => 1.0 - a * a,
+            Activation::Relu => {
+                if a > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// The logistic function.
+#[inline]
+pub fn sigmoid(z: f64) -> f64 {
+    1.0 / (1.0 + (-z).exp())
+}
+
+impl fmt::Display for Activation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Activation {
+    type Err = MlpError;
+
+    fn from_str(s: &str) -> Result<Self, MlpError> {
+        match s {
+            "sigmoid" => Ok(Activation::Sigmoid),
+            "tanh" => Ok(Activation::Tanh),
+            "relu" => Ok(Activation::Relu),
+            other => Err(MlpError::InvalidParameter {
+                name: "activation",
+                reason: format!("'{other}' is not one of {}", Activation::NAMES.join(", ")),
+            }),
+        }
+    }
+}
+
+/// How the weights are updated from the gradient.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimizer {
+    /// Gradient descent with momentum: `v ← μ·v − η·g; w ← w + v` (classic back-propagation,
+    /// Weka's `MultilayerPerceptron`).
+    Sgd,
+    /// Adam (Kingma & Ba 2015) with β₁ = 0.9, β₂ = 0.999, ε = 1e-8, in the bias-corrected
+    /// step-size form scikit-learn uses.
+    Adam,
+}
+
+impl Optimizer {
+    /// Every optimiser, by name.
+    pub const NAMES: [&'static str; 2] = ["sgd", "adam"];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Optimizer::Sgd => "sgd",
+            Optimizer::Adam => "adam",
+        }
+    }
+}
+
+impl fmt::Display for Optimizer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Optimizer {
+    type Err = MlpError;
+
+    fn from_str(s: &str) -> Result<Self, MlpError> {
+        match s {
+            "sgd" => Ok(Optimizer::Sgd),
+            "adam" => Ok(Optimizer::Adam),
+            other => Err(MlpError::InvalidParameter {
+                name: "optimizer",
+                reason: format!("'{other}' is not one of {}", Optimizer::NAMES.join(", ")),
+            }),
+        }
+    }
+}
+
+/// The size of one hidden layer: a number, or one of Weka's wildcards.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LayerSize {
+    /// Exactly this many units.
+    Units(usize),
+    /// `a`: (inputs + classes) / 2, rounded down (at least 1).
+    A,
+    /// `i`: as many units as inputs.
+    I,
+    /// `o`: as many units as classes.
+    O,
+    /// `t`: inputs + classes.
+    T,
+}
+
+impl LayerSize {
+    /// The number of units for a network with these inputs and classes.
+    pub fn resolve(self, inputs: usize, classes: usize) -> usize {
+        match self {
+            LayerSize::Units(n) => n,
+            LayerSize::A => ((inputs + classes) / 2).max(1),
+            LayerSize::I => inputs,
+            LayerSize::O => classes,
+            LayerSize::T => inputs + classes,
+        }
+    }
+}
+
+impl fmt::Display for LayerSize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LayerSize::Units(n) => write!(f, "{n}"),
+            LayerSize::A => f.write_str("a"),
+            LayerSize::I => f.write_str("i"),
+            LayerSize::O => f.write_str("o"),
+            LayerSize::T => f.write_str("t"),
+        }
+    }
+}
+
+/// The hidden layers, from input to output side: Weka's `-H` syntax, comma-separated sizes
+/// such as `"60"`, `"60,30"` or `"a"`, where `a`, `i`, `o` and `t` are the wildcards of
+/// [`LayerSize`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HiddenLayers(Vec<LayerSize>);
+
+impl HiddenLayers {
+    /// The layers as given.
+    pub fn sizes(&self) -> &[LayerSize] {
+        &self.0
+    }
+
+    /// The number of units per hidden layer for a network with these inputs and classes.
+    pub fn resolve(&self, inputs: usize, classes: usize) -> Vec<usize> {
+        self.0.iter().map(|s| s.resolve(inputs, classes)).collect()
+    }
+}
+
+impl fmt::Display for HiddenLayers {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, s) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(",")?;
+            }
+            write!(f, "{s}")?;
+        }
+        Ok(())
+    }
+}
+
+impl FromStr for HiddenLayers {
+    type Err = MlpError;
+
+    fn from_str(s: &str) -> Result<Self, MlpError> {
+        let bad = |reason: String| MlpError::InvalidParameter { name: "hidden", reason };
+        let layers = s
+            .split(',')
+            .map(|token| match token.trim() {
+                "a" => Ok(LayerSize::A),
+                "i" => Ok(LayerSize::I),
+                "o" => Ok(LayerSize::O),
+                "t" => Ok(LayerSize::T),
+                "" => Err(bad(format!(
+                    "'{s}' has an empty layer; give comma-separated sizes such as \"60,30\""
+                ))),
+                n => match n.parse::<usize>() {
+                    Ok(0) => Err(bad(format!(
+                        "'{s}' has a layer of 0 units; the MLP needs at least one hidden unit per \
+                         layer"
+                    ))),
+                    Ok(n) => Ok(LayerSize::Units(n)),
+                    Err(_) => Err(bad(format!(
+                        "'{n}' is neither a number of units nor one of the wildcards a, i, o, t"
+                    ))),
+                },
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(HiddenLayers(layers))
+    }
+}
+
+/// The hyper-parameters as a user sets them; [`check`](Self::check) validates them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpParams {
+    hidden: String,
+    activation: Activation,
+    optimizer: Optimizer,
+    learning_rate: f64,
+    momentum: f64,
+    epochs: usize,
+    batch_size: usize,
+    seed: u64,
+}
+
+impl Default for MlpParams {
+    fn default() -> Self {
+        MlpParams {
+            hidden: "a".into(),
+            activation: Activation::Sigmoid,
+            optimizer: Optimizer::Sgd,
+            learning_rate: 0.3,
+            momentum: 0.2,
+            epochs: 500,
+            batch_size: 1,
+            seed: 0,
+        }
+    }
+}
+
+impl MlpParams {
+    /// Weka's defaults.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The hidden layers, in Weka's syntax (`"a"`, `"60"`, `"60,30"`).
+    pub fn hidden(mut self, hidden: &str) -> Self {
+        self.hidden = hidden.to_string();
+        self
+    }
+
+    /// The hidden units' activation.
+    pub fn activation(mut self, activation: Activation) -> Self {
+        self.activation = activation;
+        self
+    }
+
+    /// The optimiser.
+    pub fn optimizer(mut self, optimizer: Optimizer) -> Self {
+        self.optimizer = optimizer;
+        self
+    }
+
+    /// The learning rate η (> 0).
+    pub fn learning_rate(mut self, learning_rate: f64) -> Self {
+        self.learning_rate = learning_rate;
+        self
+    }
+
+    /// The momentum μ in [0, 1) (SGD only).
+    pub fn momentum(mut self, momentum: f64) -> Self {
+        self.momentum = momentum;
+        self
+    }
+
+    /// Passes over the training set (≥ 1).
+    pub fn epochs(mut self, epochs: usize) -> Self {
+        self.epochs = epochs;
+        self
+    }
+
+    /// Objects per weight update (≥ 1; 1 is online back-propagation).
+    pub fn batch_size(mut self, batch_size: usize) -> Self {
+        self.batch_size = batch_size;
+        self
+    }
+
+    /// The seed of the weight initialisation and the per-epoch shuffles.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Validates the parameters.
+    pub fn check(&self) -> Result<MlpValidParams, MlpError> {
+        let bad = |name: &'static str, reason: String| MlpError::InvalidParameter { name, reason };
+        let hidden: HiddenLayers = self.hidden.parse()?;
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(bad("learning_rate", format!("{} must be above 0", self.learning_rate)));
+        }
+        if !(self.momentum.is_finite() && (0.0..1.0).contains(&self.momentum)) {
+            return Err(bad("momentum", format!("{} must be in [0, 1)", self.momentum)));
+        }
+        if self.epochs == 0 {
+            return Err(bad("epochs", "must be at least 1".into()));
+        }
+        if self.batch_size == 0 {
+            return Err(bad("batch_size", "must be at least 1".into()));
+        }
+        Ok(MlpValidParams {
+            hidden,
+            activation: self.activation,
+            optimizer: self.optimizer,
+            learning_rate: self.learning_rate,
+            momentum: self.momentum,
+            epochs: self.epochs,
+            batch_size: self.batch_size,
+            seed: self.seed,
+        })
+    }
+}
+
+/// Checked hyper-parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpValidParams {
+    hidden: HiddenLayers,
+    activation: Activation,
+    optimizer: Optimizer,
+    learning_rate: f64,
+    momentum: f64,
+    epochs: usize,
+    batch_size: usize,
+    seed: u64,
+}
+
+impl MlpValidParams {
+    /// The hidden layers.
+    pub fn hidden(&self) -> &HiddenLayers {
+        &self.hidden
+    }
+
+    /// The hidden units' activation.
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
+
+    /// The optimiser.
+    pub fn optimizer(&self) -> Optimizer {
+        self.optimizer
+    }
+
+    /// η.
+    pub fn learning_rate(&self) -> f64 {
+        self.learning_rate
+    }
+
+    /// μ (SGD only).
+    pub fn momentum(&self) -> f64 {
+        self.momentum
+    }
+
+    /// Passes over the training set.
+    pub fn epochs(&self) -> usize {
+        self.epochs
+    }
+
+    /// Objects per update.
+    pub fn batch_size(&self) -> usize {
+        self.batch_size
+    }
+
+    /// The seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hidden_layers_parse_with_wildcards() {
+        let h: HiddenLayers = "60, 30".parse().expect("sizes");
+        assert_eq!(h.resolve(10, 3), vec![60, 30]);
+        let h: HiddenLayers = "a,i,o,t".parse().expect("wildcards");
+        assert_eq!(h.resolve(120, 14), vec![67, 120, 14, 134]);
+        assert_eq!(h.to_string(), "a,i,o,t");
+        assert_eq!("a".parse::<HiddenLayers>().expect("a").resolve(1, 2), vec![1]);
+        for bad in ["", "0", "3,,4", "x", "0.7i", "-2"] {
+            let e = bad.parse::<HiddenLayers>().expect_err(bad).to_string();
+            assert!(e.contains("hidden"), "{e}");
+        }
+    }
+
+    #[test]
+    fn check_rejects_out_of_range_values() {
+        assert!(MlpParams::new().check().is_ok());
+        let e = |p: MlpParams| p.check().expect_err("invalid").to_string();
+        assert!(e(MlpParams::new().learning_rate(0.0)).contains("learning_rate"));
+        assert!(e(MlpParams::new().momentum(1.0)).contains("momentum"));
+        assert!(e(MlpParams::new().epochs(0)).contains("epochs"));
+        assert!(e(MlpParams::new().batch_size(0)).contains("batch_size"));
+        assert!("softmax".parse::<Activation>().is_err());
+        assert_eq!("adam".parse::<Optimizer>().expect("adam"), Optimizer::Adam);
+    }
+}
