@@ -162,6 +162,9 @@ pub struct ClassPairTrend {
     pub trend: ClassTrend,
 }
 
+/// A sensor pair by name, and a trend's values by t − 1.
+type PairValues = ((String, String), Vec<Option<f64>>);
+
 /// Collects summaries from a trends stream (rows grouped by object, in any t and pair order
 /// within an object) as it streams past: per-object summaries as each object completes, and
 /// per-(class, pair) accumulators for the class-level trends. Memory holds one object's trends
@@ -170,7 +173,7 @@ pub struct ClassPairTrend {
 pub struct TrendCollector {
     local_threshold: f64,
     current: Option<(String, String)>,
-    values: Vec<((String, String), Vec<Option<f64>>)>,
+    values: Vec<PairValues>,
     index: std::collections::HashMap<(String, String), usize>,
     objects: Vec<ObjectTrend>,
     classes: std::collections::BTreeMap<(String, String, String), ClassTrendBuilder>,
