@@ -15,9 +15,14 @@ fn fresh_build_lists_stock_stages_and_the_example_with_checksums() {
     plugin_build_dir();
     let t = TestDir::new();
     let list = t.dfr().args(["plugins", "--json"]).json();
-    for (name, kind) in
-        [("dfr", "miner"), ("normalise", "transform"), ("filter", "filter"), ("lagdiff", "miner")]
-    {
+    for (name, kind) in [
+        ("dfr", "miner"),
+        ("normalise", "transform"),
+        ("filter", "filter"),
+        ("pca", "transform"),
+        ("mlp", "classifier"),
+        ("lagdiff", "miner"),
+    ] {
         let p = by_name(&list, name).unwrap_or_else(|| panic!("no plugin '{name}' in {list}"));
         assert_eq!(p["kind"], kind);
         assert_eq!(p["abi_version"], 1);
