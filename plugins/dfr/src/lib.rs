@@ -14,7 +14,7 @@ use dfr_plugin_sdk::arrow::array::{
     StringArray, StringBuilder,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Float64Type, Schema, SchemaRef};
+use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
@@ -32,18 +32,8 @@ pub struct DfrMiner {
     pairs: Option<Vec<String>>,
 }
 
-/// The trends schema.
-pub fn trends_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("label", DataType::Utf8, false),
-        Field::new("split", DataType::Utf8, true),
-        Field::new("a", DataType::Utf8, false),
-        Field::new("b", DataType::Utf8, false),
-        Field::new("t", DataType::Int64, false),
-        Field::new("dfr", DataType::Float64, true),
-    ]))
-}
+/// The schema of the trends table this miner writes (the SDK's, shared by every miner).
+pub use dfr_plugin_sdk::trends_schema;
 
 impl Stage for DfrMiner {
     fn metadata() -> PluginMetadata {

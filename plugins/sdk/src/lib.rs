@@ -18,7 +18,7 @@ mod objects;
 mod stage;
 
 pub use arrow;
-pub use metadata::{ParamSpec, ParamType, PluginMetadata, StageKind, TableKind};
+pub use metadata::{ParamSpec, ParamType, PluginMetadata, StageKind, TableKind, trends_schema};
 pub use objects::{WholeObjects, object_ranges};
 pub use serde_json;
 pub use stage::{BatchReader, Params, Stage, StageError, train_rows};

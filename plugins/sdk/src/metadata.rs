@@ -141,6 +141,24 @@ impl TableKind {
     }
 }
 
+/// The schema of a trends table, as every miner writes it: `object_id, label, split, a, b, t,
+/// dfr` (t 1-based, dfr nullable), tagged `dfr.table = trends`.
+pub fn trends_schema() -> arrow::datatypes::SchemaRef {
+    use arrow::datatypes::Field;
+    let fields = vec![
+        Field::new("object_id", DataType::Utf8, false),
+        Field::new("label", DataType::Utf8, false),
+        Field::new("split", DataType::Utf8, true),
+        Field::new("a", DataType::Utf8, false),
+        Field::new("b", DataType::Utf8, false),
+        Field::new("t", DataType::Int64, false),
+        Field::new("dfr", DataType::Float64, true),
+    ];
+    let metadata =
+        std::collections::HashMap::from([("dfr.table".to_string(), "trends".to_string())]);
+    std::sync::Arc::new(Schema::new(fields).with_metadata(metadata))
+}
+
 impl fmt::Display for TableKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())

@@ -28,7 +28,7 @@ use dfr_plugin_sdk::arrow::array::{
     RecordBatchReader, StringArray, StringBuilder,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Float64Type, Schema, SchemaRef};
+use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, Schema, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
@@ -61,21 +61,8 @@ impl LagDiff {
     }
 }
 
-/// The schema of the trends table this miner writes.
-pub fn trends_schema() -> SchemaRef {
-    let fields = vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("label", DataType::Utf8, false),
-        Field::new("split", DataType::Utf8, true),
-        Field::new("a", DataType::Utf8, false),
-        Field::new("b", DataType::Utf8, false),
-        Field::new("t", DataType::Int64, false),
-        Field::new("dfr", DataType::Float64, true),
-    ];
-    let metadata: std::collections::HashMap<String, String> =
-        [("dfr.table".to_string(), "trends".to_string())].into_iter().collect();
-    Arc::new(Schema::new(fields).with_metadata(metadata))
-}
+/// The schema of the trends table this miner writes (the SDK's, shared by every miner).
+pub use dfr_plugin_sdk::trends_schema;
 
 /// Parses the `pairs` parameter: each entry `"a,b"` with two different, non-empty names.
 fn parse_pairs(list: &[String]) -> Result<Vec<(String, String)>, StageError> {
@@ -476,6 +463,7 @@ mod tests {
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     use dfr_plugin_sdk::arrow::array::{Int64Array, RecordBatchIterator};
+    use dfr_plugin_sdk::arrow::datatypes::Field;
     use dfr_plugin_sdk::serde_json::Map;
 
     use super::*;
