@@ -13,7 +13,9 @@ use csv::{Reader, ReaderBuilder, StringRecord, Trim};
 
 use crate::error::{Location, SourceError};
 use crate::panel::{RecordedObject, SensorMeta, Series};
-use crate::sources::long::{Cell, LongRow, LongScan, ObjectAssembler, RowPos, error_at};
+use crate::sources::long::{
+    Cell, KeyColumns, LongRow, LongScan, ObjectAssembler, RowPos, error_at,
+};
 use crate::sources::{ImportOptions, PanelSource};
 
 /// Positions of the key columns in the header.
@@ -171,29 +173,8 @@ fn find_columns(
             ));
         }
     }
-    let find = |wanted: &str, option: &str| {
-        names.iter().position(|n| *n == wanted).ok_or_else(|| {
-            SourceError::invalid(
-                Location::line(path, 1),
-                format!(
-                    "the header has no column '{wanted}' (columns: {}); name it with {option}",
-                    names.join(", ")
-                ),
-            )
-        })
-    };
-    let id = find(&options.id_column, "--id-column")?;
-    let label = find(&options.label_column, "--label-column")?;
-    let time = find(&options.time_column, "--time-column")?;
-    let split = names.iter().position(|n| *n == options.split_column);
-    let keys = [Some(id), Some(label), Some(time), split];
-    let sensors: Vec<usize> = (0..names.len()).filter(|i| !keys.contains(&Some(*i))).collect();
-    if sensors.is_empty() {
-        return Err(SourceError::invalid(
-            Location::line(path, 1),
-            "the header has no sensor columns besides the object id, label and time",
-        ));
-    }
+    let KeyColumns { id, label, time, split, sensors } =
+        KeyColumns::find(&names, options, &Location::line(path, 1), "the header")?;
     Ok(Columns { id, label, time, split, sensors, width: names.len() })
 }
 

@@ -16,6 +16,52 @@ use crate::sources::ImportOptions;
 /// The most distinct states a discrete sensor may have; more is almost surely a text column.
 pub(crate) const MAX_STATES: usize = 10_000;
 
+/// Positions of the long layout's key columns, and of the sensors (every other column).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct KeyColumns {
+    pub id: usize,
+    pub label: usize,
+    pub time: usize,
+    pub split: Option<usize>,
+    pub sensors: Vec<usize>,
+}
+
+impl KeyColumns {
+    /// Finds the key columns among `names` by the names `options` gives; `at` is where the
+    /// names are (the header line, or the file) and `what` how messages call it.
+    pub(crate) fn find(
+        names: &[&str],
+        options: &ImportOptions,
+        at: &Location,
+        what: &str,
+    ) -> Result<KeyColumns, SourceError> {
+        let find = |wanted: &str, option: &str| {
+            names.iter().position(|n| *n == wanted).ok_or_else(|| {
+                SourceError::invalid(
+                    at.clone(),
+                    format!(
+                        "{what} has no column '{wanted}' (columns: {}); name it with {option}",
+                        names.join(", ")
+                    ),
+                )
+            })
+        };
+        let id = find(&options.id_column, "--id-column")?;
+        let label = find(&options.label_column, "--label-column")?;
+        let time = find(&options.time_column, "--time-column")?;
+        let split = names.iter().position(|n| *n == options.split_column);
+        let keys = [Some(id), Some(label), Some(time), split];
+        let sensors: Vec<usize> = (0..names.len()).filter(|i| !keys.contains(&Some(*i))).collect();
+        if sensors.is_empty() {
+            return Err(SourceError::invalid(
+                at.clone(),
+                format!("{what} has no sensor columns besides the object id, label and time"),
+            ));
+        }
+        Ok(KeyColumns { id, label, time, split, sensors })
+    }
+}
+
 /// Where a row is: a CSV line or a Parquet row, both 1-based.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum RowPos {

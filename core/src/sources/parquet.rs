@@ -15,7 +15,9 @@ use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchR
 
 use crate::error::{Location, SourceError};
 use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
-use crate::sources::long::{Cell, LongRow, LongScan, ObjectAssembler, RowPos, error_at};
+use crate::sources::long::{
+    Cell, KeyColumns, LongRow, LongScan, ObjectAssembler, RowPos, error_at,
+};
 use crate::sources::{DiscreteDeclaration, ImportOptions, PanelSource};
 
 const BATCH_ROWS: usize = 8192;
@@ -219,29 +221,8 @@ fn find_columns(
     options: &ImportOptions,
 ) -> Result<Columns, SourceError> {
     let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
-    let find = |wanted: &str, option: &str| {
-        names.iter().position(|n| *n == wanted).ok_or_else(|| {
-            SourceError::invalid(
-                Location::file(path),
-                format!(
-                    "the file has no column '{wanted}' (columns: {}); name it with {option}",
-                    names.join(", ")
-                ),
-            )
-        })
-    };
-    let id = find(&options.id_column, "--id-column")?;
-    let label = find(&options.label_column, "--label-column")?;
-    let time = find(&options.time_column, "--time-column")?;
-    let split = names.iter().position(|n| *n == options.split_column);
-    let keys = [Some(id), Some(label), Some(time), split];
-    let sensors: Vec<usize> = (0..names.len()).filter(|i| !keys.contains(&Some(*i))).collect();
-    if sensors.is_empty() {
-        return Err(SourceError::invalid(
-            Location::file(path),
-            "the file has no sensor columns besides the object id, label and time",
-        ));
-    }
+    let KeyColumns { id, label, time, split, sensors } =
+        KeyColumns::find(&names, options, &Location::file(path), "the file")?;
     for &i in &sensors {
         let dt = schema.field(i).data_type();
         if !(dt.is_numeric() || is_text(dt)) {
