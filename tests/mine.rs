@@ -250,3 +250,30 @@ fn class_level_peaks_at_t6_match_an_independent_computation() {
         .count();
     assert_eq!(objects.as_array().map(Vec::len), Some(n));
 }
+
+#[test]
+fn sql_reads_the_catalog_and_cannot_write() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["mine", "BasicMotions"]).ok();
+    let rows = t
+        .dfr()
+        .args(["sql", "SELECT class, count(*) AS pairs FROM class_trends WHERE run_id = 1 GROUP BY class ORDER BY class", "--json"])
+        .json();
+    assert_eq!(rows.as_array().map(Vec::len), Some(4));
+    assert_eq!(rows[0]["class"], "Badminton");
+    assert_eq!(rows[0]["pairs"], 15);
+    let runs = t.dfr().args(["sql", "SELECT kind, status, dataset FROM runs", "--json"]).json();
+    assert_eq!(runs[0]["status"], "done");
+    let before = t.snapshot();
+    for write in ["DELETE FROM datasets", "DROP TABLE runs", "INSERT INTO runs (kind) VALUES ('x')"]
+    {
+        let err = t.dfr().args(["sql", write]).fails();
+        assert!(
+            err.contains("readonly") || err.contains("read-only") || err.contains("query_only"),
+            "{write}: {err}"
+        );
+    }
+    crate::util::assert_unchanged(&before, &t.snapshot(), "dfr sql cannot write");
+}

@@ -44,6 +44,8 @@ enum Command {
     Mine(commands::mine::MineArgs),
     /// What a mining run found: class-level trends with peaks and support, or object-level ones.
     Trends(commands::trends::TrendsArgs),
+    /// Read-only SQL over the catalog (any SELECT; writes are refused).
+    Sql(commands::sql::SqlArgs),
     /// Train a feature set and an MLP on a stratified split, report the test scores, save it.
     Train(commands::model::TrainArgs),
     /// Classify new recordings with a saved model.
@@ -81,6 +83,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Show(args) => commands::datasets::show(&ctx, args).await,
         Command::Mine(args) => commands::mine::run(&ctx, args).await,
         Command::Trends(args) => commands::trends::run(&ctx, args).await,
+        Command::Sql(args) => commands::sql::run(&ctx, args).await,
         Command::Train(args) => commands::model::train(&ctx, args).await,
         Command::Predict(args) => commands::model::predict(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,

@@ -10,6 +10,7 @@ pub mod mine;
 pub mod model;
 pub mod plugins;
 pub mod simulate;
+pub mod sql;
 pub mod trends;
 
 /// What every command gets from the global options.
