@@ -277,3 +277,39 @@ fn sql_reads_the_catalog_and_cannot_write() {
     }
     crate::util::assert_unchanged(&before, &t.snapshot(), "dfr sql cannot write");
 }
+
+#[test]
+fn plot_writes_svg_and_png_of_the_requested_size() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["simulate", "mira", "--reps", "4"]).ok();
+    t.dfr().args(["mine", "mira"]).ok();
+    let svg = t.path().join("put.svg");
+    t.dfr()
+        .args(["plot", "1", "--pair", "lift_m,gripper", "--class", "put", "--out"])
+        .arg(&svg)
+        .ok();
+    let text = std::fs::read_to_string(&svg).expect("svg");
+    assert!(text.contains("<svg") && text.contains("time") && text.contains("covariance in dFr"));
+    assert!(text.contains("put mean") && text.contains("t="), "the mean line and a labelled peak");
+
+    let png = t.path().join("top.png");
+    t.dfr()
+        .args([
+            "plot", "1", "--class", "lift", "--top", "3", "--width", "800", "--height", "500",
+            "--out",
+        ])
+        .arg(&png)
+        .ok();
+    let bytes = std::fs::read(&png).expect("png");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "a PNG signature");
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    let height = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+    assert_eq!((width, height), (800, 500));
+
+    let err = t.dfr().args(["plot", "1", "--pair", "lift_m,gripper", "--out", "x.jpg"]).fails();
+    assert!(err.contains(".svg or .png"), "{err}");
+    let err = t.dfr().args(["plot", "9", "--pair", "lift_m,gripper"]).fails();
+    assert!(err.contains("no run 9"), "{err}");
+}

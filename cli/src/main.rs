@@ -44,6 +44,8 @@ enum Command {
     Mine(commands::mine::MineArgs),
     /// What a mining run found: class-level trends with peaks and support, or object-level ones.
     Trends(commands::trends::TrendsArgs),
+    /// Draw dFr over time for a pair (per object of a class, or per class mean), peaks labelled.
+    Plot(commands::plot::PlotArgs),
     /// Read-only SQL over the catalog (any SELECT; writes are refused).
     Sql(commands::sql::SqlArgs),
     /// Train a feature set and an MLP on a stratified split, report the test scores, save it.
@@ -83,6 +85,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Show(args) => commands::datasets::show(&ctx, args).await,
         Command::Mine(args) => commands::mine::run(&ctx, args).await,
         Command::Trends(args) => commands::trends::run(&ctx, args).await,
+        Command::Plot(args) => commands::plot::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,
         Command::Train(args) => commands::model::train(&ctx, args).await,
         Command::Predict(args) => commands::model::predict(&ctx, args).await,

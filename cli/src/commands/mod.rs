@@ -8,6 +8,7 @@ pub mod datasets;
 pub mod import;
 pub mod mine;
 pub mod model;
+pub mod plot;
 pub mod plugins;
 pub mod simulate;
 pub mod sql;
