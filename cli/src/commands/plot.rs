@@ -48,13 +48,16 @@ struct Line {
     bold: bool,
 }
 
+/// Trends by (class, object, a, b), each its values by t − 1.
+type TrendsByObject = BTreeMap<(String, String, String, String), Vec<Option<f64>>>;
+
 /// Reads the trends of the run for the pairs wanted: (class, object, pair) → values by t.
 fn read_trends(
     path: &Path,
     pairs: &[(String, String)],
     class: Option<&str>,
-) -> anyhow::Result<BTreeMap<(String, String, String, String), Vec<Option<f64>>>> {
-    let mut out: BTreeMap<(String, String, String, String), Vec<Option<f64>>> = BTreeMap::new();
+) -> anyhow::Result<TrendsByObject> {
+    let mut out = TrendsByObject::new();
     for batch in open_panel_file(path)? {
         let batch = batch?;
         let s = |i: usize| batch.column(i).as_string::<i32>().clone();
