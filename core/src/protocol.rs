@@ -322,15 +322,7 @@ mod tests {
 
     #[test]
     fn trends_pivot_to_one_row_per_object() {
-        let schema = Arc::new(Schema::new(vec![
-            Field::new("object_id", DataType::Utf8, false),
-            Field::new("label", DataType::Utf8, false),
-            Field::new("split", DataType::Utf8, true),
-            Field::new("a", DataType::Utf8, false),
-            Field::new("b", DataType::Utf8, false),
-            Field::new("t", DataType::Int64, false),
-            Field::new("dfr", DataType::Float64, true),
-        ]));
+        let schema = dfr_plugin_sdk::trends_schema();
         let batch = RecordBatch::try_new(
             schema.clone(),
             vec![

@@ -298,7 +298,6 @@ mod tests {
     use std::sync::Arc;
 
     use dfr_plugin_sdk::arrow::array::{Float64Array, Int64Array, RecordBatchIterator};
-    use dfr_plugin_sdk::arrow::datatypes::{Field, Schema};
 
     use super::*;
 
@@ -306,15 +305,7 @@ mod tests {
     type Row<'a> = (&'a str, &'a str, &'a str, &'a str, i64, Option<f64>);
 
     fn trends(rows: &[Row<'_>]) -> RecordBatch {
-        let schema = Arc::new(Schema::new(vec![
-            Field::new("object_id", DataType::Utf8, false),
-            Field::new("label", DataType::Utf8, false),
-            Field::new("split", DataType::Utf8, true),
-            Field::new("a", DataType::Utf8, false),
-            Field::new("b", DataType::Utf8, false),
-            Field::new("t", DataType::Int64, false),
-            Field::new("dfr", DataType::Float64, true),
-        ]));
+        let schema = dfr_plugin_sdk::trends_schema();
         let col = |i: usize| {
             let values: Vec<&str> = rows
                 .iter()
