@@ -3,6 +3,7 @@
 //! Everything here is plain Rust over Arrow, with no knowledge of the workspace or the CLI, so
 //! that each piece is unit-tested on its own.
 
+pub mod atomic;
 pub mod error;
 pub mod evaluation;
 pub mod panel;

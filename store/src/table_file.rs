@@ -1,7 +1,7 @@
 //! Writing a table (any kind: trends, features, predictions) to a user's CSV or Parquet file,
 //! atomically: a failure or a plugin error mid-stream leaves no file behind.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use arrow::array::RecordBatchReader;
 use parquet::arrow::ArrowWriter;
@@ -43,16 +43,8 @@ pub fn write_table_file(
         ),
     })?;
     let io = |source| StoreError::Io { path: path.to_path_buf(), source };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".dfr-").suffix(".tmp");
-    #[cfg(unix)]
-    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-    let temp = builder.tempfile_in(&dir).map_err(io)?;
-    let file = temp.as_file().try_clone().map_err(io)?;
+    let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
+    let file = temp.file().try_clone().map_err(io)?;
     let arrow_err = |e: arrow::error::ArrowError| StoreError::Io {
         path: path.to_path_buf(),
         source: std::io::Error::other(format!(
@@ -89,7 +81,6 @@ pub fn write_table_file(
             writer.close().map_err(parquet_err)?;
         }
     }
-    temp.as_file().sync_all().map_err(io)?;
-    temp.persist(path).map_err(|e| io(e.error))?;
+    temp.commit().map_err(io)?;
     Ok(rows)
 }

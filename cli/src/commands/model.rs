@@ -9,6 +9,7 @@ use arrow::array::{Array, AsArray, RecordBatch, RecordBatchReader};
 use arrow::datatypes::{Float64Type, SchemaRef};
 use clap::{Args, ValueEnum};
 use dfr_core::PanelSource;
+use dfr_core::atomic::AtomicFile;
 use dfr_core::evaluation::{Evaluation, Scored, evaluate};
 use dfr_core::panel::{PanelBatchBuilder, panel_schema};
 use dfr_core::pipeline::{FittedChain, MODEL_FORMAT, SavedModel, StageSpec, plan};
@@ -235,18 +236,10 @@ fn print_evaluation(dataset: &str, features: &str, e: &Evaluation) {
 }
 
 fn write_model(path: &Path, model: &SavedModel) -> anyhow::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let temp = tempfile::Builder::new()
-        .prefix(".dfr-model-")
-        .tempfile_in(&dir)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    serde_json::to_writer(std::io::BufWriter::new(temp.as_file()), model)?;
-    temp.as_file().sync_all()?;
-    temp.persist(path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let cannot = || format!("cannot write {}", path.display());
+    let temp = AtomicFile::create(path).with_context(cannot)?;
+    serde_json::to_writer(std::io::BufWriter::new(temp.file()), model)?;
+    temp.commit().with_context(cannot)
 }
 
 /// The objects of a panel source as record batches, one object per push.

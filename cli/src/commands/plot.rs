@@ -283,17 +283,8 @@ fn rasterise(svg: &str, width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".dfr-plot-");
-    #[cfg(unix)]
-    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-    let temp =
-        builder.tempfile_in(&dir).with_context(|| format!("cannot write {}", path.display()))?;
-    std::fs::write(temp.path(), bytes)?;
-    temp.persist(path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let cannot = || format!("cannot write {}", path.display());
+    let temp = dfr_core::atomic::AtomicFile::create(path).with_context(cannot)?;
+    std::io::Write::write_all(&mut temp.file(), bytes).with_context(cannot)?;
+    temp.commit().with_context(cannot)
 }

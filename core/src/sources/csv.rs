@@ -229,17 +229,9 @@ pub fn write_long_csv(
     progress: &mut dyn FnMut(u64),
 ) -> Result<u64, SourceError> {
     let io = |source| SourceError::Io { path: path.to_path_buf(), source };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let temp = tempfile::Builder::new()
-        .prefix(".dfr-")
-        .suffix(".csv.tmp")
-        .tempfile_in(&dir)
-        .map_err(io)?;
+    let temp = crate::atomic::AtomicFile::create(path).map_err(io)?;
     let sensors = source.sensors().to_vec();
-    let mut writer = csv::WriterBuilder::new().from_writer(std::io::BufWriter::new(temp.as_file()));
+    let mut writer = csv::WriterBuilder::new().from_writer(std::io::BufWriter::new(temp.file()));
     let csv_err = |e: csv::Error| SourceError::invalid(Location::file(path), e.to_string());
     let mut header = vec!["object_id", "label", "split", "t"];
     header.extend(sensors.iter().map(|s| s.name.as_str()));
@@ -270,8 +262,7 @@ pub fn write_long_csv(
     }
     writer.flush().map_err(io)?;
     drop(writer);
-    temp.as_file().sync_all().map_err(io)?;
-    temp.persist(path).map_err(|e| io(e.error))?;
+    temp.commit().map_err(io)?;
     Ok(written)
 }
 
