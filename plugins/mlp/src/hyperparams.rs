@@ -150,6 +150,9 @@ pub enum LayerSize {
     O,
     /// `t`: inputs + classes.
     T,
+    /// `0.7i`: a share of the inputs, in thousandths (rounded, at least 1 unit) — the paper's
+    /// ratios (half the inputs for raw data and PCA, 0.7 × inputs for dFr).
+    ShareOfInputs(u32),
 }
 
 impl LayerSize {
@@ -161,6 +164,9 @@ impl LayerSize {
             LayerSize::I => inputs,
             LayerSize::O => classes,
             LayerSize::T => inputs + classes,
+            LayerSize::ShareOfInputs(m) => {
+                ((inputs as f64 * f64::from(m) / 1000.0).round() as usize).max(1)
+            }
         }
     }
 }
@@ -173,6 +179,7 @@ impl fmt::Display for LayerSize {
             LayerSize::I => f.write_str("i"),
             LayerSize::O => f.write_str("o"),
             LayerSize::T => f.write_str("t"),
+            LayerSize::ShareOfInputs(m) => write!(f, "{}i", f64::from(*m) / 1000.0),
         }
     }
 }
@@ -222,6 +229,15 @@ impl FromStr for HiddenLayers {
                 "" => Err(bad(format!(
                     "'{s}' has an empty layer; give comma-separated sizes such as \"60,30\""
                 ))),
+                n if n.len() > 1 && n.ends_with('i') => match n[..n.len() - 1].parse::<f64>() {
+                    Ok(x) if x > 0.0 && x <= 100.0 => {
+                        Ok(LayerSize::ShareOfInputs((x * 1000.0).round().max(1.0) as u32))
+                    }
+                    _ => Err(bad(format!(
+                        "'{n}' is not a share of the inputs such as 0.5i or 0.7i (above 0, at \
+                         most 100)"
+                    ))),
+                },
                 n => match n.parse::<usize>() {
                     Ok(0) => Err(bad(format!(
                         "'{s}' has a layer of 0 units; the MLP needs at least one hidden unit per \
@@ -416,7 +432,10 @@ mod tests {
         assert_eq!(h.resolve(120, 14), vec![67, 120, 14, 134]);
         assert_eq!(h.to_string(), "a,i,o,t");
         assert_eq!("a".parse::<HiddenLayers>().expect("a").resolve(1, 2), vec![1]);
-        for bad in ["", "0", "3,,4", "x", "0.7i", "-2"] {
+        let h: HiddenLayers = "0.5i,0.7i".parse().expect("shares of the inputs");
+        assert_eq!(h.resolve(240, 14), vec![120, 168]);
+        assert_eq!(h.to_string(), "0.5i,0.7i");
+        for bad in ["", "0", "3,,4", "x", "0i", "-0.7i", "-2"] {
             let e = bad.parse::<HiddenLayers>().expect_err(bad).to_string();
             assert!(e.contains("hidden"), "{e}");
         }
