@@ -82,3 +82,45 @@ fn bad_models_and_files_are_refused() {
     assert!(err.contains("single class ('x')"), "{err}");
     assert!(!t.path().join("m.json").exists());
 }
+
+#[test]
+fn experiment_reports_every_key_of_the_contract_reproducibly() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    let run = || {
+        t.dfr()
+            .args(["experiment", "BasicMotions", "--reps", "2", "--epochs", "60", "--json"])
+            .json()
+    };
+    let report = run();
+    assert_eq!(report["dataset"], "BasicMotions");
+    assert_eq!(report["reps"], 2);
+    for set in ["raw", "pca", "dfr"] {
+        let r = &report["results"][set];
+        for key in [
+            "accuracy_mean",
+            "accuracy_std",
+            "boundary_0.1_mean",
+            "boundary_0.2_mean",
+            "mse_mean",
+            "inputs",
+            "hidden",
+            "seconds",
+        ] {
+            assert!(r[key].is_number(), "{set}.{key} in {r}");
+        }
+        assert_eq!(r["repetitions"].as_array().map(Vec::len), Some(2));
+    }
+    // The paper's ratios: raw has 6 sensors × 10 points = 60 inputs and half as many hidden.
+    assert_eq!(report["results"]["raw"]["inputs"], 60.0);
+    assert_eq!(report["results"]["raw"]["hidden"], 30.0);
+    let again = run();
+    for set in ["raw", "pca", "dfr"] {
+        assert_eq!(
+            again["results"][set]["accuracy_mean"], report["results"][set]["accuracy_mean"],
+            "{set}: the same seeds give the same numbers"
+        );
+        assert_eq!(again["results"][set]["mse_mean"], report["results"][set]["mse_mean"]);
+    }
+}

@@ -48,6 +48,8 @@ enum Command {
     Plot(commands::plot::PlotArgs),
     /// Read-only SQL over the catalog (any SELECT; writes are refused).
     Sql(commands::sql::SqlArgs),
+    /// The comparative study: R stratified splits, each feature set with an MLP (Table I).
+    Experiment(commands::experiment::ExperimentArgs),
     /// Train a feature set and an MLP on a stratified split, report the test scores, save it.
     Train(commands::model::TrainArgs),
     /// Classify new recordings with a saved model.
@@ -87,6 +89,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Trends(args) => commands::trends::run(&ctx, args).await,
         Command::Plot(args) => commands::plot::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,
+        Command::Experiment(args) => commands::experiment::run(&ctx, args).await,
         Command::Train(args) => commands::model::train(&ctx, args).await,
         Command::Predict(args) => commands::model::predict(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,

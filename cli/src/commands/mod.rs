@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use dfr_store::Workspace;
 
 pub mod datasets;
+pub mod experiment;
 pub mod import;
 pub mod mine;
 pub mod model;

@@ -171,6 +171,74 @@ pub fn read_predictions(
     Ok((out, classes))
 }
 
+/// Everything one fit of a feature set and its MLP needs.
+#[derive(Debug, Clone)]
+pub struct FitSpec {
+    /// The feature set.
+    pub features: FeatureSet,
+    /// Time points per object.
+    pub timepoints: i64,
+    /// Hidden layers (Weka syntax, or a share of the inputs such as `0.7i`).
+    pub hidden: String,
+    /// Training epochs.
+    pub epochs: i64,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// `sgd` or `adam`.
+    pub optimizer: String,
+    /// θ of the dFr selection filter.
+    pub theta: f64,
+    /// The MLP's seed.
+    pub seed: u64,
+}
+
+/// A fitted chain and its scores on the test split.
+#[derive(Debug)]
+pub struct Fitted {
+    /// The chain, fitted.
+    pub chain: FittedChain,
+    /// Scores on the test objects.
+    pub eval: Evaluation,
+    /// The classes, in output order.
+    pub classes: Vec<String>,
+    /// The MLP's layer sizes (inputs, hidden…, outputs).
+    pub layers: Vec<usize>,
+    /// Seconds to fit and score.
+    pub seconds: f64,
+}
+
+/// Fits the feature set and its MLP on the train split of a dataset file, then scores the
+/// test split.
+pub fn fit_and_score(
+    plugins: &Discovery,
+    file: &Path,
+    split: Arc<std::collections::HashMap<String, dfr_core::Split>>,
+    spec: &FitSpec,
+) -> anyhow::Result<Fitted> {
+    let mlp = params(json!({
+        "hidden": spec.hidden, "epochs": spec.epochs, "learning_rate": spec.learning_rate,
+        "optimizer": spec.optimizer, "seed": spec.seed,
+    }));
+    let stages = feature_stages(plugins, spec.features, spec.timepoints, mlp, spec.theta)?;
+    let steps = plan(stages, TableKind::Panel)?;
+    let file = file.to_path_buf();
+    let source = move || -> Result<BatchReader, String> {
+        let reader = open_panel_file(&file).map_err(|e| e.to_string())?;
+        Ok(Box::new(WithSplit::new(reader, split.clone())))
+    };
+    let started = std::time::Instant::now();
+    let mut chain = FittedChain::fit_steps(&steps, &source)?;
+    let (scored, classes) = read_predictions(chain.stream(&source)?, Some("test"))?;
+    let eval = evaluate(&scored.iter().map(|(_, _, s)| s.clone()).collect::<Vec<_>>(), &classes);
+    let layers = chain
+        .states()
+        .last()
+        .and_then(|s| serde_json::from_slice::<Value>(s).ok())
+        .and_then(|v| serde_json::from_value::<Vec<usize>>(v["layer_sizes"].clone()).ok())
+        .unwrap_or_default();
+    Ok(Fitted { chain, eval, classes, layers, seconds: started.elapsed().as_secs_f64() })
+}
+
 /// Runs `dfr train`.
 pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
@@ -189,24 +257,19 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
             .with_context(|| format!("dataset '{}'", args.dataset))?,
     );
     let plugins = ctx.discover_plugins();
-    let mlp = params(json!({
-        "hidden": args.hidden, "epochs": args.epochs, "learning_rate": args.learning_rate,
-        "optimizer": args.optimizer, "seed": args.seed,
-    }));
-    let stages = feature_stages(&plugins, args.features, args.timepoints, mlp, args.theta)?;
-    let steps = plan(stages, TableKind::Panel)?;
-    let source = {
-        let split = split.clone();
-        move || -> Result<BatchReader, String> {
-            let reader = open_panel_file(&file).map_err(|e| e.to_string())?;
-            Ok(Box::new(WithSplit::new(reader, split.clone())))
-        }
+    let spec = FitSpec {
+        features: args.features,
+        timepoints: args.timepoints,
+        hidden: args.hidden.clone(),
+        epochs: args.epochs,
+        learning_rate: args.learning_rate,
+        optimizer: args.optimizer.clone(),
+        theta: args.theta,
+        seed: args.seed,
     };
-    let started = std::time::Instant::now();
-    let mut chain = FittedChain::fit_steps(&steps, &source)?;
-    let (scored, classes) = read_predictions(chain.stream(&source)?, Some("test"))?;
-    let eval = evaluate(&scored.iter().map(|(_, _, s)| s.clone()).collect::<Vec<_>>(), &classes);
-    let seconds = started.elapsed().as_secs_f64();
+    let fitted = fit_and_score(&plugins, &file, split, &spec)?;
+    let (chain, eval, classes, seconds) =
+        (fitted.chain, fitted.eval, fitted.classes, fitted.seconds);
     let description = json!({
         "features": args.features.name(), "seed": args.seed, "test_share": args.test_share,
         "timepoints": args.timepoints, "classes": classes, "test": eval, "seconds": seconds,
