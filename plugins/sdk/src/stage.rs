@@ -42,36 +42,40 @@ impl Params {
         &self.values
     }
 
+    /// The value of `name` read by `read`, or an error saying whether it is missing or of
+    /// another type than `what`.
+    fn get<'a, T>(
+        &'a self,
+        name: &str,
+        what: &str,
+        read: impl Fn(&'a Value) -> Option<T>,
+    ) -> Result<T, StageError> {
+        match self.values.get(name) {
+            None => Err(StageError::InvalidArgument(format!("parameter '{name}' is missing"))),
+            Some(v) => read(v).ok_or_else(|| {
+                StageError::InvalidArgument(format!("parameter '{name}' must be {what}, got {v}"))
+            }),
+        }
+    }
+
     /// A number.
     pub fn f64(&self, name: &str) -> Result<f64, StageError> {
-        self.values
-            .get(name)
-            .and_then(Value::as_f64)
-            .ok_or_else(|| StageError::InvalidArgument(format!("parameter '{name}' is missing")))
+        self.get(name, "a number", Value::as_f64)
     }
 
     /// A whole number.
     pub fn i64(&self, name: &str) -> Result<i64, StageError> {
-        self.values
-            .get(name)
-            .and_then(Value::as_i64)
-            .ok_or_else(|| StageError::InvalidArgument(format!("parameter '{name}' is missing")))
+        self.get(name, "a whole number", Value::as_i64)
     }
 
     /// A flag.
     pub fn bool(&self, name: &str) -> Result<bool, StageError> {
-        self.values
-            .get(name)
-            .and_then(Value::as_bool)
-            .ok_or_else(|| StageError::InvalidArgument(format!("parameter '{name}' is missing")))
+        self.get(name, "true or false", Value::as_bool)
     }
 
     /// A text.
     pub fn str(&self, name: &str) -> Result<&str, StageError> {
-        self.values
-            .get(name)
-            .and_then(Value::as_str)
-            .ok_or_else(|| StageError::InvalidArgument(format!("parameter '{name}' is missing")))
+        self.get(name, "a text", Value::as_str)
     }
 
     /// A list of texts, if given.
@@ -117,9 +121,10 @@ pub fn train_rows(batch: &RecordBatch) -> Result<RecordBatch, StageError> {
     let split = batch
         .column_by_name("split")
         .ok_or_else(|| StageError::Input("the table has no 'split' column".into()))?;
-    let split = split
-        .as_string_opt::<i32>()
-        .ok_or_else(|| StageError::Input("the 'split' column is not text".into()))?;
+    // Any text type the table kinds accept (Utf8, LargeUtf8, Utf8View) reads the same.
+    let split = arrow::compute::cast(split, &arrow::datatypes::DataType::Utf8)
+        .map_err(|_| StageError::Input("the 'split' column is not text".into()))?;
+    let split = split.as_string::<i32>();
     let mask: BooleanArray = split.iter().map(|s| Some(s == Some("train"))).collect();
     Ok(filter_record_batch(batch, &mask)?)
 }
