@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use super::Context;
-use super::model::{FeatureSet, FitSpec, fit_and_score};
+use super::model::{FeatureSet, TrainingOptions, fit_and_score};
 use crate::output;
 
 /// Options of `dfr experiment`.
@@ -27,25 +27,12 @@ pub struct ExperimentArgs {
     /// Feature sets, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "raw,pca,dfr")]
     features: Vec<FeatureSet>,
-    /// Time points per object.
-    #[arg(long, default_value_t = 10)]
-    timepoints: i64,
     /// Hidden layers for every feature set (default: the paper's ratios, half the inputs for raw
     /// and PCA, 0.7 × inputs for dFr).
     #[arg(long)]
     hidden: Option<String>,
-    /// Training epochs.
-    #[arg(long, default_value_t = 500)]
-    epochs: i64,
-    /// Learning rate.
-    #[arg(long, default_value_t = 0.3)]
-    learning_rate: f64,
-    /// sgd (with momentum) or adam.
-    #[arg(long, default_value = "sgd")]
-    optimizer: String,
-    /// θ of the dFr feature-selection filter.
-    #[arg(long, default_value_t = 0.05)]
-    theta: f64,
+    #[command(flatten)]
+    training: TrainingOptions,
     /// Print one JSON object per dataset instead of the table.
     #[arg(long)]
     json: bool,
@@ -101,16 +88,7 @@ pub async fn run(ctx: &Context, args: ExperimentArgs) -> anyhow::Result<()> {
                 let hidden = args.hidden.clone().unwrap_or_else(|| {
                     if features == FeatureSet::Dfr { "0.7i".into() } else { "0.5i".into() }
                 });
-                let spec = FitSpec {
-                    features,
-                    timepoints: args.timepoints,
-                    hidden,
-                    epochs: args.epochs,
-                    learning_rate: args.learning_rate,
-                    optimizer: args.optimizer.clone(),
-                    theta: args.theta,
-                    seed,
-                };
+                let spec = args.training.spec(features, hidden, seed);
                 let fitted = fit_and_score(&plugins, &file, splits[seed as usize].clone(), &spec)
                     .with_context(|| format!("{name}: {} repetition {seed}", features.name()))?;
                 let layers = &fitted.layers;

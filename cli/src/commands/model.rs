@@ -62,27 +62,51 @@ pub struct TrainArgs {
     /// The share of each class held out for testing.
     #[arg(long, default_value_t = 0.25)]
     test_share: f64,
-    /// Time points per object.
-    #[arg(long, default_value_t = 10)]
-    timepoints: i64,
-    /// Hidden layer sizes, e.g. `60` or `60,30` (Weka's wildcards a, i, o, t allowed).
+    /// Hidden layer sizes, e.g. `60` or `60,30` (Weka's wildcards a, i, o, t, or a share of the
+    /// inputs such as `0.7i`).
     #[arg(long, default_value = "a")]
     hidden: String,
-    /// Training epochs.
-    #[arg(long, default_value_t = 500)]
-    epochs: i64,
-    /// Learning rate.
-    #[arg(long, default_value_t = 0.3)]
-    learning_rate: f64,
-    /// sgd (with momentum) or adam.
-    #[arg(long, default_value = "sgd")]
-    optimizer: String,
-    /// θ of the dFr feature-selection filter (threshold method, share 0.5).
-    #[arg(long, default_value_t = 0.05)]
-    theta: f64,
+    #[command(flatten)]
+    training: TrainingOptions,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// How the feature sets are built and the MLP trained (shared by `train` and `experiment`).
+#[derive(Debug, Clone, Args)]
+pub struct TrainingOptions {
+    /// Time points per object.
+    #[arg(long, default_value_t = 10)]
+    pub timepoints: i64,
+    /// Training epochs.
+    #[arg(long, default_value_t = 500)]
+    pub epochs: i64,
+    /// Learning rate.
+    #[arg(long, default_value_t = 0.3)]
+    pub learning_rate: f64,
+    /// sgd (with momentum) or adam.
+    #[arg(long, default_value = "sgd")]
+    pub optimizer: String,
+    /// θ of the dFr feature-selection filter (threshold method, share 0.5).
+    #[arg(long, default_value_t = 0.05)]
+    pub theta: f64,
+}
+
+impl TrainingOptions {
+    /// The fit of one feature set with these options.
+    pub fn spec(&self, features: FeatureSet, hidden: String, seed: u64) -> FitSpec {
+        FitSpec {
+            features,
+            timepoints: self.timepoints,
+            hidden,
+            epochs: self.epochs,
+            learning_rate: self.learning_rate,
+            optimizer: self.optimizer.clone(),
+            theta: self.theta,
+            seed,
+        }
+    }
 }
 
 /// Options of `dfr predict`.
@@ -257,22 +281,13 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
             .with_context(|| format!("dataset '{}'", args.dataset))?,
     );
     let plugins = ctx.discover_plugins();
-    let spec = FitSpec {
-        features: args.features,
-        timepoints: args.timepoints,
-        hidden: args.hidden.clone(),
-        epochs: args.epochs,
-        learning_rate: args.learning_rate,
-        optimizer: args.optimizer.clone(),
-        theta: args.theta,
-        seed: args.seed,
-    };
+    let spec = args.training.spec(args.features, args.hidden.clone(), args.seed);
     let fitted = fit_and_score(&plugins, &file, split, &spec)?;
     let (chain, eval, classes, seconds) =
         (fitted.chain, fitted.eval, fitted.classes, fitted.seconds);
     let description = json!({
         "features": args.features.name(), "seed": args.seed, "test_share": args.test_share,
-        "timepoints": args.timepoints, "classes": classes, "test": eval, "seconds": seconds,
+        "timepoints": args.training.timepoints, "classes": classes, "test": eval, "seconds": seconds,
     });
     let model = chain.to_model(&args.dataset, description.clone());
     write_model(&args.model, &model)?;
