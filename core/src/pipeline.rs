@@ -127,37 +127,9 @@ pub enum PipelineError {
     Source(String),
 }
 
-/// Checks that each stage reads what the one before it writes, starting from `source`.
-pub fn check_kinds(stages: &[StageSpec], source: TableKind) -> Result<(), PipelineError> {
-    let mut previous = ("the dataset".to_string(), source);
-    for (i, stage) in stages.iter().enumerate() {
-        let meta = stage.plugin.metadata();
-        if meta.input != previous.1 {
-            return Err(PipelineError::KindMismatch {
-                position: i + 1,
-                name: meta.name.clone(),
-                expected: meta.input,
-                got: previous.1,
-                previous: previous.0,
-            });
-        }
-        previous = (format!("stage {} ('{}')", i + 1, meta.name), meta.output);
-    }
-    Ok(())
-}
-
 impl FittedChain {
-    /// Instantiates every stage and fits the fitted ones, in order; `source` opens a fresh
+    /// Instantiates every step and fits the fitted stages, in order; `source` opens a fresh
     /// stream of the chain's input each time it is called.
-    pub fn fit(
-        stages: &[StageSpec],
-        source: &dyn Fn() -> Result<BatchReader, String>,
-    ) -> Result<FittedChain, PipelineError> {
-        let steps: Vec<Step> = stages.iter().cloned().map(Step::Plugin).collect();
-        Self::fit_steps(&steps, source)
-    }
-
-    /// Like [`fit`](Self::fit), over planned steps (with pivots).
     pub fn fit_steps(
         steps: &[Step],
         source: &dyn Fn() -> Result<BatchReader, String>,

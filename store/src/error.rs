@@ -65,6 +65,14 @@ pub enum StoreError {
         /// Where the existing dataset came from.
         origin: String,
     },
+    /// A run that is not there, or has not produced what is asked of it.
+    #[error("{message}")]
+    Run {
+        /// The run's id.
+        id: i64,
+        /// What is wrong, naming the run.
+        message: String,
+    },
     /// No dataset has this name.
     #[error("no dataset named '{name}' in workspace {} (datasets: {known})", workspace.display())]
     UnknownDataset {

@@ -157,4 +157,25 @@ impl Workspace {
         };
         get().map(Some).map_err(self.catalog_error())
     }
+
+    /// The folder of a finished mining run (its trends and summaries), or an error saying why
+    /// the run has none: it does not exist, is not a mining run, or did not finish.
+    pub async fn mined_run_dir(&self, id: i64) -> Result<std::path::PathBuf, StoreError> {
+        match self.run_record(id).await? {
+            Some(r) if r.kind == "mine" && r.status == "done" => {
+                Ok(self.root().join("runs").join(id.to_string()))
+            }
+            Some(r) => Err(StoreError::Run {
+                id,
+                message: format!(
+                    "run {id} is a {} run with status {}: it has no trends",
+                    r.kind, r.status
+                ),
+            }),
+            None => Err(StoreError::Run {
+                id,
+                message: format!("no run {id} in workspace {}", self.root().display()),
+            }),
+        }
+    }
 }

@@ -10,7 +10,7 @@ use arrow::array::{Array, AsArray, RecordBatch, RecordBatchIterator, RecordBatch
 use arrow::datatypes::SchemaRef;
 use clap::Args;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
-use dfr_core::pipeline::{FittedChain, StageSpec, check_kinds};
+use dfr_core::pipeline::{FittedChain, StageSpec, plan};
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::{NewRun, Workspace, open_panel_file, write_object_summaries, write_table_file};
@@ -166,7 +166,8 @@ async fn mine(
         },
         StageSpec { plugin: found.get("dfr")?, params: param_map(dfr_params) },
     ];
-    check_kinds(&stages, TableKind::Panel)?;
+    let miner = stages[1].plugin.clone();
+    let steps = plan(stages, TableKind::Panel)?;
     let pairs = if args.pairs.is_empty() {
         (sensors.len() * sensors.len().saturating_sub(1) / 2) as u64
     } else {
@@ -177,7 +178,7 @@ async fn mine(
         move || open_panel_file(&file).map_err(|e| e.to_string())
     };
     let started = Instant::now();
-    let mut chain = FittedChain::fit(&stages, &source).with_context(|| {
+    let mut chain = FittedChain::fit_steps(&steps, &source).with_context(|| {
         if args.normalise == "train" {
             format!(
                 "dataset '{}': --normalise train fits on the objects whose split is train",
@@ -191,7 +192,7 @@ async fn mine(
     let timepoints_json = if timepoints == 0 { json!("all") } else { json!(timepoints) };
 
     if args.dry_run {
-        let per_value = calibrate(&stages[1].plugin, sensors.len())?;
+        let per_value = calibrate(&miner, sensors.len())?;
         let estimate = per_value * counts.dfr_values as f64;
         let report = json!({
             "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),

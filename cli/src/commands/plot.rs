@@ -10,7 +10,7 @@ use anyhow::{Context as _, bail};
 use arrow::array::{Array, AsArray};
 use arrow::datatypes::{Float64Type, Int64Type};
 use clap::Args;
-use dfr_core::trends::TrendSummary;
+use dfr_core::trends::{ClassTrendBuilder, TrendSummary};
 use dfr_store::{TrendQuery, open_panel_file};
 use plotters::prelude::*;
 
@@ -84,20 +84,13 @@ fn read_trends(
     Ok(out)
 }
 
+/// The mean trend of these trends (missing values left out), as the catalog's class trends.
 fn mean_of<'a>(trends: impl Iterator<Item = &'a Vec<Option<f64>>>) -> Vec<Option<f64>> {
-    let mut sums: Vec<(f64, usize)> = Vec::new();
+    let mut builder = ClassTrendBuilder::new();
     for values in trends {
-        if sums.len() < values.len() {
-            sums.resize(values.len(), (0.0, 0));
-        }
-        for (i, v) in values.iter().enumerate() {
-            if let Some(v) = v {
-                sums[i].0 += v;
-                sums[i].1 += 1;
-            }
-        }
+        builder.add(values);
     }
-    sums.into_iter().map(|(s, n)| (n > 0).then(|| s / n as f64)).collect()
+    builder.finish().mean
 }
 
 /// Runs `dfr plot`.
@@ -113,7 +106,7 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    let record = ws.run_record(args.run).await?;
+    let run_dir = ws.mined_run_dir(args.run).await;
     let pairs: Vec<(String, String)> = match (&args.pair, &args.class, args.top) {
         (Some(p), _, _) => match p.split_once(',') {
             Some((a, b)) => vec![(a.trim().to_string(), b.trim().to_string())],
@@ -127,14 +120,7 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
         _ => bail!("give --pair A,B, or --class C with --top K"),
     };
     ws.close().await;
-    match record {
-        Some(r) if r.kind == "mine" && r.status == "done" => {}
-        Some(r) => {
-            bail!("run {} is a {} run with status {}: it has no trends", r.id, r.kind, r.status)
-        }
-        None => bail!("no run {} in workspace {}", args.run, ctx.workspace.display()),
-    }
-    let path = ctx.workspace.join("runs").join(args.run.to_string()).join("trends.parquet");
+    let path = run_dir?.join("trends.parquet");
     let trends = read_trends(&path, &pairs, args.class.as_deref())?;
     if trends.is_empty() {
         bail!(

@@ -64,29 +64,16 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    let record = ws.run_record(args.run).await;
-    let rows = match (&record, args.level) {
-        (Ok(Some(r)), _) if r.kind != "mine" || r.status != "done" => Err(anyhow::anyhow!(
-            "run {} is a {} run with status {}: it has no trends",
-            r.id,
-            r.kind,
-            r.status
-        )),
-        (Ok(Some(_)), Level::Class) => ws
+    let rows: anyhow::Result<serde_json::Value> = match ws.mined_run_dir(args.run).await {
+        Err(e) => Err(e.into()),
+        Ok(_) if args.level == Level::Class => ws
             .class_trends(args.run, &query)
             .await
             .map(|v| serde_json::to_value(v).unwrap_or_default())
             .map_err(Into::into),
-        (Ok(Some(_)), Level::Object) => {
-            let path = ws.root().join("runs").join(args.run.to_string()).join("summaries.parquet");
-            read_object_summaries(&path, &query)
-                .map(|v| serde_json::to_value(v).unwrap_or_default())
-                .map_err(Into::into)
-        }
-        (Ok(None), _) => {
-            Err(anyhow::anyhow!("no run {} in workspace {}", args.run, ctx.workspace.display()))
-        }
-        (Err(_), _) => Err(anyhow::anyhow!("cannot read run {}", args.run)),
+        Ok(dir) => read_object_summaries(&dir.join("summaries.parquet"), &query)
+            .map(|v| serde_json::to_value(v).unwrap_or_default())
+            .map_err(Into::into),
     };
     ws.close().await;
     let rows = rows?;

@@ -18,14 +18,10 @@ use crate::sources::long::{
 };
 use crate::sources::{ImportOptions, PanelSource};
 
-/// Positions of the key columns in the header.
+/// The key columns found in the header, and how many fields every line has.
 #[derive(Debug, Clone)]
 struct Columns {
-    id: usize,
-    label: usize,
-    time: usize,
-    split: Option<usize>,
-    sensors: Vec<usize>,
+    keys: KeyColumns,
     width: usize,
 }
 
@@ -48,14 +44,14 @@ impl CsvSource {
         let mut reader = open_reader(path)?;
         let headers = reader.headers().map_err(|e| csv_error(path, e))?.clone();
         let columns = find_columns(path, &headers, options)?;
-        let names = columns.sensors.iter().map(|&i| headers[i].trim().to_string()).collect();
+        let names = columns.keys.sensors.iter().map(|&i| headers[i].trim().to_string()).collect();
         let mut scan = LongScan::new(path, names, options)?;
         let mut record = StringRecord::new();
         while read_record(path, &mut reader, &mut record)? {
             let pos = check_width(path, &record, &columns)?;
             let row = long_row(path, pos, &record, &columns)?;
-            let mut cells = Vec::with_capacity(columns.sensors.len());
-            for &i in &columns.sensors {
+            let mut cells = Vec::with_capacity(columns.keys.sensors.len());
+            for &i in &columns.keys.sensors {
                 cells.push(Cell::parse(&record[i]).map_err(|m| {
                     error_at(path, pos, format!("sensor '{}': {m}", headers[i].trim()))
                 })?);
@@ -104,8 +100,8 @@ impl PanelSource for CsvSource {
             }
             let pos = check_width(&self.path, &self.record, &self.columns)?;
             let row = long_row(&self.path, pos, &self.record, &self.columns)?;
-            let mut cells = Vec::with_capacity(self.columns.sensors.len());
-            for &i in &self.columns.sensors {
+            let mut cells = Vec::with_capacity(self.columns.keys.sensors.len());
+            for &i in &self.columns.keys.sensors {
                 cells.push(Cell::parse(&self.record[i]).unwrap_or(Cell::Missing));
             }
             if let Some(object) = self.assembler.push(&row, cells)? {
@@ -173,9 +169,8 @@ fn find_columns(
             ));
         }
     }
-    let KeyColumns { id, label, time, split, sensors } =
-        KeyColumns::find(&names, options, &Location::line(path, 1), "the header")?;
-    Ok(Columns { id, label, time, split, sensors, width: names.len() })
+    let keys = KeyColumns::find(&names, options, &Location::line(path, 1), "the header")?;
+    Ok(Columns { keys, width: names.len() })
 }
 
 fn check_width(
@@ -201,7 +196,7 @@ fn long_row<'r>(
     record: &'r StringRecord,
     columns: &Columns,
 ) -> Result<LongRow<'r>, SourceError> {
-    let t_text = &record[columns.time];
+    let t_text = &record[columns.keys.time];
     let t = if t_text.is_empty() {
         None
     } else {
@@ -211,9 +206,9 @@ fn long_row<'r>(
     };
     Ok(LongRow {
         pos,
-        id: &record[columns.id],
-        label: &record[columns.label],
-        split: columns.split.map(|i| &record[i]),
+        id: &record[columns.keys.id],
+        label: &record[columns.keys.label],
+        split: columns.keys.split.map(|i| &record[i]),
         t,
     })
 }

@@ -22,19 +22,10 @@ use crate::sources::{DiscreteDeclaration, ImportOptions, PanelSource};
 
 const BATCH_ROWS: usize = 8192;
 
-#[derive(Debug, Clone)]
-struct Columns {
-    id: usize,
-    label: usize,
-    time: usize,
-    split: Option<usize>,
-    sensors: Vec<usize>,
-}
-
 /// A Parquet file in the long layout, streamed object by object.
 pub struct ParquetSource {
     path: PathBuf,
-    columns: Columns,
+    columns: KeyColumns,
     sensors: Vec<SensorMeta>,
     objects: Option<usize>,
     reader: Option<Box<dyn RecordBatchReader + Send>>,
@@ -124,7 +115,7 @@ impl ParquetSource {
 
     fn streaming(
         path: &Path,
-        columns: Columns,
+        columns: KeyColumns,
         sensors: Vec<SensorMeta>,
         objects: Option<usize>,
     ) -> Result<Self, SourceError> {
@@ -219,11 +210,10 @@ fn find_columns(
     path: &Path,
     schema: &Schema,
     options: &ImportOptions,
-) -> Result<Columns, SourceError> {
+) -> Result<KeyColumns, SourceError> {
     let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
-    let KeyColumns { id, label, time, split, sensors } =
-        KeyColumns::find(&names, options, &Location::file(path), "the file")?;
-    for &i in &sensors {
+    let columns = KeyColumns::find(&names, options, &Location::file(path), "the file")?;
+    for &i in &columns.sensors {
         let dt = schema.field(i).data_type();
         if !(dt.is_numeric() || is_text(dt)) {
             return Err(SourceError::invalid(
@@ -236,7 +226,7 @@ fn find_columns(
             ));
         }
     }
-    Ok(Columns { id, label, time, split, sensors })
+    Ok(columns)
 }
 
 fn is_text(dt: &DataType) -> bool {
@@ -251,7 +241,7 @@ fn is_text(dt: &DataType) -> bool {
 fn declarations(
     path: &Path,
     schema: &Schema,
-    columns: &Columns,
+    columns: &KeyColumns,
     options: &ImportOptions,
 ) -> Result<ImportOptions, SourceError> {
     let mut declared = options.clone();
@@ -270,7 +260,7 @@ fn declarations(
     Ok(declared)
 }
 
-fn decode(path: &Path, batch: &RecordBatch, columns: &Columns) -> Result<Decoded, SourceError> {
+fn decode(path: &Path, batch: &RecordBatch, columns: &KeyColumns) -> Result<Decoded, SourceError> {
     let to = |i: usize, dt: &DataType| {
         cast(batch.column(i), dt).map_err(|e| {
             let name = batch.schema().field(i).name().clone();
@@ -316,7 +306,7 @@ impl Decoded {
         r: usize,
         pos: RowPos,
         schema: &Schema,
-        columns: &Columns,
+        columns: &KeyColumns,
     ) -> Result<Vec<Cell<'_>>, SourceError> {
         self.sensors
             .iter()
