@@ -127,12 +127,40 @@ pub enum PipelineError {
     Source(String),
 }
 
+/// Watches a chain being fitted (progress on a terminal, timings in the catalog).
+pub trait ChainObserver {
+    /// Plugin stage `index` (0-based among the chain's plugin stages) starts; `fitting` tells
+    /// whether it learns from its input or is only instantiated.
+    fn stage_started(&mut self, index: usize, name: &str, fitting: bool) {
+        let _ = (index, name, fitting);
+    }
+    /// Plugin stage `index` is ready, after `seconds`.
+    fn stage_finished(&mut self, index: usize, name: &str, seconds: f64) {
+        let _ = (index, name, seconds);
+    }
+}
+
+/// An observer that watches nothing.
+#[derive(Debug, Default)]
+pub struct Unobserved;
+
+impl ChainObserver for Unobserved {}
+
 impl FittedChain {
     /// Instantiates every step and fits the fitted stages, in order; `source` opens a fresh
     /// stream of the chain's input each time it is called.
     pub fn fit_steps(
         steps: &[Step],
         source: &dyn Fn() -> Result<BatchReader, String>,
+    ) -> Result<FittedChain, PipelineError> {
+        Self::fit_steps_observed(steps, source, &mut Unobserved)
+    }
+
+    /// [`FittedChain::fit_steps`], telling `observer` as each plugin stage starts and ends.
+    pub fn fit_steps_observed(
+        steps: &[Step],
+        source: &dyn Fn() -> Result<BatchReader, String>,
+        observer: &mut dyn ChainObserver,
     ) -> Result<FittedChain, PipelineError> {
         let mut chain = FittedChain {
             stages: Vec::new(),
@@ -150,9 +178,12 @@ impl FittedChain {
                 }
                 Step::Plugin(spec) => spec,
             };
+            let index = chain.records.len();
+            let fitting = spec.plugin.metadata().fitted;
+            observer.stage_started(index, &spec.plugin.metadata().name, fitting);
             let mut instance = spec.plugin.instantiate(&spec.params)?;
             let started = Instant::now();
-            let state = if spec.plugin.metadata().fitted {
+            let state = if fitting {
                 let input = chain.stream(source)?;
                 instance.fit(input)?
             } else {
@@ -168,6 +199,11 @@ impl FittedChain {
                 fit_seconds: started.elapsed().as_secs_f64(),
                 state_bytes: state.len(),
             });
+            observer.stage_finished(
+                index,
+                &spec.plugin.metadata().name,
+                started.elapsed().as_secs_f64(),
+            );
             chain.states.push(state);
             chain.stages.push(StepInstance::Plugin(instance));
             chain.kinds.push(None);

@@ -9,63 +9,7 @@
 
 use serde::Serialize;
 
-/// What analysts read off one trend.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TrendSummary {
-    /// The peak's t (1-based), `None` when every value is missing.
-    pub peak_t: Option<usize>,
-    /// dFr at the peak (signed).
-    pub peak_value: Option<f64>,
-    /// Mean dFr over the present values (signed).
-    pub mean: Option<f64>,
-    /// Largest |dFr|.
-    pub max_abs: Option<f64>,
-    /// Standard deviation of dFr over the present values (population, ddof = 0).
-    pub std: Option<f64>,
-    /// Local peaks (1-based t), in time order.
-    pub local_peaks: Vec<usize>,
-}
-
-impl TrendSummary {
-    /// Summarises a trend whose values are `values[t − 1]` (missing values are skipped);
-    /// local peaks must reach `local_threshold` in magnitude.
-    pub fn of(values: &[Option<f64>], local_threshold: f64) -> TrendSummary {
-        let mut peak: Option<(usize, f64)> = None;
-        let (mut sum, mut sum_sq, mut n) = (0.0, 0.0, 0usize);
-        for (i, v) in values.iter().enumerate() {
-            let Some(v) = *v else { continue };
-            if peak.is_none_or(|(_, p)| v.abs() > p.abs()) {
-                peak = Some((i + 1, v));
-            }
-            sum += v;
-            sum_sq += v * v;
-            n += 1;
-        }
-        let mean = (n > 0).then(|| sum / n as f64);
-        let std = mean.map(|m| (sum_sq / n as f64 - m * m).max(0.0).sqrt());
-        let magnitude = |i: usize| values.get(i).copied().flatten().map(f64::abs);
-        let local_peaks = (0..values.len())
-            .filter(|&i| {
-                let Some(here) = magnitude(i) else { return false };
-                let left = if i == 0 { None } else { magnitude(i - 1) };
-                let right = magnitude(i + 1);
-                here >= local_threshold
-                    && left.is_none_or(|l| here > l)
-                    && right.is_none_or(|r| here > r)
-                    && (left.is_some() || right.is_some())
-            })
-            .map(|i| i + 1)
-            .collect();
-        TrendSummary {
-            peak_t: peak.map(|(t, _)| t),
-            peak_value: peak.map(|(_, v)| v),
-            mean,
-            max_abs: peak.map(|(_, v)| v.abs()),
-            std,
-            local_peaks,
-        }
-    }
-}
+pub use dfr_plugin_sdk::TrendSummary;
 
 /// The mean trend of a (class, pair) with its peak and support.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -255,32 +199,6 @@ impl TrendCollector {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn peak_is_the_largest_magnitude_first_on_ties() {
-        let s = TrendSummary::of(&[Some(0.1), Some(-0.5), Some(0.5), None], 0.0);
-        assert_eq!((s.peak_t, s.peak_value), (Some(2), Some(-0.5)));
-        assert_eq!(s.max_abs, Some(0.5));
-        assert!((s.mean.unwrap_or(0.0) - 0.1 / 3.0).abs() < 1e-12);
-        let all_missing = TrendSummary::of(&[None, None], 0.0);
-        assert_eq!((all_missing.peak_t, all_missing.mean), (None, None));
-    }
-
-    #[test]
-    fn local_peaks_are_above_both_neighbours_and_the_threshold() {
-        let v = [Some(0.3), Some(0.1), Some(0.6), Some(0.2), Some(0.25), Some(0.05)];
-        assert_eq!(TrendSummary::of(&v, 0.0).local_peaks, vec![1, 3, 5]);
-        assert_eq!(TrendSummary::of(&v, 0.28).local_peaks, vec![1, 3]);
-        // A plateau is no peak; a missing neighbour is no comparison.
-        let plateau = [Some(0.5), Some(0.5), None, Some(0.4)];
-        assert_eq!(TrendSummary::of(&plateau, 0.0).local_peaks, Vec::<usize>::new());
-    }
-
-    #[test]
-    fn std_is_the_population_standard_deviation() {
-        let s = TrendSummary::of(&[Some(1.0), Some(3.0)], 0.0);
-        assert_eq!(s.std, Some(1.0));
-    }
 
     #[test]
     fn class_trend_means_objects_and_counts_support() {

@@ -16,12 +16,14 @@ pub mod export;
 pub mod metadata;
 mod objects;
 mod stage;
+mod trend_summary;
 
 pub use arrow;
 pub use metadata::{ParamSpec, ParamType, PluginMetadata, StageKind, TableKind, trends_schema};
 pub use objects::{WholeObjects, object_ranges};
 pub use serde_json;
 pub use stage::{BatchReader, Params, Stage, StageError, train_rows};
+pub use trend_summary::TrendSummary;
 
 /// The prefix of every plugin library's file name, after the platform's `lib`.
 pub const LIBRARY_PREFIX: &str = "dfr_plugin_";
