@@ -7,4 +7,5 @@ mod import;
 mod mine;
 mod model;
 mod plugin_host;
+mod run;
 mod simulate;

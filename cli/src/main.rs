@@ -46,6 +46,9 @@ enum Command {
     Trends(commands::trends::TrendsArgs),
     /// Draw dFr over time for a pair (per object of a class, or per class mean), peaks labelled.
     Plot(commands::plot::PlotArgs),
+    /// Run a pipeline file (TOML: a dataset and stages by plugin name with their parameters),
+    /// validated whole before anything runs; records the run.
+    Run(commands::run::RunArgs),
     /// Read-only SQL over the catalog (any SELECT; writes are refused).
     Sql(commands::sql::SqlArgs),
     /// The comparative study: R stratified splits, each feature set with an MLP (Table I).
@@ -57,6 +60,9 @@ enum Command {
     /// List the plugins found (name, version, kind, path, checksum, parameters), check one, or
     /// run one on a dataset.
     Plugins(commands::plugins::PluginsArgs),
+    /// The paper's whole study on the embedded MIRA simulator, no download: simulate, import,
+    /// mine, query, plot, then the comparative study's Table I beside the paper's.
+    Demo(commands::demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -88,11 +94,13 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Mine(args) => commands::mine::run(&ctx, args).await,
         Command::Trends(args) => commands::trends::run(&ctx, args).await,
         Command::Plot(args) => commands::plot::run(&ctx, args).await,
+        Command::Run(args) => commands::run::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,
         Command::Experiment(args) => commands::experiment::run(&ctx, args).await,
         Command::Train(args) => commands::model::train(&ctx, args).await,
         Command::Predict(args) => commands::model::predict(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
+        Command::Demo(args) => commands::demo::run(&ctx, args).await,
     }
 }
 

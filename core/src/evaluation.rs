@@ -36,6 +36,21 @@ pub struct Evaluation {
     pub classes: Vec<String>,
 }
 
+impl Evaluation {
+    /// Each class's accuracy (its recall: the share of its objects predicted as it), in class
+    /// order; `None` for a class with no object scored.
+    pub fn class_accuracy(&self) -> Vec<Option<f64>> {
+        self.confusion
+            .iter()
+            .enumerate()
+            .map(|(k, row)| {
+                let total: usize = row.iter().sum();
+                (total > 0).then(|| row[k] as f64 / total as f64)
+            })
+            .collect()
+    }
+}
+
 /// Whether an object passes the boundary constraint at `b`.
 pub fn within_boundary(outputs: &[f64], truth: Option<usize>, b: f64) -> bool {
     let Some(truth) = truth else { return false };
@@ -109,5 +124,6 @@ mod tests {
         let sq = 0.05f64.powi(2) * 2.0 + 0.6f64.powi(2) * 2.0 + 0.15f64.powi(2) * 2.0;
         assert!((e.mse - sq / 6.0).abs() < 1e-12);
         assert_eq!(e.confusion, vec![vec![1, 0], vec![1, 1]]);
+        assert_eq!(e.class_accuracy(), vec![Some(1.0), Some(0.5)]);
     }
 }

@@ -8,11 +8,13 @@ pub mod error;
 pub mod evaluation;
 pub mod panel;
 pub mod pipeline;
+pub mod pipeline_file;
 pub mod plugin_host;
 pub mod protocol;
 pub mod resample;
 pub mod simulator;
 pub mod sources;
+pub mod statistics;
 pub mod trends;
 
 pub use error::{Location, SourceError};

@@ -13,7 +13,7 @@ use serde::Serialize;
 use serde_json::{Map, Value, json};
 
 use crate::plugin_host::{Discovery, HostError, PluginLibrary, StageInstance};
-use crate::protocol::{Pivot, PivotKind};
+use crate::protocol::{ConcatFeatures, Pivot, PivotKind};
 
 /// One stage of a chain: a plugin and the parameters it is given.
 #[derive(Debug, Clone)]
@@ -32,6 +32,31 @@ pub enum Step {
     Plugin(StageSpec),
     /// A pivot.
     Pivot(PivotKind),
+    /// Branches over the same input, each ending in features, whose feature columns are joined
+    /// side by side per object (`dfr+raw`: the dFr features beside the normalised readings).
+    Concat(Vec<Vec<Step>>),
+}
+
+/// A step joining `branches` that each read a `source` table: every branch is planned as
+/// [`plan`] does and, where it ends in a panel or trends, pivoted into features.
+pub fn concat(branches: Vec<Vec<StageSpec>>, source: TableKind) -> Result<Step, PipelineError> {
+    let mut planned = Vec::new();
+    for stages in branches {
+        let output = stages.last().map_or(source, |s| s.plugin.metadata().output);
+        let mut steps = plan(stages, source)?;
+        match output {
+            TableKind::Panel => steps.push(Step::Pivot(PivotKind::Panel)),
+            TableKind::Trends => steps.push(Step::Pivot(PivotKind::Trends)),
+            TableKind::Features => {}
+            TableKind::Predictions => {
+                return Err(PipelineError::Source(
+                    "a joined branch must end in features, not predictions".into(),
+                ));
+            }
+        }
+        planned.push(steps);
+    }
+    Ok(Step::Concat(planned))
 }
 
 /// The steps for `stages` over a source of `source` tables: each stage must read what the one
@@ -89,15 +114,60 @@ pub struct StageRecord {
 enum StepInstance {
     Plugin(StageInstance),
     Pivot(PivotKind),
+    Concat(Vec<FittedChain>),
 }
 
 /// A chain of steps, instantiated and fitted.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct FittedChain {
     stages: Vec<StepInstance>,
     states: Vec<Vec<u8>>,
     records: Vec<StageRecord>,
-    kinds: Vec<Option<PivotKind>>,
+}
+
+/// An observer seen through a branch: the branch's stage indices follow the chain's.
+struct Offset<'a> {
+    inner: &'a mut dyn ChainObserver,
+    offset: usize,
+}
+
+impl ChainObserver for Offset<'_> {
+    fn stage_started(&mut self, index: usize, name: &str, fitting: bool) {
+        self.inner.stage_started(self.offset + index, name, fitting);
+    }
+    fn stage_finished(&mut self, index: usize, name: &str, seconds: f64) {
+        self.inner.stage_finished(self.offset + index, name, seconds);
+    }
+}
+
+/// One stream of a fresh source through `stages`.
+fn open_through(
+    stages: &mut [StepInstance],
+    source: &dyn Fn() -> Result<BatchReader, String>,
+) -> Result<BatchReader, PipelineError> {
+    let Some((last, before)) = stages.split_last_mut() else {
+        return source().map_err(PipelineError::Source);
+    };
+    Ok(match last {
+        StepInstance::Plugin(instance) => Box::new(instance.apply(open_through(before, source)?)?),
+        StepInstance::Pivot(kind) => Box::new(
+            Pivot::new(*kind, open_through(before, source)?)
+                .map_err(|e| PipelineError::Source(e.to_string()))?,
+        ),
+        StepInstance::Concat(branches) => {
+            let mut outputs = Vec::new();
+            for branch in branches {
+                let upstream = std::cell::RefCell::new(Some(open_through(before, source)?));
+                let once = || {
+                    upstream.borrow_mut().take().ok_or_else(|| "the branch read twice".to_string())
+                };
+                outputs.push(branch.stream(&once)?);
+            }
+            Box::new(
+                ConcatFeatures::new(outputs).map_err(|e| PipelineError::Source(e.to_string()))?,
+            )
+        }
+    })
 }
 
 /// Why a chain cannot run.
@@ -162,18 +232,34 @@ impl FittedChain {
         source: &dyn Fn() -> Result<BatchReader, String>,
         observer: &mut dyn ChainObserver,
     ) -> Result<FittedChain, PipelineError> {
-        let mut chain = FittedChain {
-            stages: Vec::new(),
-            states: Vec::new(),
-            records: Vec::new(),
-            kinds: Vec::new(),
-        };
+        let mut chain = FittedChain::default();
         for step in steps {
             let spec = match step {
                 Step::Pivot(kind) => {
                     chain.stages.push(StepInstance::Pivot(*kind));
                     chain.states.push(Vec::new());
-                    chain.kinds.push(Some(*kind));
+                    continue;
+                }
+                Step::Concat(branches) => {
+                    let mut fitted = Vec::new();
+                    let mut records = Vec::new();
+                    {
+                        let offset = chain.records.len();
+                        let cell = std::cell::RefCell::new(&mut chain);
+                        let upstream =
+                            || cell.borrow_mut().stream(source).map_err(|e| e.to_string());
+                        for branch in branches {
+                            let mut seen =
+                                Offset { inner: observer, offset: offset + records.len() };
+                            let sub =
+                                FittedChain::fit_steps_observed(branch, &upstream, &mut seen)?;
+                            records.extend(sub.records.iter().cloned());
+                            fitted.push(sub);
+                        }
+                    }
+                    chain.records.extend(records);
+                    chain.stages.push(StepInstance::Concat(fitted));
+                    chain.states.push(Vec::new());
                     continue;
                 }
                 Step::Plugin(spec) => spec,
@@ -206,26 +292,34 @@ impl FittedChain {
             );
             chain.states.push(state);
             chain.stages.push(StepInstance::Plugin(instance));
-            chain.kinds.push(None);
         }
         Ok(chain)
     }
 
     /// Restores a saved model: every plugin found by name, given its parameters and state.
     pub fn restore(model: &SavedModel, plugins: &Discovery) -> Result<FittedChain, PipelineError> {
-        let mut chain = FittedChain {
-            stages: Vec::new(),
-            states: Vec::new(),
-            records: Vec::new(),
-            kinds: Vec::new(),
-        };
-        for step in &model.steps {
+        Self::restore_steps(&model.steps, plugins)
+    }
+
+    fn restore_steps(
+        steps: &[SavedStep],
+        plugins: &Discovery,
+    ) -> Result<FittedChain, PipelineError> {
+        let mut chain = FittedChain::default();
+        for step in steps {
             match step {
                 SavedStep::Pivot { pivot } => {
                     let kind = if pivot == "trends" { PivotKind::Trends } else { PivotKind::Panel };
                     chain.stages.push(StepInstance::Pivot(kind));
                     chain.states.push(Vec::new());
-                    chain.kinds.push(Some(kind));
+                }
+                SavedStep::Concat { concat } => {
+                    let branches = concat
+                        .iter()
+                        .map(|b| Self::restore_steps(b, plugins))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    chain.stages.push(StepInstance::Concat(branches));
+                    chain.states.push(Vec::new());
                 }
                 SavedStep::Plugin { plugin, version, params, state, .. } => {
                     let library = plugins.get(plugin)?;
@@ -248,7 +342,6 @@ impl FittedChain {
                     }
                     chain.states.push(bytes);
                     chain.stages.push(StepInstance::Plugin(instance));
-                    chain.kinds.push(None);
                 }
             }
         }
@@ -257,9 +350,16 @@ impl FittedChain {
 
     /// The fitted chain as a model to save.
     pub fn to_model(&self, dataset: &str, description: Value) -> SavedModel {
-        let mut records = self.records.iter();
-        let steps = self
-            .stages
+        SavedModel {
+            format: MODEL_FORMAT.to_string(),
+            dataset: dataset.to_string(),
+            description,
+            steps: self.saved_steps(),
+        }
+    }
+
+    fn saved_steps(&self) -> Vec<SavedStep> {
+        self.stages
             .iter()
             .zip(&self.states)
             .map(|(stage, state)| match stage {
@@ -269,24 +369,18 @@ impl FittedChain {
                         PivotKind::Trends => "trends".into(),
                     },
                 },
-                StepInstance::Plugin(instance) => {
-                    let record = records.next();
-                    SavedStep::Plugin {
-                        plugin: instance.library().metadata().name.clone(),
-                        version: instance.library().metadata().version.clone(),
-                        sha256: record.map(|r| r.sha256.clone()).unwrap_or_default(),
-                        params: instance.params().clone(),
-                        state: hex::encode(state),
-                    }
+                StepInstance::Concat(branches) => {
+                    SavedStep::Concat { concat: branches.iter().map(Self::saved_steps).collect() }
                 }
+                StepInstance::Plugin(instance) => SavedStep::Plugin {
+                    plugin: instance.library().metadata().name.clone(),
+                    version: instance.library().metadata().version.clone(),
+                    sha256: instance.library().sha256().to_string(),
+                    params: instance.params().clone(),
+                    state: hex::encode(state),
+                },
             })
-            .collect();
-        SavedModel {
-            format: MODEL_FORMAT.to_string(),
-            dataset: dataset.to_string(),
-            description,
-            steps,
-        }
+            .collect()
     }
 
     /// One streaming pass of a fresh source through every stage fitted so far.
@@ -303,16 +397,8 @@ impl FittedChain {
         stages: usize,
         source: &dyn Fn() -> Result<BatchReader, String>,
     ) -> Result<BatchReader, PipelineError> {
-        let mut reader = source().map_err(PipelineError::Source)?;
-        for stage in self.stages.iter_mut().take(stages) {
-            reader = match stage {
-                StepInstance::Plugin(instance) => Box::new(instance.apply(reader)?),
-                StepInstance::Pivot(kind) => Box::new(
-                    Pivot::new(*kind, reader).map_err(|e| PipelineError::Source(e.to_string()))?,
-                ),
-            };
-        }
-        Ok(reader)
+        let stages = stages.min(self.stages.len());
+        open_through(&mut self.stages[..stages], source)
     }
 
     /// What ran, for the catalog.
@@ -376,5 +462,10 @@ pub enum SavedStep {
     Pivot {
         /// Which table it pivots.
         pivot: String,
+    },
+    /// Branches whose features are joined side by side.
+    Concat {
+        /// Each branch's steps.
+        concat: Vec<Vec<SavedStep>>,
     },
 }

@@ -289,6 +289,132 @@ impl RecordBatchReader for Pivot {
     }
 }
 
+/// Features tables joined side by side: one row per object with every input's feature columns,
+/// in input order (a name seen before gets the input's position appended, `name#2`). The inputs
+/// must list the same objects in the same order — branches over one stream do — and a
+/// disagreement is an error naming both objects.
+pub struct ConcatFeatures {
+    inputs: Vec<BatchReader>,
+    pending: Vec<Option<(RecordBatch, usize)>>,
+    schema: SchemaRef,
+}
+
+impl std::fmt::Debug for ConcatFeatures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ConcatFeatures").field("inputs", &self.inputs.len()).finish()
+    }
+}
+
+impl ConcatFeatures {
+    /// Joins `inputs` (features tables).
+    pub fn new(inputs: Vec<BatchReader>) -> Result<Self, ArrowError> {
+        let mut names: Vec<String> = Vec::new();
+        for (i, input) in inputs.iter().enumerate() {
+            let schema = input.schema();
+            if schema.fields().len() < 3 {
+                return Err(ArrowError::InvalidArgumentError(format!(
+                    "joined input {} is not a features table",
+                    i + 1
+                )));
+            }
+            for field in &schema.fields()[3..] {
+                let name = if names.contains(field.name()) {
+                    format!("{}#{}", field.name(), i + 1)
+                } else {
+                    field.name().clone()
+                };
+                names.push(name);
+            }
+        }
+        let pending = inputs.iter().map(|_| None).collect();
+        Ok(ConcatFeatures { inputs, pending, schema: features_schema(&names) })
+    }
+
+    /// Rows left in input `i`'s pending batch, reading its next batch when it has none;
+    /// `None` when the input has ended.
+    fn fill(&mut self, i: usize) -> Result<Option<usize>, ArrowError> {
+        loop {
+            if let Some((batch, offset)) = &self.pending[i]
+                && *offset < batch.num_rows()
+            {
+                return Ok(Some(batch.num_rows() - offset));
+            }
+            match self.inputs[i].next() {
+                None => return Ok(None),
+                Some(batch) => self.pending[i] = Some((batch?, 0)),
+            }
+        }
+    }
+
+    fn join(&mut self) -> Result<Option<RecordBatch>, ArrowError> {
+        let mut rows = usize::MAX;
+        let mut ended = Vec::new();
+        for i in 0..self.inputs.len() {
+            match self.fill(i)? {
+                Some(n) => rows = rows.min(n),
+                None => ended.push(i),
+            }
+        }
+        if ended.len() == self.inputs.len() {
+            return Ok(None);
+        }
+        if let Some(&i) = ended.first() {
+            return Err(ArrowError::InvalidArgumentError(format!(
+                "joined input {} ended before the others: the branches disagree on the objects",
+                i + 1
+            )));
+        }
+        let slices: Vec<RecordBatch> = self
+            .pending
+            .iter_mut()
+            .filter_map(|p| p.as_mut())
+            .map(|(batch, offset)| {
+                let slice = batch.slice(*offset, rows);
+                *offset += rows;
+                slice
+            })
+            .collect();
+        let ids: Vec<ArrayRef> =
+            slices.iter().map(|b| cast(b.column(0), &DataType::Utf8)).collect::<Result<_, _>>()?;
+        let first = ids[0].as_string::<i32>();
+        for other in &ids[1..] {
+            let other = other.as_string::<i32>();
+            if let Some(r) = (0..rows).find(|&r| first.value(r) != other.value(r)) {
+                return Err(ArrowError::InvalidArgumentError(format!(
+                    "the joined branches disagree on the objects: '{}' beside '{}'",
+                    first.value(r),
+                    other.value(r)
+                )));
+            }
+        }
+        let mut columns: Vec<ArrayRef> = vec![
+            ids[0].clone(),
+            cast(slices[0].column(1), &DataType::Utf8)?,
+            cast(slices[0].column(2), &DataType::Utf8)?,
+        ];
+        for slice in &slices {
+            for column in &slice.columns()[3..] {
+                columns.push(cast(column, &DataType::Float64)?);
+            }
+        }
+        RecordBatch::try_new(self.schema.clone(), columns).map(Some)
+    }
+}
+
+impl Iterator for ConcatFeatures {
+    type Item = Result<RecordBatch, ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.join().transpose()
+    }
+}
+
+impl RecordBatchReader for ConcatFeatures {
+    fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use arrow::array::{Float64Array, Int64Array, RecordBatchIterator};
@@ -347,5 +473,51 @@ mod tests {
         let f2 = out.column(4).as_primitive::<Float64Type>();
         assert!(f2.is_null(0), "a missing dFr stays missing");
         assert_eq!(f2.value(1), 2.0);
+    }
+
+    #[test]
+    fn concat_joins_feature_columns_across_batch_boundaries() {
+        let table = |ids: &[&str], name: &str, values: &[f64]| -> RecordBatch {
+            RecordBatch::try_new(
+                features_schema(&[name.to_string()]),
+                vec![
+                    Arc::new(StringArray::from(ids.to_vec())),
+                    Arc::new(StringArray::from(vec!["c"; ids.len()])),
+                    Arc::new(StringArray::from(vec![Some("train"); ids.len()])),
+                    Arc::new(Float64Array::from(values.to_vec())),
+                ],
+            )
+            .expect("batch")
+        };
+        let left: BatchReader = Box::new(RecordBatchIterator::new(
+            [Ok(table(&["o1", "o2"], "x", &[1.0, 2.0])), Ok(table(&["o3"], "x", &[3.0]))],
+            features_schema(&["x".to_string()]),
+        ));
+        let right: BatchReader = Box::new(RecordBatchIterator::new(
+            [Ok(table(&["o1"], "x", &[10.0])), Ok(table(&["o2", "o3"], "x", &[20.0, 30.0]))],
+            features_schema(&["x".to_string()]),
+        ));
+        let joined = ConcatFeatures::new(vec![left, right]).expect("joins");
+        let schema = joined.schema();
+        assert_eq!(schema.field(3).name(), "x");
+        assert_eq!(schema.field(4).name(), "x#2", "a repeated name is told apart");
+        let out: Vec<RecordBatch> = joined.collect::<Result<_, _>>().expect("reads");
+        let out = arrow::compute::concat_batches(&schema, &out).expect("concat");
+        let col = |c: usize| out.column(c).as_primitive::<Float64Type>().values().to_vec();
+        assert_eq!((col(3), col(4)), (vec![1.0, 2.0, 3.0], vec![10.0, 20.0, 30.0]));
+
+        let left: BatchReader = Box::new(RecordBatchIterator::new(
+            [Ok(table(&["o1", "o2"], "x", &[1.0, 2.0]))],
+            features_schema(&["x".to_string()]),
+        ));
+        let right: BatchReader = Box::new(RecordBatchIterator::new(
+            [Ok(table(&["o1", "o9"], "y", &[1.0, 2.0]))],
+            features_schema(&["y".to_string()]),
+        ));
+        let err = ConcatFeatures::new(vec![left, right])
+            .expect("joins")
+            .collect::<Result<Vec<_>, _>>()
+            .expect_err("disagrees");
+        assert!(err.to_string().contains("'o2' beside 'o9'"), "{err}");
     }
 }

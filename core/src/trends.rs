@@ -26,12 +26,15 @@ pub struct ClassTrend {
     pub objects: usize,
 }
 
-/// Accumulates the objects' trends of one (class, pair).
+/// Accumulates the objects' trends of one (class, pair): per t the sum and count of the values,
+/// and how many objects peak there (a histogram, not a list, so memory does not grow with the
+/// number of objects).
 #[derive(Debug, Clone, Default)]
 pub struct ClassTrendBuilder {
     sums: Vec<f64>,
     counts: Vec<usize>,
-    peaks: Vec<Option<usize>>,
+    peaks_at: Vec<usize>,
+    objects: usize,
 }
 
 impl ClassTrendBuilder {
@@ -52,7 +55,13 @@ impl ClassTrendBuilder {
                 self.counts[i] += 1;
             }
         }
-        self.peaks.push(TrendSummary::of(values, f64::INFINITY).peak_t);
+        self.objects += 1;
+        if let Some(t) = TrendSummary::of(values, f64::INFINITY).peak_t {
+            if self.peaks_at.len() < t {
+                self.peaks_at.resize(t, 0);
+            }
+            self.peaks_at[t - 1] += 1;
+        }
     }
 
     /// The class-level trend.
@@ -64,8 +73,8 @@ impl ClassTrendBuilder {
             .map(|(&s, &c)| (c > 0).then(|| s / c as f64))
             .collect();
         let summary = TrendSummary::of(&mean, f64::INFINITY);
-        let objects = self.peaks.len();
-        let agree = self.peaks.iter().filter(|p| p.is_some() && **p == summary.peak_t).count();
+        let objects = self.objects;
+        let agree = summary.peak_t.and_then(|t| self.peaks_at.get(t - 1)).copied().unwrap_or(0);
         ClassTrend {
             peak_t: summary.peak_t,
             peak_value: summary.peak_value,
@@ -109,27 +118,59 @@ pub struct ClassPairTrend {
 /// A sensor pair by name, and a trend's values by t − 1.
 type PairValues = ((String, String), Vec<Option<f64>>);
 
-/// Collects summaries from a trends stream (rows grouped by object, in any t and pair order
-/// within an object) as it streams past: per-object summaries as each object completes, and
-/// per-(class, pair) accumulators for the class-level trends. Memory holds one object's trends
-/// plus one accumulator per (class, pair).
-#[derive(Debug, Default)]
-pub struct TrendCollector {
+/// Where a [`TrendCollector`] hands each object's per-pair summaries, as soon as the object's
+/// trends have streamed past. The store's sorted Parquet writer is one; a `Vec` is another (for
+/// tests and small data). Handing them on, rather than collecting them, is what keeps mining's
+/// memory independent of the number of objects.
+pub trait ObjectTrendSink {
+    /// Why the sink could not take a summary (a disk error, say).
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// Takes one (object, pair) summary.
+    fn accept(&mut self, trend: ObjectTrend) -> Result<(), Self::Error>;
+}
+
+/// Collects every summary in memory: for tests and small data only.
+impl ObjectTrendSink for Vec<ObjectTrend> {
+    type Error = std::convert::Infallible;
+
+    fn accept(&mut self, trend: ObjectTrend) -> Result<(), Self::Error> {
+        self.push(trend);
+        Ok(())
+    }
+}
+
+/// Summarises a trends stream (rows grouped by object, in any t and pair order within an
+/// object) as it streams past: each object's per-pair summaries go to the sink `S` as the object
+/// completes, and per-(class, pair) accumulators build the class-level trends. Memory holds one
+/// object's trends plus one accumulator per (class, pair), whatever the number of objects.
+#[derive(Debug)]
+pub struct TrendCollector<S> {
     local_threshold: f64,
     current: Option<(String, String)>,
     values: Vec<PairValues>,
     index: std::collections::HashMap<(String, String), usize>,
-    objects: Vec<ObjectTrend>,
+    sink: S,
     classes: std::collections::BTreeMap<(String, String, String), ClassTrendBuilder>,
 }
 
-impl TrendCollector {
-    /// A collector whose local peaks must reach `local_threshold` in magnitude.
-    pub fn new(local_threshold: f64) -> Self {
-        TrendCollector { local_threshold, ..Self::default() }
+impl<S: ObjectTrendSink> TrendCollector<S> {
+    /// A collector whose local peaks must reach `local_threshold` in magnitude, handing object
+    /// summaries to `sink`.
+    pub fn new(local_threshold: f64, sink: S) -> Self {
+        TrendCollector {
+            local_threshold,
+            current: None,
+            values: Vec::new(),
+            index: std::collections::HashMap::new(),
+            sink,
+            classes: std::collections::BTreeMap::new(),
+        }
     }
 
-    /// Observes one trends batch (`object_id, label, split, a, b, t, dfr`).
+    /// Observes one trends batch (`object_id, label, split, a, b, t, dfr`). A sink's error comes
+    /// back as an [`ArrowError::ExternalError`](arrow::error::ArrowError::ExternalError), so the
+    /// stream that carries the batches can report it.
     pub fn observe(
         &mut self,
         batch: &arrow::array::RecordBatch,
@@ -147,7 +188,7 @@ impl TrendCollector {
         let dfr = dfr.as_primitive::<Float64Type>();
         for r in 0..batch.num_rows() {
             if self.current.as_ref().is_none_or(|(id, _)| id != ids.value(r)) {
-                self.end_object();
+                self.end_object().map_err(|e| arrow::error::ArrowError::ExternalError(e.into()))?;
                 self.current = Some((ids.value(r).to_string(), labels.value(r).to_string()));
             }
             let pair = (a.value(r).to_string(), b.value(r).to_string());
@@ -169,30 +210,33 @@ impl TrendCollector {
         Ok(())
     }
 
-    fn end_object(&mut self) {
-        let Some((id, class)) = self.current.take() else { return };
+    /// Summarises the object that just completed and hands its summaries to the sink.
+    fn end_object(&mut self) -> Result<(), S::Error> {
+        let Some((id, class)) = self.current.take() else { return Ok(()) };
         self.index.clear();
         for ((a, b), values) in self.values.drain(..) {
             self.classes.entry((class.clone(), a.clone(), b.clone())).or_default().add(&values);
-            self.objects.push(ObjectTrend {
+            self.sink.accept(ObjectTrend {
                 object_id: id.clone(),
                 class: class.clone(),
                 a,
                 b,
                 summary: TrendSummary::of(&values, self.local_threshold),
-            });
+            })?;
         }
+        Ok(())
     }
 
-    /// The object-level summaries (in stream order) and the class-level trends (by class, pair).
-    pub fn finish(mut self) -> (Vec<ObjectTrend>, Vec<ClassPairTrend>) {
-        self.end_object();
+    /// Hands the last object to the sink; returns the sink (to be finished by its owner) and
+    /// the class-level trends (by class, pair).
+    pub fn finish(mut self) -> Result<(S, Vec<ClassPairTrend>), S::Error> {
+        self.end_object()?;
         let classes = self
             .classes
             .into_iter()
             .map(|((class, a, b), builder)| ClassPairTrend { class, a, b, trend: builder.finish() })
             .collect();
-        (self.objects, classes)
+        Ok((self.sink, classes))
     }
 }
 
@@ -212,5 +256,78 @@ mod tests {
         assert!((c.peak_value.unwrap_or(0.0) - 1.7 / 3.0).abs() < 1e-12);
         assert!((c.support - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(c.mean[2], Some(0.1), "a missing value is left out of the mean");
+    }
+
+    /// A trends batch in the miner's layout, one row per (object, pair, t).
+    fn batch(rows: &[(&str, &str, &str, &str, i64, Option<f64>)]) -> arrow::array::RecordBatch {
+        use std::sync::Arc;
+
+        use arrow::array::{Float64Array, Int64Array, RecordBatch, StringArray};
+        use arrow::datatypes::{DataType, Field, Schema};
+        let text = |f: fn(&(&str, &str, &str, &str, i64, Option<f64>)) -> &str| {
+            Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
+        };
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::Utf8, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("split", DataType::Utf8, true),
+            Field::new("a", DataType::Utf8, false),
+            Field::new("b", DataType::Utf8, false),
+            Field::new("t", DataType::Int64, false),
+            Field::new("dfr", DataType::Float64, true),
+        ]));
+        RecordBatch::try_new(
+            schema,
+            vec![
+                text(|r| r.0),
+                text(|r| r.1),
+                Arc::new(StringArray::from(vec![None::<&str>; rows.len()])),
+                text(|r| r.2),
+                text(|r| r.3),
+                Arc::new(Int64Array::from(rows.iter().map(|r| r.4).collect::<Vec<_>>())),
+                Arc::new(Float64Array::from(rows.iter().map(|r| r.5).collect::<Vec<_>>())),
+            ],
+        )
+        .expect("a valid batch")
+    }
+
+    #[test]
+    fn collector_hands_each_object_to_the_sink_as_it_completes() {
+        let mut c = TrendCollector::new(0.0, Vec::new());
+        c.observe(&batch(&[
+            ("o1", "x", "p", "q", 1, Some(0.1)),
+            ("o1", "x", "p", "q", 2, Some(-0.4)),
+        ]))
+        .expect("observes");
+        assert!(c.sink.is_empty(), "o1 may continue in the next batch");
+        c.observe(&batch(&[("o1", "x", "p", "q", 3, Some(0.2)), ("o2", "x", "p", "q", 1, None)]))
+            .expect("observes");
+        assert_eq!(c.sink.len(), 1, "o1 completed when o2 began");
+        assert_eq!(c.sink[0].summary.peak_t, Some(2));
+        assert_eq!(c.sink[0].summary.local_peaks, vec![2]);
+        let (objects, classes) = c.finish().expect("finishes");
+        assert_eq!(objects.len(), 2);
+        assert_eq!(objects[1].summary.peak_t, None, "o2 has no value");
+        assert_eq!(classes.len(), 1);
+        assert_eq!(classes[0].trend.objects, 2);
+    }
+
+    /// A sink that refuses everything.
+    struct Full;
+
+    impl ObjectTrendSink for Full {
+        type Error = std::io::Error;
+
+        fn accept(&mut self, _: ObjectTrend) -> Result<(), Self::Error> {
+            Err(std::io::Error::other("disk full"))
+        }
+    }
+
+    #[test]
+    fn a_sink_error_stops_the_stream() {
+        let mut c = TrendCollector::new(0.0, Full);
+        let rows = [("o1", "x", "p", "q", 1, Some(0.1)), ("o2", "x", "p", "q", 1, Some(0.1))];
+        let e = c.observe(&batch(&rows)).expect_err("the sink refuses o1");
+        assert!(e.to_string().contains("disk full"), "{e}");
     }
 }

@@ -8,6 +8,7 @@
 mod dataset_file;
 mod error;
 mod runs;
+pub mod summaries;
 mod table_file;
 mod trends;
 mod workspace;
@@ -15,9 +16,11 @@ mod workspace;
 pub use error::StoreError;
 pub use runs::{NewRun, RunRecord};
 pub use table_file::{TableFormat, write_table_file};
-pub use trends::{
-    ClassTrendRow, ObjectTrendRow, TrendQuery, read_object_summaries, write_object_summaries,
+pub use summaries::{
+    ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries,
+    query_object_summaries, read_object_summaries, write_object_summaries,
 };
+pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
     open_panel_file,

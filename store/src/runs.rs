@@ -158,6 +158,18 @@ impl Workspace {
         get().map(Some).map_err(self.catalog_error())
     }
 
+    /// The id of the latest finished run of `kind` on `dataset`, if any.
+    pub async fn latest_run(&self, kind: &str, dataset: &str) -> Result<Option<i64>, StoreError> {
+        sqlx::query_scalar(
+            "SELECT max(id) FROM runs WHERE kind = ? AND dataset = ? AND status = 'done'",
+        )
+        .bind(kind)
+        .bind(dataset)
+        .fetch_one(self.pool())
+        .await
+        .map_err(self.catalog_error())
+    }
+
     /// The folder of a finished mining run (its trends and summaries), or an error saying why
     /// the run has none: it does not exist, is not a mining run, or did not finish.
     pub async fn mined_run_dir(&self, id: i64) -> Result<std::path::PathBuf, StoreError> {

@@ -1,19 +1,12 @@
-//! Mined trends' summaries: class-level trends in the catalog (indexed by run, peak and pair),
-//! object-level summaries as a Parquet file beside the run's trends.
+//! Mined trends' summaries: class-level trends in the catalog (indexed by run, peak and pair);
+//! the object-level summaries are a sorted Parquet file beside the run's trends (see
+//! [`crate::summaries`]).
 
-use std::path::Path;
-use std::sync::Arc;
-
-use arrow::array::{
-    Array, AsArray, Float64Array, Float64Builder, Int64Array, Int64Builder, RecordBatch,
-    StringArray, StringBuilder,
-};
-use arrow::datatypes::{DataType, Field, Float64Type, Int64Type, Schema};
-use dfr_core::trends::{ClassPairTrend, ObjectTrend};
+use dfr_core::trends::ClassPairTrend;
 use serde::Serialize;
 use sqlx::Row;
 
-use crate::{StoreError, Workspace, open_panel_file, write_table_file};
+use crate::{StoreError, Workspace};
 
 /// A class-level trend as stored.
 #[derive(Debug, Clone, Serialize)]
@@ -57,6 +50,8 @@ pub struct ObjectTrendRow {
     pub max_abs: Option<f64>,
     /// Standard deviation of dFr.
     pub std: Option<f64>,
+    /// Local peaks (1-based t, in time order): |dFr| above both neighbours'.
+    pub local_peaks: Vec<i64>,
 }
 
 /// What a trends query asks for (every field optional).
@@ -72,12 +67,6 @@ pub struct TrendQuery {
     pub min_support: Option<f64>,
     /// The K strongest by |peak value|.
     pub top: Option<usize>,
-}
-
-impl TrendQuery {
-    fn pair_matches(&self, a: &str, b: &str) -> bool {
-        self.pair.as_ref().is_none_or(|(x, y)| (x == a && y == b) || (x == b && y == a))
-    }
 }
 
 impl Workspace {
@@ -116,42 +105,8 @@ impl Workspace {
         run: i64,
         q: &TrendQuery,
     ) -> Result<Vec<ClassTrendRow>, StoreError> {
-        let mut sql = String::from(
-            "SELECT class, a, b, peak_t, peak_value, support, objects, mean_trend FROM class_trends \
-             WHERE run_id = ?",
-        );
-        if q.peak_at.is_some() {
-            sql.push_str(" AND peak_t = ?");
-        }
-        if q.class.is_some() {
-            sql.push_str(" AND class = ?");
-        }
-        if q.pair.is_some() {
-            sql.push_str(" AND ((a = ? AND b = ?) OR (a = ? AND b = ?))");
-        }
-        if q.min_support.is_some() {
-            sql.push_str(" AND support >= ?");
-        }
-        sql.push_str(" ORDER BY abs(peak_value) DESC, class, a, b");
-        if q.top.is_some() {
-            sql.push_str(" LIMIT ?");
-        }
-        let mut query = sqlx::query(&sql).bind(run);
-        if let Some(t) = q.peak_at {
-            query = query.bind(t);
-        }
-        if let Some(c) = &q.class {
-            query = query.bind(c);
-        }
-        if let Some((a, b)) = &q.pair {
-            query = query.bind(a).bind(b).bind(b).bind(a);
-        }
-        if let Some(s) = q.min_support {
-            query = query.bind(s);
-        }
-        if let Some(k) = q.top {
-            query = query.bind(k as i64);
-        }
+        let sql = class_trends_sql(q, "");
+        let query = bind_class_query(sqlx::query(&sql), run, q);
         let rows = query.fetch_all(self.pool()).await.map_err(self.catalog_error())?;
         rows.iter()
             .map(|r| {
@@ -170,114 +125,186 @@ impl Workspace {
             .collect::<Result<_, sqlx::Error>>()
             .map_err(self.catalog_error())
     }
-}
 
-fn summaries_schema() -> Arc<Schema> {
-    Arc::new(Schema::new(vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("class", DataType::Utf8, false),
-        Field::new("a", DataType::Utf8, false),
-        Field::new("b", DataType::Utf8, false),
-        Field::new("peak_t", DataType::Int64, true),
-        Field::new("peak_value", DataType::Float64, true),
-        Field::new("mean", DataType::Float64, true),
-        Field::new("max_abs", DataType::Float64, true),
-        Field::new("std", DataType::Float64, true),
-    ]))
-}
-
-/// Writes object-level summaries as Parquet (atomically).
-pub fn write_object_summaries(path: &Path, rows: &[ObjectTrend]) -> Result<u64, StoreError> {
-    let mut id = StringBuilder::new();
-    let mut class = StringBuilder::new();
-    let mut a = StringBuilder::new();
-    let mut b = StringBuilder::new();
-    let mut peak_t = Int64Builder::new();
-    let (mut peak_value, mut mean, mut max_abs, mut std) = (
-        Float64Builder::new(),
-        Float64Builder::new(),
-        Float64Builder::new(),
-        Float64Builder::new(),
-    );
-    for r in rows {
-        id.append_value(&r.object_id);
-        class.append_value(&r.class);
-        a.append_value(&r.a);
-        b.append_value(&r.b);
-        peak_t.append_option(r.summary.peak_t.map(|t| t as i64));
-        peak_value.append_option(r.summary.peak_value);
-        mean.append_option(r.summary.mean);
-        max_abs.append_option(r.summary.max_abs);
-        std.append_option(r.summary.std);
+    /// SQLite's plan for [`class_trends`](Self::class_trends)`(run, q)` (`EXPLAIN QUERY PLAN`,
+    /// one line per step), to check that the indexes serve each kind of query.
+    pub async fn class_trends_plan(
+        &self,
+        run: i64,
+        q: &TrendQuery,
+    ) -> Result<Vec<String>, StoreError> {
+        let sql = class_trends_sql(q, "EXPLAIN QUERY PLAN ");
+        let rows = bind_class_query(sqlx::query(&sql), run, q)
+            .fetch_all(self.pool())
+            .await
+            .map_err(self.catalog_error())?;
+        rows.iter()
+            .map(|r| r.try_get::<String, _>("detail"))
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(self.catalog_error())
     }
-    let schema = summaries_schema();
-    let batch = RecordBatch::try_new(
-        schema.clone(),
-        vec![
-            Arc::new(id.finish()),
-            Arc::new(class.finish()),
-            Arc::new(a.finish()),
-            Arc::new(b.finish()),
-            Arc::new(peak_t.finish()),
-            Arc::new(peak_value.finish()),
-            Arc::new(mean.finish()),
-            Arc::new(max_abs.finish()),
-            Arc::new(std.finish()),
-        ],
-    )
-    .map_err(|e| StoreError::Io {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
-    })?;
-    let mut reader = arrow::array::RecordBatchIterator::new([Ok(batch)], schema);
-    write_table_file(path, &mut reader)
 }
 
-/// Reads object-level summaries matching `q` (top: strongest |peak value| first).
-pub fn read_object_summaries(
-    path: &Path,
-    q: &TrendQuery,
-) -> Result<Vec<ObjectTrendRow>, StoreError> {
-    let mut out = Vec::new();
-    for batch in open_panel_file(path)? {
-        let batch = batch.map_err(|e| StoreError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other(e.to_string()),
-        })?;
-        let s = |i: usize| batch.column(i).as_string::<i32>().clone();
-        let (id, class, a, b): (StringArray, StringArray, StringArray, StringArray) =
-            (s(0), s(1), s(2), s(3));
-        let peak_t: Int64Array = batch.column(4).as_primitive::<Int64Type>().clone();
-        let f =
-            |i: usize| -> Float64Array { batch.column(i).as_primitive::<Float64Type>().clone() };
-        let (pv, mean, max_abs, std) = (f(5), f(6), f(7), f(8));
-        let opt = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
-        for r in 0..batch.num_rows() {
-            let t = (!peak_t.is_null(r)).then(|| peak_t.value(r));
-            if q.peak_at.is_some() && q.peak_at != t {
-                continue;
-            }
-            if q.class.as_deref().is_some_and(|c| c != class.value(r))
-                || !q.pair_matches(a.value(r), b.value(r))
-            {
-                continue;
-            }
-            out.push(ObjectTrendRow {
-                object_id: id.value(r).to_string(),
-                class: class.value(r).to_string(),
-                a: a.value(r).to_string(),
-                b: b.value(r).to_string(),
-                peak_t: t,
-                peak_value: opt(&pv, r),
-                mean: opt(&mean, r),
-                max_abs: opt(&max_abs, r),
-                std: opt(&std, r),
-            });
-        }
+/// The SQL of a class-level query, after `prefix` (empty, or `EXPLAIN QUERY PLAN `).
+///
+/// Every filter is an equality on an indexed column, so an index serves it: `--peak-at` (with or
+/// without `--class`) uses `class_trends_by_peak (run_id, peak_t, class)`, `--class` the primary
+/// key `(run_id, class, a, b)`, and `--pair` `class_trends_by_pair (run_id, a, b)` — written as
+/// `a IN (x, y) AND b IN (x, y)`, which SQLite answers with index lookups (an `OR` of the two
+/// orders is not), and which matches exactly the pair in either order because a stored pair's
+/// sensors always differ. The order (strongest first) is a sort of the matching rows only.
+fn class_trends_sql(q: &TrendQuery, prefix: &str) -> String {
+    let mut sql = format!(
+        "{prefix}SELECT class, a, b, peak_t, peak_value, support, objects, mean_trend \
+         FROM class_trends WHERE run_id = ?"
+    );
+    if q.peak_at.is_some() {
+        sql.push_str(" AND peak_t = ?");
+    }
+    if q.class.is_some() {
+        sql.push_str(" AND class = ?");
+    }
+    if q.pair.is_some() {
+        sql.push_str(" AND a IN (?, ?) AND b IN (?, ?)");
+    }
+    if q.min_support.is_some() {
+        sql.push_str(" AND support >= ?");
+    }
+    sql.push_str(" ORDER BY abs(peak_value) DESC, class, a, b");
+    if q.top.is_some() {
+        sql.push_str(" LIMIT ?");
+    }
+    sql
+}
+
+/// Binds the parameters of [`class_trends_sql`] in order.
+fn bind_class_query<'q>(
+    mut query: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments<'q>>,
+    run: i64,
+    q: &'q TrendQuery,
+) -> sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments<'q>> {
+    query = query.bind(run);
+    if let Some(t) = q.peak_at {
+        query = query.bind(t);
+    }
+    if let Some(c) = &q.class {
+        query = query.bind(c);
+    }
+    if let Some((a, b)) = &q.pair {
+        query = query.bind(a).bind(b).bind(a).bind(b);
+    }
+    if let Some(s) = q.min_support {
+        query = query.bind(s);
     }
     if let Some(k) = q.top {
-        out.sort_by(|x, y| y.max_abs.unwrap_or(0.0).total_cmp(&x.max_abs.unwrap_or(0.0)));
-        out.truncate(k);
+        query = query.bind(k as i64);
     }
-    Ok(out)
+    query
+}
+
+#[cfg(test)]
+mod tests {
+    use dfr_core::trends::ClassTrend;
+    use serde_json::json;
+
+    use super::*;
+    use crate::NewRun;
+
+    /// A workspace with one mining run whose class trends are 3 classes × 6 pairs.
+    async fn workspace(dir: &std::path::Path) -> (Workspace, i64) {
+        let ws = Workspace::open_or_create(dir).await.expect("workspace");
+        let run = ws
+            .start_run(&NewRun {
+                kind: "mine",
+                dataset: "d",
+                dataset_hash: "h",
+                parameters: &json!({}),
+                plugins: &json!([]),
+                pipeline: None,
+                seed: None,
+            })
+            .await
+            .expect("run");
+        let sensors = ["s0", "s1", "s2", "s3"];
+        let mut trends = Vec::new();
+        for (c, class) in ["x", "y", "z"].iter().enumerate() {
+            for i in 0..sensors.len() {
+                for j in i + 1..sensors.len() {
+                    let peak = (c + i + j) % 3 + 1;
+                    let value = (c * 10 + i * 3 + j) as f64 / 100.0 - 0.2;
+                    trends.push(ClassPairTrend {
+                        class: class.to_string(),
+                        a: sensors[j].into(), // a after b in name order: pairs keep column order
+                        b: sensors[i].into(),
+                        trend: ClassTrend {
+                            mean: vec![Some(value); 3],
+                            peak_t: Some(peak),
+                            peak_value: Some(value),
+                            support: 0.5,
+                            objects: 4,
+                        },
+                    });
+                }
+            }
+        }
+        ws.save_class_trends(run, &trends).await.expect("saves");
+        (ws, run)
+    }
+
+    #[tokio::test]
+    async fn class_queries_filter_and_order_as_asked() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (ws, run) = workspace(dir.path()).await;
+        let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
+        let q = TrendQuery { pair: pair("s1", "s3"), ..TrendQuery::default() };
+        let rows = ws.class_trends(run, &q).await.expect("query");
+        assert_eq!(rows.len(), 3, "the pair in every class");
+        assert!(rows.iter().all(|r| (r.a.as_str(), r.b.as_str()) == ("s3", "s1")));
+        let q = TrendQuery { pair: pair("s3", "s1"), ..TrendQuery::default() };
+        assert_eq!(ws.class_trends(run, &q).await.expect("query").len(), 3, "either order");
+        let q = TrendQuery { pair: pair("s1", "s1"), ..TrendQuery::default() };
+        assert!(ws.class_trends(run, &q).await.expect("query").is_empty());
+        let q = TrendQuery {
+            class: Some("y".into()),
+            peak_at: Some(2),
+            top: Some(2),
+            ..TrendQuery::default()
+        };
+        let rows = ws.class_trends(run, &q).await.expect("query");
+        assert!(!rows.is_empty() && rows.len() <= 2);
+        assert!(rows.iter().all(|r| r.class == "y" && r.peak_t == Some(2)));
+        let strength = |r: &ClassTrendRow| r.peak_value.map_or(0.0, f64::abs);
+        assert!(rows.windows(2).all(|w| strength(&w[0]) >= strength(&w[1])), "strongest first");
+        ws.close().await;
+    }
+
+    #[tokio::test]
+    async fn an_index_serves_every_class_level_filter() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (ws, run) = workspace(dir.path()).await;
+        let pair = Some(("s1".to_string(), "s3".to_string()));
+        let cases = [
+            (TrendQuery { peak_at: Some(6), ..TrendQuery::default() }, "class_trends_by_peak"),
+            (TrendQuery { pair: pair.clone(), ..TrendQuery::default() }, "class_trends_by_pair"),
+            (TrendQuery { class: Some("x".into()), ..TrendQuery::default() }, "INDEX"),
+            (
+                TrendQuery {
+                    class: Some("x".into()),
+                    peak_at: Some(6),
+                    top: Some(10),
+                    ..TrendQuery::default()
+                },
+                "class_trends_by_peak",
+            ),
+        ];
+        for (q, index) in &cases {
+            let plan = ws.class_trends_plan(run, q).await.expect("plan");
+            let text = plan.join(" | ");
+            assert!(
+                text.contains(index) && text.contains("run_id=?"),
+                "{q:?} should search {index}: {text}"
+            );
+        }
+        ws.close().await;
+    }
 }

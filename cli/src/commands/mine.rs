@@ -13,7 +13,7 @@ use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
 use dfr_core::pipeline::{FittedChain, StageSpec, plan};
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::{NewRun, Workspace, open_panel_file, write_object_summaries, write_table_file};
+use dfr_store::{NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file};
 use serde_json::{Map, Value, json};
 
 use super::Context;
@@ -297,18 +297,21 @@ fn mine_into(
     let stored = dir.join("trends.parquet");
     let bar = progress::objects("mining", Some(counts.objects as usize));
     let reader = chain.stream(source)?;
+    // Object summaries go to the sorted writer as each object completes (bounded memory: it
+    // spills sorted runs beside the file and merges them at the end).
+    let summaries = SummaryWriter::create(&dir.join("summaries.parquet"))?;
     let mut reader = Progress {
         inner: reader,
         bar: bar.clone(),
         current: None,
         done: 0,
-        collector: TrendCollector::new(0.0),
+        collector: TrendCollector::new(0.0, summaries),
     };
     let rows = write_table_file(&stored, &mut reader);
     bar.finish_and_clear();
     let rows = rows?;
-    let (objects, classes) = reader.collector.finish();
-    write_object_summaries(&dir.join("summaries.parquet"), &objects)?;
+    let (summaries, classes) = reader.collector.finish()?;
+    summaries.finish()?;
     if let Some(out) = out {
         // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
         let mut back = open_panel_file(&stored)?;
@@ -333,7 +336,7 @@ struct Progress {
     bar: indicatif::ProgressBar,
     current: Option<String>,
     done: u64,
-    collector: TrendCollector,
+    collector: TrendCollector<SummaryWriter>,
 }
 
 impl Iterator for Progress {

@@ -5,12 +5,15 @@ use std::path::PathBuf;
 use dfr_store::Workspace;
 
 pub mod datasets;
+pub mod demo;
 pub mod experiment;
 pub mod import;
 pub mod mine;
 pub mod model;
 pub mod plot;
 pub mod plugins;
+pub mod report;
+pub mod run;
 pub mod simulate;
 pub mod sql;
 pub mod trends;

@@ -12,7 +12,7 @@ use dfr_core::PanelSource;
 use dfr_core::atomic::AtomicFile;
 use dfr_core::evaluation::{Evaluation, Scored, evaluate};
 use dfr_core::panel::{PanelBatchBuilder, panel_schema};
-use dfr_core::pipeline::{FittedChain, MODEL_FORMAT, SavedModel, StageSpec, plan};
+use dfr_core::pipeline::{FittedChain, MODEL_FORMAT, SavedModel, StageSpec, Step, concat, plan};
 use dfr_core::plugin_host::Discovery;
 use dfr_core::protocol::{WithSplit, stratified_split};
 use dfr_core::sources::{self, ImportOptions};
@@ -24,7 +24,7 @@ use super::Context;
 use crate::output;
 
 /// The feature sets a model can be trained on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, ValueEnum)]
 pub enum FeatureSet {
     /// The normalised readings (V·T inputs).
     Raw,
@@ -32,6 +32,14 @@ pub enum FeatureSet {
     Pca,
     /// The selected dFr trends (pairs·(T−1) inputs before selection).
     Dfr,
+    /// The selected dFr trends beside the normalised readings.
+    #[value(name = "dfr+raw")]
+    DfrRaw,
+    /// Per pair the trend summaries: mean dFr, max |dFr|, standard deviation, peak t.
+    Summary,
+    /// The trend summaries beside the normalised readings.
+    #[value(name = "summary+raw")]
+    SummaryRaw,
 }
 
 impl FeatureSet {
@@ -41,6 +49,18 @@ impl FeatureSet {
             FeatureSet::Raw => "raw",
             FeatureSet::Pca => "pca",
             FeatureSet::Dfr => "dfr",
+            FeatureSet::DfrRaw => "dfr+raw",
+            FeatureSet::Summary => "summary",
+            FeatureSet::SummaryRaw => "summary+raw",
+        }
+    }
+
+    /// The paper's hidden layer size for these inputs: half the inputs for the readings and
+    /// PCA, 0.7 × the inputs for anything built from dFr trends.
+    pub fn default_hidden(self) -> &'static str {
+        match self {
+            FeatureSet::Raw | FeatureSet::Pca => "0.5i",
+            _ => "0.7i",
         }
     }
 }
@@ -79,6 +99,9 @@ pub struct TrainingOptions {
     /// Time points per object.
     #[arg(long, default_value_t = 10)]
     pub timepoints: i64,
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
+    #[arg(long, default_value = "pick", value_parser = ["pick", "interpolate", "mean"])]
+    pub resample: String,
     /// Training epochs.
     #[arg(long, default_value_t = 500)]
     pub epochs: i64,
@@ -99,6 +122,7 @@ impl TrainingOptions {
         FitSpec {
             features,
             timepoints: self.timepoints,
+            resample: self.resample.clone(),
             hidden,
             epochs: self.epochs,
             learning_rate: self.learning_rate,
@@ -128,28 +152,48 @@ fn params(value: Value) -> Map<String, Value> {
     value.as_object().cloned().unwrap_or_default()
 }
 
-/// The stages of a feature set followed by the MLP.
-pub fn feature_stages(
+/// The steps of a feature set followed by the MLP: the normaliser, then the feature set's own
+/// stages; the `+raw` sets join their features beside the normalised readings.
+pub fn feature_steps(
     plugins: &Discovery,
-    features: FeatureSet,
-    timepoints: i64,
+    spec: &FitSpec,
     mlp: Map<String, Value>,
-    theta: f64,
-) -> anyhow::Result<Vec<StageSpec>> {
+) -> anyhow::Result<Vec<Step>> {
     let stage = |name: &str, p: Value| -> anyhow::Result<StageSpec> {
         Ok(StageSpec { plugin: plugins.get(name)?, params: params(p) })
     };
-    let mut stages = vec![stage("normalise", json!({"timepoints": timepoints, "mode": "train"}))?];
-    match features {
-        FeatureSet::Raw => {}
-        FeatureSet::Pca => stages.push(stage("pca", json!({}))?),
-        FeatureSet::Dfr => {
-            stages.push(stage("dfr", json!({}))?);
-            stages.push(stage("filter", json!({"mode": "select", "theta": theta, "share": 0.5}))?);
-        }
+    let normalise = stage(
+        "normalise",
+        json!({"timepoints": spec.timepoints, "resample": spec.resample, "mode": "train"}),
+    )?;
+    let dfr = || -> anyhow::Result<Vec<StageSpec>> {
+        Ok(vec![
+            stage("dfr", json!({}))?,
+            stage("filter", json!({"mode": "select", "theta": spec.theta, "share": 0.5}))?,
+        ])
+    };
+    let summary = || -> anyhow::Result<Vec<StageSpec>> {
+        Ok(vec![stage("dfr", json!({}))?, stage("summary", json!({}))?])
+    };
+    let mlp = StageSpec { plugin: plugins.get("mlp")?, params: mlp };
+    let mut steps = plan(vec![normalise], TableKind::Panel)?;
+    let (features, joined) = match spec.features {
+        FeatureSet::Raw => (vec![], false),
+        FeatureSet::Pca => (vec![stage("pca", json!({}))?], false),
+        FeatureSet::Dfr => (dfr()?, false),
+        FeatureSet::Summary => (summary()?, false),
+        FeatureSet::DfrRaw => (dfr()?, true),
+        FeatureSet::SummaryRaw => (summary()?, true),
+    };
+    if joined {
+        steps.push(concat(vec![features, vec![]], TableKind::Panel)?);
+        steps.extend(plan(vec![mlp], TableKind::Features)?);
+    } else {
+        let mut stages = features;
+        stages.push(mlp);
+        steps.extend(plan(stages, TableKind::Panel)?);
     }
-    stages.push(StageSpec { plugin: plugins.get("mlp")?, params: mlp });
-    Ok(stages)
+    Ok(steps)
 }
 
 /// One predicted object: its id, its split, and its scores.
@@ -202,6 +246,8 @@ pub struct FitSpec {
     pub features: FeatureSet,
     /// Time points per object.
     pub timepoints: i64,
+    /// How the T points are taken.
+    pub resample: String,
     /// Hidden layers (Weka syntax, or a share of the inputs such as `0.7i`).
     pub hidden: String,
     /// Training epochs.
@@ -223,6 +269,8 @@ pub struct Fitted {
     pub chain: FittedChain,
     /// Scores on the test objects.
     pub eval: Evaluation,
+    /// The test objects' ids and scores, in stream order.
+    pub predictions: Vec<(String, Scored)>,
     /// The classes, in output order.
     pub classes: Vec<String>,
     /// The MLP's layer sizes (inputs, hidden…, outputs).
@@ -243,8 +291,7 @@ pub fn fit_and_score(
         "hidden": spec.hidden, "epochs": spec.epochs, "learning_rate": spec.learning_rate,
         "optimizer": spec.optimizer, "seed": spec.seed,
     }));
-    let stages = feature_stages(plugins, spec.features, spec.timepoints, mlp, spec.theta)?;
-    let steps = plan(stages, TableKind::Panel)?;
+    let steps = feature_steps(plugins, spec, mlp)?;
     let file = file.to_path_buf();
     let source = move || -> Result<BatchReader, String> {
         let reader = open_panel_file(&file).map_err(|e| e.to_string())?;
@@ -253,14 +300,22 @@ pub fn fit_and_score(
     let started = std::time::Instant::now();
     let mut chain = FittedChain::fit_steps(&steps, &source)?;
     let (scored, classes) = read_predictions(chain.stream(&source)?, Some("test"))?;
-    let eval = evaluate(&scored.iter().map(|(_, _, s)| s.clone()).collect::<Vec<_>>(), &classes);
+    let predictions: Vec<(String, Scored)> = scored.into_iter().map(|(id, _, s)| (id, s)).collect();
+    let eval = evaluate(&predictions.iter().map(|(_, s)| s.clone()).collect::<Vec<_>>(), &classes);
     let layers = chain
         .states()
         .last()
         .and_then(|s| serde_json::from_slice::<Value>(s).ok())
         .and_then(|v| serde_json::from_value::<Vec<usize>>(v["layer_sizes"].clone()).ok())
         .unwrap_or_default();
-    Ok(Fitted { chain, eval, classes, layers, seconds: started.elapsed().as_secs_f64() })
+    Ok(Fitted {
+        chain,
+        eval,
+        predictions,
+        classes,
+        layers,
+        seconds: started.elapsed().as_secs_f64(),
+    })
 }
 
 /// Runs `dfr train`.

@@ -1,0 +1,1233 @@
+//! Object-level trend summaries, one row per (object, pair), in `runs/<id>/summaries.parquet`.
+//!
+//! **Layout.** The file is sorted by `(a, b, peak_t, class, object_id)` (nulls of `peak_t`
+//! last), so that the statistics Parquet keeps per row group and per page prune the analysts'
+//! object-level queries: a `--pair` query opens only the row groups (and pages) holding that
+//! pair, and a `--peak-at` query skips every page whose `peak_t` range excludes the t asked for.
+//! docs/trends.md documents the columns and shows the measurements behind the sizes.
+//!
+//! **Bounded memory.** [`SummaryWriter`] takes summaries one by one as mining streams past
+//! (it is the [`ObjectTrendSink`] of the miner's [`TrendCollector`]). It buffers at most
+//! [`SummaryLayout::spill_rows`] rows; a full buffer is sorted and spilled to a temporary
+//! Parquet file beside the destination, and [`SummaryWriter::finish`] k-way merges the sorted
+//! runs into the final file, which is written atomically (a temporary name, renamed when
+//! complete). Memory therefore does not grow with the number of objects; a run that fits one
+//! buffer is sorted in memory and written straight away.
+//!
+//! **Queries.** [`query_object_summaries`] selects row groups with
+//! [`ParquetRecordBatchReaderBuilder::with_row_groups`] after checking their statistics,
+//! narrows them to pages with the page index (a [`RowSelection`]), evaluates the exact filters
+//! as a [`RowFilter`] (so the other columns are decoded only for matching rows), and, for
+//! `--top K`, keeps a bounded heap of K rows.
+//!
+//! [`TrendCollector`]: dfr_core::trends::TrendCollector
+
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow::array::{
+    Array, ArrayRef, AsArray, BooleanArray, Float64Array, Float64Builder, Int64Array, Int64Builder,
+    ListArray, ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
+};
+use arrow::compute::kernels::cmp::eq;
+use arrow::compute::{SortOptions, and, interleave, or, take_record_batch};
+use arrow::datatypes::{DataType, Field, Float64Type, Int64Type, Schema, SchemaRef};
+use arrow::error::ArrowError;
+use arrow::row::{RowConverter, Rows, SortField};
+use dfr_core::trends::{ObjectTrend, ObjectTrendSink};
+use parquet::arrow::ArrowWriter;
+use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
+use parquet::arrow::arrow_reader::{
+    ArrowPredicate, ArrowPredicateFn, ArrowReaderMetadata, ArrowReaderOptions,
+    ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder, RowFilter, RowSelection,
+    RowSelector,
+};
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::errors::ParquetError;
+use parquet::file::metadata::{KeyValue, PageIndexPolicy, ParquetMetaData, SortingColumn};
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
+use tempfile::NamedTempFile;
+
+use crate::{ObjectTrendRow, StoreError, TrendQuery};
+
+/// The sort key, most significant first, as column positions in [`summaries_schema`]:
+/// a, b, peak_t, class, object_id.
+const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
+
+/// Rows per record batch read back from a spill file, and per batch the merge writes.
+const MERGE_BATCH_ROWS: usize = 8192;
+
+/// Rows per record batch a query reads.
+const QUERY_BATCH_ROWS: usize = 8192;
+
+/// The schema of `summaries.parquet`: plain Arrow types (strings, 64-bit integers and floats, a
+/// list of integers), which pandas, polars and DuckDB read without extensions.
+pub fn summaries_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        Field::new("object_id", DataType::Utf8, false),
+        Field::new("class", DataType::Utf8, false),
+        Field::new("a", DataType::Utf8, false),
+        Field::new("b", DataType::Utf8, false),
+        Field::new("peak_t", DataType::Int64, true),
+        Field::new("peak_value", DataType::Float64, true),
+        Field::new("mean", DataType::Float64, true),
+        Field::new("max_abs", DataType::Float64, true),
+        Field::new("std", DataType::Float64, true),
+        Field::new(
+            "local_peaks",
+            DataType::List(Arc::new(Field::new_list_field(DataType::Int64, false))),
+            false,
+        ),
+    ]))
+}
+
+/// How `summaries.parquet` is cut up, and how much the writer may buffer. The defaults were
+/// chosen by measurement (docs/trends.md, "Choosing the sizes").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SummaryLayout {
+    /// Rows buffered before a sorted run is spilled to a temporary file: the writer's memory
+    /// bound (about 100 bytes a row, plus as much again while a run is sorted).
+    pub spill_rows: usize,
+    /// Rows per row group of the final file (the unit a `--pair` query prunes).
+    pub row_group_rows: usize,
+    /// Rows per data page (the unit the page index prunes within a row group, e.g. for
+    /// `--peak-at`).
+    pub page_rows: usize,
+}
+
+impl Default for SummaryLayout {
+    fn default() -> Self {
+        SummaryLayout { spill_rows: 500_000, row_group_rows: 131_072, page_rows: 4096 }
+    }
+}
+
+/// What [`SummaryWriter::finish`] wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WrittenSummaries {
+    /// Rows (one per object and pair).
+    pub rows: u64,
+    /// Sorted runs spilled to temporary files and merged (0: sorted in memory).
+    pub spills: usize,
+    /// Row groups of the final file.
+    pub row_groups: usize,
+}
+
+/// The columns being buffered, in [`summaries_schema`] order.
+#[derive(Debug)]
+struct Buffer {
+    object_id: StringBuilder,
+    class: StringBuilder,
+    a: StringBuilder,
+    b: StringBuilder,
+    peak_t: Int64Builder,
+    peak_value: Float64Builder,
+    mean: Float64Builder,
+    max_abs: Float64Builder,
+    std: Float64Builder,
+    local_peaks: ListBuilder<Int64Builder>,
+    len: usize,
+}
+
+impl Buffer {
+    fn new() -> Self {
+        Buffer {
+            object_id: StringBuilder::new(),
+            class: StringBuilder::new(),
+            a: StringBuilder::new(),
+            b: StringBuilder::new(),
+            peak_t: Int64Builder::new(),
+            peak_value: Float64Builder::new(),
+            mean: Float64Builder::new(),
+            max_abs: Float64Builder::new(),
+            std: Float64Builder::new(),
+            local_peaks: ListBuilder::new(Int64Builder::new())
+                .with_field(Arc::new(Field::new_list_field(DataType::Int64, false))),
+            len: 0,
+        }
+    }
+
+    fn push(&mut self, t: &ObjectTrend) {
+        self.object_id.append_value(&t.object_id);
+        self.class.append_value(&t.class);
+        self.a.append_value(&t.a);
+        self.b.append_value(&t.b);
+        self.peak_t.append_option(t.summary.peak_t.map(|p| p as i64));
+        self.peak_value.append_option(t.summary.peak_value);
+        self.mean.append_option(t.summary.mean);
+        self.max_abs.append_option(t.summary.max_abs);
+        self.std.append_option(t.summary.std);
+        self.local_peaks
+            .values()
+            .append_slice(&t.summary.local_peaks.iter().map(|&p| p as i64).collect::<Vec<_>>());
+        self.local_peaks.append(true);
+        self.len += 1;
+    }
+
+    /// The buffered rows as a batch; the buffer is empty afterwards.
+    fn take(&mut self) -> Result<RecordBatch, ArrowError> {
+        self.len = 0;
+        RecordBatch::try_new(
+            summaries_schema(),
+            vec![
+                Arc::new(self.object_id.finish()),
+                Arc::new(self.class.finish()),
+                Arc::new(self.a.finish()),
+                Arc::new(self.b.finish()),
+                Arc::new(self.peak_t.finish()),
+                Arc::new(self.peak_value.finish()),
+                Arc::new(self.mean.finish()),
+                Arc::new(self.max_abs.finish()),
+                Arc::new(self.std.finish()),
+                Arc::new(self.local_peaks.finish()),
+            ],
+        )
+    }
+}
+
+/// Turns the sort key's columns into byte strings that compare as the key does (arrow's row
+/// format), so sorting and merging compare bytes rather than five typed columns.
+fn key_converter() -> Result<RowConverter, ArrowError> {
+    let ascending = SortOptions { descending: false, nulls_first: false };
+    let schema = summaries_schema();
+    RowConverter::new(
+        SORT_KEY
+            .iter()
+            .map(|&c| SortField::new_with_options(schema.field(c).data_type().clone(), ascending))
+            .collect(),
+    )
+}
+
+/// The sort key of every row of `batch`.
+fn sort_keys(converter: &RowConverter, batch: &RecordBatch) -> Result<Rows, ArrowError> {
+    let columns: Vec<ArrayRef> = SORT_KEY.iter().map(|&c| batch.column(c).clone()).collect();
+    converter.convert_columns(&columns)
+}
+
+/// `batch` sorted by the sort key.
+fn sort_batch(converter: &RowConverter, batch: &RecordBatch) -> Result<RecordBatch, ArrowError> {
+    let keys = sort_keys(converter, batch)?;
+    let mut order: Vec<u32> = (0..batch.num_rows() as u32).collect();
+    order.sort_unstable_by(|&i, &j| keys.row(i as usize).cmp(&keys.row(j as usize)));
+    take_record_batch(batch, &UInt32Array::from(order))
+}
+
+/// The final file's writer properties: zstd, statistics per row group and per page (the
+/// column index), the offset index (so a reader can skip pages), the sort order recorded in the
+/// footer, and no dictionary for the float columns (their values are nearly all distinct).
+fn final_properties(layout: &SummaryLayout) -> WriterProperties {
+    let sorting = SORT_KEY
+        .iter()
+        .map(|&c| SortingColumn { column_idx: c as i32, descending: false, nulls_first: false })
+        .collect();
+    let mut builder = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_statistics_enabled(EnabledStatistics::Page)
+        .set_max_row_group_row_count(Some(layout.row_group_rows.max(1)))
+        .set_data_page_row_count_limit(layout.page_rows.max(1))
+        .set_write_batch_size(layout.page_rows.clamp(1, 1024))
+        .set_sorting_columns(Some(sorting))
+        .set_key_value_metadata(Some(vec![
+            KeyValue::new("dfr.table".into(), "object_summaries".to_string()),
+            KeyValue::new(
+                "dfr.sort".into(),
+                "a, b, peak_t (nulls last), class, object_id".to_string(),
+            ),
+        ]));
+    for column in ["peak_value", "mean", "max_abs", "std"] {
+        builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
+    }
+    builder.build()
+}
+
+/// Spill files hold one sorted run each and live only until the merge: written fast (no
+/// compression, no statistics), read once.
+fn spill_properties() -> WriterProperties {
+    WriterProperties::builder()
+        .set_compression(Compression::UNCOMPRESSED)
+        .set_statistics_enabled(EnabledStatistics::None)
+        .set_offset_index_disabled(true)
+        .build()
+}
+
+/// Writes object-level summaries to `summaries.parquet`, sorted, with bounded memory (see the
+/// module's documentation). Dropped without [`finish`](Self::finish), it leaves nothing
+/// behind: the spill files are removed and the destination is untouched.
+#[derive(Debug)]
+pub struct SummaryWriter {
+    path: PathBuf,
+    layout: SummaryLayout,
+    buffer: Buffer,
+    converter: RowConverter,
+    spills: Vec<NamedTempFile>,
+    rows: u64,
+}
+
+impl SummaryWriter {
+    /// A writer of `path` with the default layout.
+    pub fn create(path: &Path) -> Result<Self, StoreError> {
+        Self::with_layout(path, SummaryLayout::default())
+    }
+
+    /// A writer of `path` with `layout` (benchmarks and tests choose their own sizes).
+    pub fn with_layout(path: &Path, layout: SummaryLayout) -> Result<Self, StoreError> {
+        Ok(SummaryWriter {
+            path: path.to_path_buf(),
+            layout: SummaryLayout { spill_rows: layout.spill_rows.max(1), ..layout },
+            buffer: Buffer::new(),
+            converter: key_converter().map_err(|e| arrow_error(path, e))?,
+            spills: Vec::new(),
+            rows: 0,
+        })
+    }
+
+    /// Adds one (object, pair) summary; a full buffer is sorted and spilled.
+    pub fn push(&mut self, trend: &ObjectTrend) -> Result<(), StoreError> {
+        self.buffer.push(trend);
+        self.rows += 1;
+        if self.buffer.len >= self.layout.spill_rows {
+            self.spill()?;
+        }
+        Ok(())
+    }
+
+    /// Sorts the buffer and writes it to a new spill file beside the destination.
+    fn spill(&mut self) -> Result<(), StoreError> {
+        let batch = self.buffer.take().map_err(|e| arrow_error(&self.path, e))?;
+        let sorted = sort_batch(&self.converter, &batch).map_err(|e| arrow_error(&self.path, e))?;
+        drop(batch);
+        let dir = parent_dir(&self.path);
+        let temp = tempfile::Builder::new()
+            .prefix(".dfr-spill-")
+            .suffix(".parquet.tmp")
+            .tempfile_in(&dir)
+            .map_err(|source| StoreError::Io { path: dir.clone(), source })?;
+        let spill_path = temp.path().to_path_buf();
+        let file = temp
+            .as_file()
+            .try_clone()
+            .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
+        let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
+        let mut writer = ArrowWriter::try_new(file, sorted.schema(), Some(spill_properties()))
+            .map_err(parquet_err)?;
+        writer.write(&sorted).map_err(parquet_err)?;
+        writer.close().map_err(parquet_err)?;
+        self.spills.push(temp);
+        Ok(())
+    }
+
+    /// Writes the final file: the one buffer sorted in memory, or every spilled run merged.
+    /// The spill files are removed either way.
+    pub fn finish(mut self) -> Result<WrittenSummaries, StoreError> {
+        let path = self.path.clone();
+        if self.spills.is_empty() {
+            let batch = self.buffer.take().map_err(|e| arrow_error(&path, e))?;
+            let sorted = sort_batch(&self.converter, &batch).map_err(|e| arrow_error(&path, e))?;
+            let row_groups = write_final(&path, &self.layout, std::iter::once(Ok(sorted)))?;
+            return Ok(WrittenSummaries { rows: self.rows, spills: 0, row_groups });
+        }
+        if self.buffer.len > 0 {
+            self.spill()?;
+        }
+        let merge = Merge::open(&self.spills, self.converter)?;
+        let row_groups = write_final(&path, &self.layout, merge)?;
+        Ok(WrittenSummaries { rows: self.rows, spills: self.spills.len(), row_groups })
+    }
+}
+
+impl ObjectTrendSink for SummaryWriter {
+    type Error = StoreError;
+
+    fn accept(&mut self, trend: ObjectTrend) -> Result<(), StoreError> {
+        self.push(&trend)
+    }
+}
+
+/// Writes sorted batches to `path` atomically with the final layout; returns the row groups.
+fn write_final(
+    path: &Path,
+    layout: &SummaryLayout,
+    batches: impl Iterator<Item = Result<RecordBatch, StoreError>>,
+) -> Result<usize, StoreError> {
+    let io = |source| StoreError::Io { path: path.to_path_buf(), source };
+    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+    let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
+    let file = temp.file().try_clone().map_err(io)?;
+    let mut writer = ArrowWriter::try_new(file, summaries_schema(), Some(final_properties(layout)))
+        .map_err(parquet_err)?;
+    for batch in batches {
+        writer.write(&batch?).map_err(parquet_err)?;
+    }
+    let metadata = writer.close().map_err(parquet_err)?;
+    temp.commit().map_err(io)?;
+    Ok(metadata.num_row_groups())
+}
+
+/// One sorted run being merged: its reader, the batch it is in and that batch's sort keys.
+#[derive(Debug)]
+struct Cursor {
+    reader: ParquetRecordBatchReader,
+    keys: Rows,
+    pos: usize,
+    slot: usize,
+}
+
+/// A k-way merge of sorted spill files into sorted batches. The heap holds the cursors (by
+/// index) ordered by their current row's key; output rows are gathered as (batch, row) pairs
+/// and assembled with `interleave` every [`MERGE_BATCH_ROWS`] rows, after which the batches no
+/// cursor still reads are released.
+#[derive(Debug)]
+struct Merge {
+    path: PathBuf,
+    converter: RowConverter,
+    cursors: Vec<Cursor>,
+    heap: Vec<usize>,
+    slots: Vec<RecordBatch>,
+    pending: Vec<(usize, usize)>,
+}
+
+impl Merge {
+    fn open(spills: &[NamedTempFile], converter: RowConverter) -> Result<Self, StoreError> {
+        let mut merge = Merge {
+            path: spills.first().map(|s| s.path().to_path_buf()).unwrap_or_default(),
+            converter,
+            cursors: Vec::with_capacity(spills.len()),
+            heap: Vec::with_capacity(spills.len()),
+            slots: Vec::new(),
+            pending: Vec::with_capacity(MERGE_BATCH_ROWS),
+        };
+        for spill in spills {
+            let path = spill.path();
+            let file = spill
+                .reopen()
+                .map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
+            let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+            let mut reader = ParquetRecordBatchReaderBuilder::try_new(file)
+                .map_err(parquet_err)?
+                .with_batch_size(MERGE_BATCH_ROWS)
+                .build()
+                .map_err(parquet_err)?;
+            let Some(batch) = reader.next() else { continue };
+            let batch = batch.map_err(|e| arrow_error(path, e))?;
+            let keys = sort_keys(&merge.converter, &batch).map_err(|e| arrow_error(path, e))?;
+            merge.slots.push(batch);
+            merge.cursors.push(Cursor { reader, keys, pos: 0, slot: merge.slots.len() - 1 });
+            merge.heap.push(merge.cursors.len() - 1);
+        }
+        for at in (0..merge.heap.len() / 2).rev() {
+            merge.sift_down(at);
+        }
+        Ok(merge)
+    }
+
+    /// Whether cursor `i`'s current row sorts before cursor `j`'s.
+    fn less(&self, i: usize, j: usize) -> bool {
+        let (x, y) = (&self.cursors[i], &self.cursors[j]);
+        x.keys.row(x.pos) < y.keys.row(y.pos)
+    }
+
+    fn sift_down(&mut self, mut at: usize) {
+        let n = self.heap.len();
+        loop {
+            let left = 2 * at + 1;
+            if left >= n {
+                return;
+            }
+            let mut least = left;
+            if left + 1 < n && self.less(self.heap[left + 1], self.heap[left]) {
+                least = left + 1;
+            }
+            if !self.less(self.heap[least], self.heap[at]) {
+                return;
+            }
+            self.heap.swap(at, least);
+            at = least;
+        }
+    }
+
+    /// Moves the least cursor one row on (to its next batch at the end of one); `false` when
+    /// that cursor is exhausted and has left the heap.
+    fn advance(&mut self, c: usize) -> Result<bool, StoreError> {
+        let cursor = &mut self.cursors[c];
+        cursor.pos += 1;
+        if cursor.pos < cursor.keys.num_rows() {
+            return Ok(true);
+        }
+        match cursor.reader.next() {
+            None => Ok(false),
+            Some(batch) => {
+                let batch = batch.map_err(|e| arrow_error(&self.path, e))?;
+                let keys =
+                    sort_keys(&self.converter, &batch).map_err(|e| arrow_error(&self.path, e))?;
+                self.slots.push(batch);
+                let cursor = &mut self.cursors[c];
+                cursor.keys = keys;
+                cursor.pos = 0;
+                cursor.slot = self.slots.len() - 1;
+                Ok(true)
+            }
+        }
+    }
+
+    /// Assembles the pending rows into a batch and releases the batches no cursor reads.
+    fn flush(&mut self) -> Result<RecordBatch, StoreError> {
+        let schema = summaries_schema();
+        let columns = (0..schema.fields().len())
+            .map(|c| {
+                let arrays: Vec<&dyn Array> =
+                    self.slots.iter().map(|b| b.column(c).as_ref()).collect();
+                interleave(&arrays, &self.pending)
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| arrow_error(&self.path, e))?;
+        self.pending.clear();
+        let mut kept = Vec::with_capacity(self.heap.len());
+        for &c in &self.heap {
+            let cursor = &mut self.cursors[c];
+            kept.push(self.slots[cursor.slot].clone());
+            cursor.slot = kept.len() - 1;
+        }
+        self.slots = kept;
+        RecordBatch::try_new(schema, columns).map_err(|e| arrow_error(&self.path, e))
+    }
+
+    fn next_batch(&mut self) -> Result<Option<RecordBatch>, StoreError> {
+        while let Some(&top) = self.heap.first() {
+            let cursor = &self.cursors[top];
+            self.pending.push((cursor.slot, cursor.pos));
+            if self.advance(top)? {
+                self.sift_down(0);
+            } else {
+                self.heap.swap_remove(0);
+                self.sift_down(0);
+            }
+            if self.pending.len() >= MERGE_BATCH_ROWS {
+                return self.flush().map(Some);
+            }
+        }
+        if self.pending.is_empty() { Ok(None) } else { self.flush().map(Some) }
+    }
+}
+
+impl Iterator for Merge {
+    type Item = Result<RecordBatch, StoreError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_batch().transpose()
+    }
+}
+
+/// Writes object-level summaries to `path` (sorted, atomically) in one call: for callers that
+/// hold them all already. Mining streams into a [`SummaryWriter`] instead.
+pub fn write_object_summaries(path: &Path, rows: &[ObjectTrend]) -> Result<u64, StoreError> {
+    let mut writer = SummaryWriter::create(path)?;
+    for row in rows {
+        writer.push(row)?;
+    }
+    Ok(writer.finish()?.rows)
+}
+
+/// What an object-level query read: how much the statistics pruned.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ScanStats {
+    /// Row groups in the file.
+    pub row_groups: usize,
+    /// The row groups whose statistics could match, and were read.
+    pub row_groups_read: Vec<usize>,
+    /// Rows in the file.
+    pub rows: u64,
+    /// Rows in the pages the page index kept within the row groups read: at most this many rows
+    /// had their filter columns decoded.
+    pub rows_selected: u64,
+    /// Rows that passed the filters and were decoded in full. With `--top K` only the rows that
+    /// could still be among the K strongest when they were read count (the exact K are then
+    /// kept from these).
+    pub rows_matched: u64,
+}
+
+/// An object-level query's rows and how much it read.
+#[derive(Debug, Clone)]
+pub struct ObjectQuery {
+    /// The matching rows: file order (pair, peak t, class, object), or strongest |peak value|
+    /// first with `--top`.
+    pub rows: Vec<ObjectTrendRow>,
+    /// What was read.
+    pub scan: ScanStats,
+}
+
+/// Reads object-level summaries matching `q` (with `top`: strongest |peak value| first).
+pub fn read_object_summaries(
+    path: &Path,
+    q: &TrendQuery,
+) -> Result<Vec<ObjectTrendRow>, StoreError> {
+    Ok(query_object_summaries(path, q)?.rows)
+}
+
+/// A value a column must be able to hold for a row group or page to be read.
+#[derive(Debug, Clone)]
+enum Wanted {
+    /// Any of these strings.
+    Text(Vec<String>),
+    /// This integer.
+    Int(i64),
+}
+
+/// The query's conditions on single columns, for pruning by statistics. A pair asks for `a` and
+/// `b` to be either of its sensors (the order in the file is the sensors' column order, which
+/// the query does not know); the exact condition is checked row by row.
+fn conditions(q: &TrendQuery) -> Vec<(&'static str, Wanted)> {
+    let mut out = Vec::new();
+    if let Some((x, y)) = &q.pair {
+        let both = Wanted::Text(vec![x.clone(), y.clone()]);
+        out.push(("a", both.clone()));
+        out.push(("b", both));
+    }
+    if let Some(t) = q.peak_at {
+        out.push(("peak_t", Wanted::Int(t)));
+    }
+    if let Some(c) = &q.class {
+        out.push(("class", Wanted::Text(vec![c.clone()])));
+    }
+    out
+}
+
+/// Whether a row group or page with these statistics may hold a wanted value. Unknown
+/// statistics (null min or max) may hold anything, unless every row is null.
+fn may_hold(wanted: &Wanted, mins: &ArrayRef, maxes: &ArrayRef, i: usize, all_null: bool) -> bool {
+    if all_null {
+        return false;
+    }
+    if mins.is_null(i) || maxes.is_null(i) {
+        return true;
+    }
+    match wanted {
+        Wanted::Text(values) => {
+            let (Some(lo), Some(hi)) = (mins.as_string_opt::<i32>(), maxes.as_string_opt::<i32>())
+            else {
+                return true;
+            };
+            let (lo, hi) = (lo.value(i).as_bytes(), hi.value(i).as_bytes());
+            values.iter().any(|v| lo <= v.as_bytes() && v.as_bytes() <= hi)
+        }
+        Wanted::Int(v) => {
+            let (Some(lo), Some(hi)) =
+                (mins.as_primitive_opt::<Int64Type>(), maxes.as_primitive_opt::<Int64Type>())
+            else {
+                return true;
+            };
+            lo.value(i) <= *v && *v <= hi.value(i)
+        }
+    }
+}
+
+/// The row groups whose statistics may match `q`, and within them the pages the page index
+/// keeps (a selection over those row groups' rows; `None` when every row of them is kept).
+fn prune(
+    metadata: &ParquetMetaData,
+    schema: &Schema,
+    q: &TrendQuery,
+) -> Result<(Vec<usize>, Option<RowSelection>), ParquetError> {
+    let parquet_schema = metadata.file_metadata().schema_descr();
+    let groups = metadata.row_groups();
+    let conditions: Vec<(StatisticsConverter, Wanted)> = conditions(q)
+        .into_iter()
+        .filter(|(column, _)| schema.column_with_name(column).is_some())
+        .map(|(column, wanted)| {
+            Ok((StatisticsConverter::try_new(column, schema, parquet_schema)?, wanted))
+        })
+        .collect::<Result<_, ParquetError>>()?;
+    let mut keep: Vec<usize> = (0..groups.len()).collect();
+    for (converter, wanted) in &conditions {
+        let mins = converter.row_group_mins(groups.iter())?;
+        let maxes = converter.row_group_maxes(groups.iter())?;
+        let nulls = converter.row_group_null_counts(groups.iter())?;
+        keep.retain(|&g| {
+            let all_null = !nulls.is_null(g) && nulls.value(g) == groups[g].num_rows() as u64;
+            may_hold(wanted, &mins, &maxes, g, all_null)
+        });
+    }
+    let Some(page_index) = metadata.page_index().filter(|_| !conditions.is_empty()) else {
+        return Ok((keep, None));
+    };
+    let mut selectors: Vec<RowSelector> = Vec::new();
+    let mut groups_kept = Vec::with_capacity(keep.len());
+    let mut narrowed = false;
+    for g in keep {
+        let rows = groups[g].num_rows() as usize;
+        let mut selection = RowSelection::from(vec![RowSelector::select(rows)]);
+        for (converter, wanted) in &conditions {
+            let one = [g];
+            let counts = converter.data_page_row_counts(page_index.as_ref(), groups, &one)?;
+            let Some(counts) = counts.filter(|c| c.null_count() == 0 && !c.is_empty()) else {
+                continue;
+            };
+            if counts.values().iter().sum::<u64>() != rows as u64 {
+                continue;
+            }
+            let mins = converter.data_page_mins(page_index.as_ref(), &one)?;
+            let maxes = converter.data_page_maxes(page_index.as_ref(), &one)?;
+            let nulls = converter.data_page_null_counts(page_index.as_ref(), &one)?;
+            if mins.len() != counts.len() || maxes.len() != counts.len() {
+                continue;
+            }
+            let pages: Vec<RowSelector> = (0..counts.len())
+                .map(|p| {
+                    let n = counts.value(p);
+                    let all_null = !nulls.is_null(p) && nulls.value(p) == n;
+                    if may_hold(wanted, &mins, &maxes, p, all_null) {
+                        RowSelector::select(n as usize)
+                    } else {
+                        RowSelector::skip(n as usize)
+                    }
+                })
+                .collect();
+            selection = selection.intersection(&RowSelection::from(pages));
+        }
+        if !selection.selects_any() {
+            narrowed = true;
+            continue;
+        }
+        if selection.row_count() < rows {
+            narrowed = true;
+        }
+        groups_kept.push(g);
+        selectors.extend(Vec::<RowSelector>::from(selection));
+    }
+    Ok((groups_kept, narrowed.then(|| RowSelection::from(selectors))))
+}
+
+/// The column of `batch` named `name`.
+fn column<'b>(batch: &'b RecordBatch, name: &str) -> Result<&'b ArrayRef, ArrowError> {
+    batch
+        .schema_ref()
+        .index_of(name)
+        .map(|i| batch.column(i))
+        .map_err(|_| ArrowError::SchemaError(format!("summaries: no column '{name}'")))
+}
+
+/// The exact filter of `q` (pair in either order, peak t, class) over a batch of the filter's
+/// columns.
+fn matches(q: &TrendQuery, batch: &RecordBatch) -> Result<BooleanArray, ArrowError> {
+    let mut keep = BooleanArray::from(vec![true; batch.num_rows()]);
+    if let Some((x, y)) = &q.pair {
+        let (a, b) = (column(batch, "a")?, column(batch, "b")?);
+        let (x, y) = (StringArray::new_scalar(x), StringArray::new_scalar(y));
+        let forward = and(&eq(a, &x)?, &eq(b, &y)?)?;
+        let backward = and(&eq(a, &y)?, &eq(b, &x)?)?;
+        keep = and(&keep, &or(&forward, &backward)?)?;
+    }
+    if let Some(t) = q.peak_at {
+        keep = and(&keep, &eq(column(batch, "peak_t")?, &Int64Array::new_scalar(t))?)?;
+    }
+    if let Some(c) = &q.class {
+        keep = and(&keep, &eq(column(batch, "class")?, &StringArray::new_scalar(c))?)?;
+    }
+    Ok(keep)
+}
+
+/// A row's strength for `--top`: |peak value| (= max |dFr|); a trend without values is weakest.
+fn strength(max_abs: &Float64Array, r: usize) -> f64 {
+    if max_abs.is_null(r) { f64::NEG_INFINITY } else { max_abs.value(r) }
+}
+
+/// A `--top K` pre-filter evaluated while decoding: it passes a row only if the row is at least
+/// as strong as the K-th strongest row seen so far, so the other columns are decoded for few
+/// rows. Every row of the true top K passes (K stronger rows would have to precede it for it
+/// not to); the exact top K is then kept by the reader's bounded heap.
+fn top_k_prefilter(k: usize) -> impl FnMut(RecordBatch) -> Result<BooleanArray, ArrowError> {
+    let mut strongest: BinaryHeap<Reverse<OrderedF64>> = BinaryHeap::with_capacity(k + 1);
+    move |batch: RecordBatch| {
+        let max_abs = column(&batch, "max_abs")?.as_primitive::<Float64Type>().clone();
+        Ok((0..batch.num_rows())
+            .map(|r| {
+                let s = OrderedF64(strength(&max_abs, r));
+                if strongest.len() < k {
+                    strongest.push(Reverse(s));
+                    return Some(true);
+                }
+                let weakest = strongest.peek().map_or(OrderedF64(f64::NEG_INFINITY), |w| w.0);
+                if s > weakest {
+                    strongest.pop();
+                    strongest.push(Reverse(s));
+                }
+                Some(s >= weakest)
+            })
+            .collect())
+    }
+}
+
+/// An `f64` ordered by `total_cmp`, for heaps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OrderedF64(f64);
+
+impl Eq for OrderedF64 {}
+
+impl PartialOrd for OrderedF64 {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for OrderedF64 {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+/// A row held by the `--top` heap: ordered so that the heap's greatest is the row to drop
+/// (weaker, or as strong but later in the file).
+#[derive(Debug)]
+struct Ranked {
+    strength: OrderedF64,
+    seq: u64,
+    row: ObjectTrendRow,
+}
+
+impl PartialEq for Ranked {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+
+impl Eq for Ranked {}
+
+impl PartialOrd for Ranked {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Ranked {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other.strength.cmp(&self.strength).then(self.seq.cmp(&other.seq))
+    }
+}
+
+/// Reads the object-level summaries matching `q`, opening only the row groups and pages whose
+/// statistics can match; with `top`, keeps the K strongest (|peak value|, ties in file order)
+/// in a bounded heap. Also says how much it read.
+pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery, StoreError> {
+    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+    let file =
+        File::open(path).map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
+    let options = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Optional);
+    let metadata = ArrowReaderMetadata::load(&file, options).map_err(parquet_err)?;
+    let parquet_meta = metadata.metadata().clone();
+    let schema = metadata.schema().clone();
+    let mut scan = ScanStats {
+        row_groups: parquet_meta.num_row_groups(),
+        rows: parquet_meta.file_metadata().num_rows().max(0) as u64,
+        ..ScanStats::default()
+    };
+    if q.top == Some(0) {
+        return Ok(ObjectQuery { rows: Vec::new(), scan });
+    }
+    let (groups, selection) = prune(&parquet_meta, &schema, q).map_err(parquet_err)?;
+    scan.rows_selected = match &selection {
+        Some(s) => s.row_count() as u64,
+        None => groups.iter().map(|&g| parquet_meta.row_group(g).num_rows().max(0) as u64).sum(),
+    };
+    scan.row_groups_read = groups.clone();
+    if groups.is_empty() {
+        return Ok(ObjectQuery { rows: Vec::new(), scan });
+    }
+    let parquet_schema = parquet_meta.file_metadata().schema_descr();
+    let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
+    let filter_columns: Vec<&str> = conditions(q).iter().map(|(c, _)| *c).collect();
+    if !filter_columns.is_empty() {
+        let projection = ProjectionMask::columns(parquet_schema, filter_columns.iter().copied());
+        let q = q.clone();
+        predicates.push(Box::new(ArrowPredicateFn::new(projection, move |b| matches(&q, &b))));
+    }
+    if let Some(k) = q.top
+        && schema.column_with_name("max_abs").is_some()
+    {
+        let projection = ProjectionMask::columns(parquet_schema, ["max_abs"]);
+        predicates.push(Box::new(ArrowPredicateFn::new(projection, top_k_prefilter(k))));
+    }
+    let mut builder = ParquetRecordBatchReaderBuilder::new_with_metadata(file, metadata)
+        .with_batch_size(QUERY_BATCH_ROWS)
+        .with_row_groups(groups);
+    if let Some(selection) = selection {
+        builder = builder.with_row_selection(selection);
+    }
+    if !predicates.is_empty() {
+        builder = builder.with_row_filter(RowFilter::new(predicates));
+    }
+    let reader = builder.build().map_err(parquet_err)?;
+
+    let mut all = Vec::new();
+    let mut top: BinaryHeap<Ranked> = BinaryHeap::new();
+    let mut seq = 0u64;
+    for batch in reader {
+        let batch = batch.map_err(|e| arrow_error(path, e))?;
+        let rows = Columns::of(&batch).map_err(|e| arrow_error(path, e))?;
+        for r in 0..batch.num_rows() {
+            seq += 1;
+            match q.top {
+                None => all.push(rows.row(r)),
+                Some(k) => {
+                    let ranked = Ranked {
+                        strength: OrderedF64(strength(rows.max_abs, r)),
+                        seq,
+                        row: rows.row(r),
+                    };
+                    if top.len() < k {
+                        top.push(ranked);
+                    } else if top.peek().is_some_and(|worst| ranked < *worst) {
+                        top.pop();
+                        top.push(ranked);
+                    }
+                }
+            }
+        }
+    }
+    if q.top.is_some() {
+        all = top.into_sorted_vec().into_iter().map(|r| r.row).collect();
+    }
+    scan.rows_matched = if q.top.is_some() { seq } else { all.len() as u64 };
+    Ok(ObjectQuery { rows: all, scan })
+}
+
+/// A summaries batch's columns, typed.
+struct Columns<'b> {
+    object_id: &'b StringArray,
+    class: &'b StringArray,
+    a: &'b StringArray,
+    b: &'b StringArray,
+    peak_t: &'b Int64Array,
+    peak_value: &'b Float64Array,
+    mean: &'b Float64Array,
+    max_abs: &'b Float64Array,
+    std: &'b Float64Array,
+    local_peaks: Option<&'b ListArray>,
+}
+
+impl<'b> Columns<'b> {
+    fn of(batch: &'b RecordBatch) -> Result<Self, ArrowError> {
+        let text = |name: &str| -> Result<&'b StringArray, ArrowError> {
+            column(batch, name)?
+                .as_string_opt::<i32>()
+                .ok_or_else(|| ArrowError::SchemaError(format!("summaries: '{name}' is not text")))
+        };
+        let float = |name: &str| -> Result<&'b Float64Array, ArrowError> {
+            column(batch, name)?.as_primitive_opt::<Float64Type>().ok_or_else(|| {
+                ArrowError::SchemaError(format!("summaries: '{name}' is not Float64"))
+            })
+        };
+        Ok(Columns {
+            object_id: text("object_id")?,
+            class: text("class")?,
+            a: text("a")?,
+            b: text("b")?,
+            peak_t: column(batch, "peak_t")?.as_primitive_opt::<Int64Type>().ok_or_else(|| {
+                ArrowError::SchemaError("summaries: 'peak_t' is not Int64".into())
+            })?,
+            peak_value: float("peak_value")?,
+            mean: float("mean")?,
+            max_abs: float("max_abs")?,
+            std: float("std")?,
+            // Files written before local peaks were stored lack the column.
+            local_peaks: column(batch, "local_peaks").ok().and_then(|c| c.as_list_opt::<i32>()),
+        })
+    }
+
+    fn row(&self, r: usize) -> ObjectTrendRow {
+        let opt = |c: &Float64Array| (!c.is_null(r)).then(|| c.value(r));
+        let local_peaks = self
+            .local_peaks
+            .filter(|l| !l.is_null(r))
+            .and_then(|l| l.value(r).as_primitive_opt::<Int64Type>().map(|v| v.values().to_vec()))
+            .unwrap_or_default();
+        ObjectTrendRow {
+            object_id: self.object_id.value(r).to_string(),
+            class: self.class.value(r).to_string(),
+            a: self.a.value(r).to_string(),
+            b: self.b.value(r).to_string(),
+            peak_t: (!self.peak_t.is_null(r)).then(|| self.peak_t.value(r)),
+            peak_value: opt(self.peak_value),
+            mean: opt(self.mean),
+            max_abs: opt(self.max_abs),
+            std: opt(self.std),
+            local_peaks,
+        }
+    }
+}
+
+/// The folder `path` is in (`.` for a bare file name).
+fn parent_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// An Arrow error while writing or reading `path`, as a store error naming the file.
+fn arrow_error(path: &Path, e: ArrowError) -> StoreError {
+    StoreError::Io { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) }
+}
+
+#[cfg(test)]
+mod tests {
+    use dfr_core::trends::TrendSummary;
+
+    use super::*;
+
+    /// A deterministic stream of pseudo-random numbers in [0, 1) (no test depends on `rand`).
+    struct Lcg(u64);
+
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// `objects` objects of 5 classes × every pair of 6 sensors, in mining order (by object),
+    /// with T − 1 = 9 values each, a few missing and one trend with no value at all.
+    fn trends(objects: usize) -> Vec<ObjectTrend> {
+        let mut rng = Lcg(7);
+        let sensors = ["s0", "s1", "s2", "s3", "s4", "s5"];
+        let mut out = Vec::new();
+        for o in 0..objects {
+            for a in 0..sensors.len() {
+                for b in a + 1..sensors.len() {
+                    let values: Vec<Option<f64>> = (0..9)
+                        .map(|_| {
+                            let v = rng.next() * 2.0 - 1.0;
+                            (rng.next() > 0.05 && !(o == 3 && a == 0 && b == 1)).then_some(v)
+                        })
+                        .collect();
+                    out.push(ObjectTrend {
+                        object_id: format!("o{o:04}"),
+                        class: format!("c{}", o % 5),
+                        a: sensors[a].into(),
+                        b: sensors[b].into(),
+                        summary: TrendSummary::of(&values, 0.0),
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// What a stored row must hold for `t`, comparable exactly.
+    type Key = (String, String, String, String, Option<i64>, Option<u64>, Vec<i64>);
+
+    fn key_of_trend(t: &ObjectTrend) -> Key {
+        (
+            t.a.clone(),
+            t.b.clone(),
+            t.class.clone(),
+            t.object_id.clone(),
+            t.summary.peak_t.map(|p| p as i64),
+            t.summary.peak_value.map(f64::to_bits),
+            t.summary.local_peaks.iter().map(|&p| p as i64).collect(),
+        )
+    }
+
+    fn key_of_row(r: &ObjectTrendRow) -> Key {
+        (
+            r.a.clone(),
+            r.b.clone(),
+            r.class.clone(),
+            r.object_id.clone(),
+            r.peak_t,
+            r.peak_value.map(f64::to_bits),
+            r.local_peaks.clone(),
+        )
+    }
+
+    /// The file's sort key of a row: (a, b, peak_t with nulls last, class, object_id).
+    fn sort_key(r: &ObjectTrendRow) -> (String, String, (bool, i64), String, String) {
+        let t = (r.peak_t.is_none(), r.peak_t.unwrap_or(0));
+        (r.a.clone(), r.b.clone(), t, r.class.clone(), r.object_id.clone())
+    }
+
+    fn write(path: &Path, input: &[ObjectTrend], layout: SummaryLayout) -> WrittenSummaries {
+        let mut writer = SummaryWriter::with_layout(path, layout).expect("writer");
+        for t in input {
+            writer.push(t).expect("push");
+        }
+        writer.finish().expect("finish")
+    }
+
+    fn files_in(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .expect("dir")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    const SMALL: SummaryLayout =
+        SummaryLayout { spill_rows: 97, row_group_rows: 64, page_rows: 16 };
+
+    #[test]
+    fn spilled_runs_merge_into_one_sorted_file_with_the_same_content() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let input = trends(60);
+        let written = write(&path, &input, SMALL);
+        assert_eq!(written.rows, input.len() as u64);
+        assert_eq!(written.spills, input.len().div_ceil(97), "a spill per 97 rows");
+        assert_eq!(files_in(dir.path()), ["summaries.parquet"], "the spill files are removed");
+
+        let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
+        assert_eq!(rows.len(), input.len());
+        let keys: Vec<_> = rows.iter().map(sort_key).collect();
+        assert!(keys.windows(2).all(|w| w[0] < w[1]), "sorted by (a, b, peak_t, class, id)");
+        let mut got: Vec<Key> = rows.iter().map(key_of_row).collect();
+        let mut want: Vec<Key> = input.iter().map(key_of_trend).collect();
+        got.sort();
+        want.sort();
+        assert_eq!(got, want, "the merged file holds exactly the rows pushed");
+
+        let meta = ParquetRecordBatchReaderBuilder::try_new(File::open(&path).expect("open"))
+            .expect("parquet")
+            .metadata()
+            .clone();
+        assert_eq!(meta.num_row_groups(), written.row_groups);
+        assert!(meta.row_groups().iter().all(|g| g.num_rows() <= 64));
+        assert!(meta.row_group(0).sorting_columns().is_some(), "the sort order is recorded");
+    }
+
+    #[test]
+    fn a_run_that_fits_the_buffer_is_sorted_in_memory_alike() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (spilled, in_memory) = (dir.path().join("x.parquet"), dir.path().join("y.parquet"));
+        let input = trends(20);
+        write(&spilled, &input, SMALL);
+        let written = write(&in_memory, &input, SummaryLayout { spill_rows: 10_000, ..SMALL });
+        assert_eq!(written.spills, 0);
+        let all = TrendQuery::default();
+        let x = read_object_summaries(&spilled, &all).expect("reads");
+        let y = read_object_summaries(&in_memory, &all).expect("reads");
+        assert_eq!(
+            x.iter().map(key_of_row).collect::<Vec<_>>(),
+            y.iter().map(key_of_row).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn a_writer_dropped_unfinished_leaves_nothing() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let mut writer = SummaryWriter::with_layout(&path, SMALL).expect("writer");
+        for t in &trends(10) {
+            writer.push(t).expect("push");
+        }
+        assert_eq!(files_in(dir.path()).len(), 1, "spilled while pushing");
+        drop(writer);
+        assert!(files_in(dir.path()).is_empty(), "{:?}", files_in(dir.path()));
+    }
+
+    /// The rows of `input` a query must return, by brute force (top: strongest first, ties in
+    /// the file's order).
+    fn expected(input: &[ObjectTrend], q: &TrendQuery) -> Vec<Key> {
+        let mut hits: Vec<&ObjectTrend> = input
+            .iter()
+            .filter(|t| q.peak_at.is_none_or(|p| t.summary.peak_t == Some(p as usize)))
+            .filter(|t| q.class.as_ref().is_none_or(|c| *c == t.class))
+            .filter(|t| {
+                q.pair
+                    .as_ref()
+                    .is_none_or(|(x, y)| (*x == t.a && *y == t.b) || (*x == t.b && *y == t.a))
+            })
+            .collect();
+        let order = |t: &ObjectTrend| {
+            let p = t.summary.peak_t;
+            (
+                t.a.clone(),
+                t.b.clone(),
+                (p.is_none(), p.unwrap_or(0)),
+                t.class.clone(),
+                t.object_id.clone(),
+            )
+        };
+        hits.sort_by_key(|t| order(t));
+        if let Some(k) = q.top {
+            let s = |t: &ObjectTrend| t.summary.max_abs.unwrap_or(f64::NEG_INFINITY);
+            hits.sort_by(|x, y| s(y).total_cmp(&s(x)));
+            hits.truncate(k);
+        }
+        hits.into_iter().map(key_of_trend).collect()
+    }
+
+    #[test]
+    fn queries_read_only_the_row_groups_and_pages_that_can_match() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let input = trends(300);
+        write(&path, &input, SMALL);
+        let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
+        let cases = [
+            TrendQuery { pair: pair("s2", "s4"), ..TrendQuery::default() },
+            TrendQuery { pair: pair("s4", "s2"), ..TrendQuery::default() },
+            TrendQuery { peak_at: Some(6), ..TrendQuery::default() },
+            TrendQuery { pair: pair("s0", "s5"), peak_at: Some(3), ..TrendQuery::default() },
+            TrendQuery { class: Some("c3".into()), top: Some(7), ..TrendQuery::default() },
+            TrendQuery { pair: pair("s1", "s3"), top: Some(4), ..TrendQuery::default() },
+            TrendQuery { top: Some(5), ..TrendQuery::default() },
+        ];
+        for q in &cases {
+            let got = query_object_summaries(&path, q).expect("query");
+            let want = expected(&input, q);
+            assert!(!want.is_empty(), "{q:?} matches some rows");
+            assert_eq!(got.rows.iter().map(key_of_row).collect::<Vec<_>>(), want, "{q:?}");
+            let scan = &got.scan;
+            assert_eq!(scan.rows, input.len() as u64);
+            if q.pair.is_some() {
+                assert!(
+                    scan.row_groups_read.len() * 4 < scan.row_groups,
+                    "{q:?}: a pair is 1/15 of the file, read {} of {} row groups",
+                    scan.row_groups_read.len(),
+                    scan.row_groups
+                );
+            }
+            if q.peak_at.is_some() {
+                assert!(
+                    scan.rows_selected * 3 < scan.rows,
+                    "{q:?}: the page index keeps {} of {} rows",
+                    scan.rows_selected,
+                    scan.rows
+                );
+            }
+            if q.top.is_some() && q.pair.is_none() {
+                assert!(scan.rows_matched < 100, "{q:?}: decoded {}", scan.rows_matched);
+            }
+        }
+        let none = TrendQuery { pair: pair("s0", "nope"), ..TrendQuery::default() };
+        let got = query_object_summaries(&path, &none).expect("query");
+        assert!(got.rows.is_empty());
+        assert!(got.scan.row_groups_read.is_empty(), "no row group holds sensor 'nope'");
+    }
+
+    #[test]
+    fn files_written_before_the_sorted_layout_are_still_read() {
+        // The earlier layout: unsorted, no local_peaks column, written by write_table_file.
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("old.parquet");
+        let input = trends(4);
+        let mut batch = Buffer::new();
+        for t in &input {
+            batch.push(t);
+        }
+        let batch = batch.take().expect("batch");
+        let keep: Vec<usize> = (0..9).collect();
+        let old = batch.project(&keep).expect("project");
+        let schema = old.schema();
+        let mut reader = arrow::array::RecordBatchIterator::new([Ok(old)], schema);
+        crate::write_table_file(&path, &mut reader).expect("writes");
+        let q = TrendQuery { peak_at: Some(2), ..TrendQuery::default() };
+        let rows = read_object_summaries(&path, &q).expect("reads");
+        let want = input.iter().filter(|t| t.summary.peak_t == Some(2)).count();
+        assert_eq!(rows.len(), want);
+        assert!(rows.iter().all(|r| r.local_peaks.is_empty()));
+    }
+}
