@@ -3,6 +3,7 @@
 mod util;
 
 mod bad_input;
+mod demo;
 mod import;
 mod mine;
 mod model;

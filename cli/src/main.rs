@@ -65,7 +65,19 @@ enum Command {
     Demo(commands::demo::DemoArgs),
 }
 
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: `dfr … | head` then
+/// ends quietly when the reader closes the pipe, as other Unix tools do, instead of `println!`
+/// panicking on the write error.
+fn quiet_broken_pipe() {
+    #[cfg(unix)]
+    // SAFETY: called first in main, before any thread exists; SIG_DFL is a valid disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    quiet_broken_pipe();
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {

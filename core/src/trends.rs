@@ -264,8 +264,9 @@ mod tests {
 
         use arrow::array::{Float64Array, Int64Array, RecordBatch, StringArray};
         use arrow::datatypes::{DataType, Field, Schema};
-        let text = |f: fn(&(&str, &str, &str, &str, i64, Option<f64>)) -> &str| {
-            Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
+        let text = |column: usize| {
+            let values = rows.iter().map(|r| [r.0, r.1, r.2, r.3][column]);
+            Arc::new(StringArray::from(values.collect::<Vec<_>>()))
         };
         let schema = Arc::new(Schema::new(vec![
             Field::new("object_id", DataType::Utf8, false),
@@ -279,11 +280,11 @@ mod tests {
         RecordBatch::try_new(
             schema,
             vec![
-                text(|r| r.0),
-                text(|r| r.1),
+                text(0),
+                text(1),
                 Arc::new(StringArray::from(vec![None::<&str>; rows.len()])),
-                text(|r| r.2),
-                text(|r| r.3),
+                text(2),
+                text(3),
                 Arc::new(Int64Array::from(rows.iter().map(|r| r.4).collect::<Vec<_>>())),
                 Arc::new(Float64Array::from(rows.iter().map(|r| r.5).collect::<Vec<_>>())),
             ],

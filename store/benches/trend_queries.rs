@@ -18,7 +18,8 @@
 //!
 //! Run: `cargo bench -p dfr-store --bench trend_queries`. Sizes can be changed for measuring the
 //! layout: `DFR_BENCH_OBJECTS` (150000), `DFR_BENCH_ROW_GROUP_ROWS`, `DFR_BENCH_PAGE_ROWS`,
-//! `DFR_BENCH_SPILL_ROWS` (the writer's defaults), `DFR_BENCH_OTHER_RUNS` (100).
+//! `DFR_BENCH_SPILL_ROWS` (the writer's defaults), `DFR_BENCH_OTHER_RUNS` (100); and
+//! `DFR_BENCH_WORKSPACE=DIR` builds the workspace there (a new folder) and keeps it.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -173,6 +174,14 @@ async fn build(root: &Path, objects: usize, layout: SummaryLayout, other_runs: u
     Built { ws, run, summaries }
 }
 
+/// The process's peak resident memory so far (Linux), for the writer's memory bound.
+fn peak_memory() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).map(str::to_string))
+        .map_or_else(|| "unknown".into(), |l| l.trim_start_matches("VmHWM:").trim().to_string())
+}
+
 fn pair(a: &str, b: &str) -> Option<(String, String)> {
     Some((a.to_string(), b.to_string()))
 }
@@ -186,9 +195,14 @@ fn trend_queries(c: &mut Criterion) {
         page_rows: env("DFR_BENCH_PAGE_ROWS", defaults.page_rows),
     };
     let other_runs = env("DFR_BENCH_OTHER_RUNS", 100);
-    let dir = tempfile::tempdir().expect("tempdir");
+    // A temporary workspace, removed at the end; or DFR_BENCH_WORKSPACE, kept for inspection
+    // (with DuckDB, polars or `dfr sql`).
+    let temp = tempfile::tempdir().expect("tempdir");
+    let root = std::env::var_os("DFR_BENCH_WORKSPACE")
+        .map_or_else(|| temp.path().to_path_buf(), PathBuf::from);
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    let built = rt.block_on(build(dir.path(), objects, layout, other_runs));
+    let built = rt.block_on(build(&root, objects, layout, other_runs));
+    println!("peak memory while building: {}", peak_memory());
 
     let class_queries = [
         ("peak_at_6", TrendQuery { peak_at: Some(6), ..TrendQuery::default() }),

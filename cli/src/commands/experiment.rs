@@ -271,6 +271,7 @@ fn study(
     let jobs: Vec<(FeatureSet, u64)> =
         args.features.iter().flat_map(|&f| (0..args.reps).map(move |r| (f, r))).collect();
     let started = std::time::Instant::now();
+    let bar = crate::progress::counter(format!("{name}: fitting"), jobs.len(), "fits");
     let results: Vec<anyhow::Result<Repetition>> = jobs
         .par_iter()
         .map(|&(features, seed)| {
@@ -301,6 +302,7 @@ fn study(
             })
         })
         .collect();
+    bar.finish_and_clear();
     let mut repetitions: BTreeMap<FeatureSet, Vec<Repetition>> = BTreeMap::new();
     let mut classes = Vec::new();
     for r in results {
