@@ -8,5 +8,6 @@ mod import;
 mod mine;
 mod model;
 mod plugin_host;
+mod reliability;
 mod run;
 mod simulate;

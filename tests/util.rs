@@ -124,6 +124,15 @@ impl TestCommand {
         self
     }
 
+    /// Starts it without waiting (stdout and stderr captured).
+    pub fn spawn(mut self) -> std::process::Child {
+        self.cmd
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("start dfr")
+    }
+
     /// Runs it.
     pub fn output(mut self) -> Output {
         self.cmd.output().expect("run dfr")

@@ -63,6 +63,9 @@ enum Command {
     /// The paper's whole study on the embedded MIRA simulator, no download: simulate, import,
     /// mine, query, plot, then the comparative study's Table I beside the paper's.
     Demo(commands::demo::DemoArgs),
+    /// Check a workspace: catalog integrity, dataset files against their recorded checksums,
+    /// runs' outputs, interrupted runs, orphans and leftovers (`--fix` repairs what it can).
+    Doctor(commands::doctor::DoctorArgs),
 }
 
 /// Restores the default action of SIGPIPE, which Rust's runtime ignores: `dfr … | head` then
@@ -113,6 +116,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Predict(args) => commands::model::predict(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
+        Command::Doctor(args) => commands::doctor::run(&ctx, args).await,
     }
 }
 

@@ -6,6 +6,7 @@
 pub mod atomic;
 pub mod error;
 pub mod evaluation;
+pub mod fault;
 pub mod panel;
 pub mod pipeline;
 pub mod pipeline_file;

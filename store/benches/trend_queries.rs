@@ -248,7 +248,7 @@ fn trend_queries(c: &mut Criterion) {
         println!(
             "object_level/{name}: {} rows; read {} of {} row groups, {} of {} rows selected by \
              the page index, {} decoded in full",
-            got.rows.len(),
+            got.len(),
             s.row_groups_read.len(),
             s.row_groups,
             s.rows_selected,
@@ -259,6 +259,15 @@ fn trend_queries(c: &mut Criterion) {
             b.iter(|| black_box(query_object_summaries(&built.summaries, q).expect("query")))
         });
     }
+    // The same query with every row turned into an `ObjectTrendRow` (strings and all), as
+    // `dfr trends --json` does before printing: the cost of materialising a million rows.
+    let (_, q) = &object_queries[1];
+    group.bench_function("peak_at_6_as_rows", |b| {
+        b.iter(|| {
+            let found = query_object_summaries(&built.summaries, q).expect("query");
+            black_box(found.rows().map(|r| r.peak_t).count())
+        })
+    });
     group.finish();
 
     if let Ok(trends) = std::env::var("DFR_BENCH_TRENDS") {

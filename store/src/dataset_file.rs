@@ -83,7 +83,8 @@ pub(crate) fn write_temp(
         move |source| StoreError::Io { path, source }
     };
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".import-").suffix(".parquet.tmp");
+    let prefix = dfr_core::atomic::temporary_prefix("import");
+    builder.prefix(&prefix).suffix(".parquet.tmp");
     // A dataset file is data, not a secret: readable as any file the user writes (not 0600).
     #[cfg(unix)]
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));

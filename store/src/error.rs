@@ -84,3 +84,24 @@ pub enum StoreError {
         known: String,
     },
 }
+
+impl StoreError {
+    /// Whether this is another process holding the catalog (busy, locked, or a migration
+    /// applied at the same moment), which a retry can get past.
+    pub fn is_contention(&self) -> bool {
+        let text = match self {
+            StoreError::Catalog { source, .. } => source.to_string(),
+            StoreError::Migrate { source, .. } => source.to_string(),
+            _ => return false,
+        };
+        [
+            "database is locked",
+            "busy",
+            "UNIQUE constraint failed: _sqlx_migrations",
+            "duplicate column",
+            "already exists",
+        ]
+        .iter()
+        .any(|m| text.contains(m))
+    }
+}

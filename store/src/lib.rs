@@ -7,6 +7,7 @@
 
 mod dataset_file;
 mod error;
+mod health;
 mod runs;
 pub mod summaries;
 mod table_file;
@@ -14,6 +15,7 @@ mod trends;
 mod workspace;
 
 pub use error::StoreError;
+pub use health::{Health, Problem, Recovered};
 pub use runs::{NewRun, RunRecord};
 pub use table_file::{TableFormat, write_table_file};
 pub use summaries::{

@@ -65,7 +65,7 @@ impl Workspace {
     pub async fn start_run(&self, run: &NewRun<'_>) -> Result<i64, StoreError> {
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO runs (kind, dataset, dataset_hash, parameters, plugins, pipeline, seed, \
-             status) VALUES (?, ?, ?, ?, ?, ?, ?, 'running') RETURNING id",
+             status, pid, host) VALUES (?, ?, ?, ?, ?, ?, ?, 'running', ?, ?) RETURNING id",
         )
         .bind(run.kind)
         .bind(run.dataset)
@@ -74,9 +74,12 @@ impl Workspace {
         .bind(run.plugins.to_string())
         .bind(run.pipeline)
         .bind(run.seed)
+        .bind(i64::from(std::process::id()))
+        .bind(crate::health::host_name())
         .fetch_one(self.pool())
         .await
         .map_err(self.catalog_error())?;
+        dfr_core::fault::point(&format!("{}:started", run.kind));
         Ok(id)
     }
 
@@ -88,6 +91,8 @@ impl Workspace {
         outputs: &Value,
         metrics: &[(&str, f64)],
     ) -> Result<(), StoreError> {
+        // The run's files are written; its row does not say so yet.
+        dfr_core::fault::point("run:finishing");
         let err = self.catalog_error();
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
         sqlx::query(
@@ -180,8 +185,10 @@ impl Workspace {
             Some(r) => Err(StoreError::Run {
                 id,
                 message: format!(
-                    "run {id} is a {} run with status {}: it has no trends",
-                    r.kind, r.status
+                    "run {id} is a {} run with status {}{}: it has no trends",
+                    r.kind,
+                    r.status,
+                    r.error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default()
                 ),
             }),
             None => Err(StoreError::Run {

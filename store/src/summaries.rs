@@ -549,14 +549,42 @@ pub struct ScanStats {
     pub rows_matched: u64,
 }
 
-/// An object-level query's rows and how much it read.
+/// An object-level query's rows and how much it read. The rows stay columnar (the record
+/// batches as decoded, about 60 bytes a row) until a caller asks for them one by one: a query
+/// matching a million trends then costs no million allocations.
 #[derive(Debug, Clone)]
 pub struct ObjectQuery {
-    /// The matching rows: file order (pair, peak t, class, object), or strongest |peak value|
-    /// first with `--top`.
-    pub rows: Vec<ObjectTrendRow>,
+    batches: Vec<RecordBatch>,
     /// What was read.
     pub scan: ScanStats,
+}
+
+impl ObjectQuery {
+    /// The matching rows as record batches (columns of [`summaries_schema`], `local_peaks`
+    /// absent in files written before it was stored): file order (pair, peak t, class, object),
+    /// or strongest |peak value| first with `--top`.
+    pub fn batches(&self) -> &[RecordBatch] {
+        &self.batches
+    }
+
+    /// How many rows matched.
+    pub fn len(&self) -> usize {
+        self.batches.iter().map(RecordBatch::num_rows).sum()
+    }
+
+    /// Whether no row matched.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The matching rows one by one, in order.
+    pub fn rows(&self) -> impl Iterator<Item = ObjectTrendRow> + '_ {
+        // The query checked every batch's columns, so `Columns::of` cannot fail here.
+        self.batches
+            .iter()
+            .filter_map(|b| Columns::of(b).ok().map(|c| (b.num_rows(), c)))
+            .flat_map(|(n, columns)| (0..n).map(move |r| columns.row(r)))
+    }
 }
 
 /// Reads object-level summaries matching `q` (with `top`: strongest |peak value| first).
@@ -564,7 +592,7 @@ pub fn read_object_summaries(
     path: &Path,
     q: &TrendQuery,
 ) -> Result<Vec<ObjectTrendRow>, StoreError> {
-    Ok(query_object_summaries(path, q)?.rows)
+    Ok(query_object_summaries(path, q)?.rows().collect())
 }
 
 /// A value a column must be able to hold for a row group or page to be read.
@@ -824,7 +852,7 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
         ..ScanStats::default()
     };
     if q.top == Some(0) {
-        return Ok(ObjectQuery { rows: Vec::new(), scan });
+        return Ok(ObjectQuery { batches: Vec::new(), scan });
     }
     let (groups, selection) = prune(&parquet_meta, &schema, q).map_err(parquet_err)?;
     scan.rows_selected = match &selection {
@@ -833,7 +861,7 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
     };
     scan.row_groups_read = groups.clone();
     if groups.is_empty() {
-        return Ok(ObjectQuery { rows: Vec::new(), scan });
+        return Ok(ObjectQuery { batches: Vec::new(), scan });
     }
     let parquet_schema = parquet_meta.file_metadata().schema_descr();
     let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
@@ -860,37 +888,63 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
     }
     let reader = builder.build().map_err(parquet_err)?;
 
-    let mut all = Vec::new();
+    let mut batches = Vec::new();
     let mut top: BinaryHeap<Ranked> = BinaryHeap::new();
     let mut seq = 0u64;
     for batch in reader {
         let batch = batch.map_err(|e| arrow_error(path, e))?;
-        let rows = Columns::of(&batch).map_err(|e| arrow_error(path, e))?;
+        let columns = Columns::of(&batch).map_err(|e| arrow_error(path, e))?;
+        let Some(k) = q.top else {
+            seq += batch.num_rows() as u64;
+            batches.push(batch);
+            continue;
+        };
         for r in 0..batch.num_rows() {
             seq += 1;
-            match q.top {
-                None => all.push(rows.row(r)),
-                Some(k) => {
-                    let ranked = Ranked {
-                        strength: OrderedF64(strength(rows.max_abs, r)),
-                        seq,
-                        row: rows.row(r),
-                    };
-                    if top.len() < k {
-                        top.push(ranked);
-                    } else if top.peek().is_some_and(|worst| ranked < *worst) {
-                        top.pop();
-                        top.push(ranked);
-                    }
-                }
+            let strength = OrderedF64(strength(columns.max_abs, r));
+            if top.len() == k && top.peek().is_some_and(|worst| strength <= worst.strength) {
+                continue; // no stronger than the K-th: later in the file, so it ranks below
+            }
+            top.push(Ranked { strength, seq, row: columns.row(r) });
+            if top.len() > k {
+                top.pop();
             }
         }
     }
     if q.top.is_some() {
-        all = top.into_sorted_vec().into_iter().map(|r| r.row).collect();
+        let rows: Vec<ObjectTrendRow> = top.into_sorted_vec().into_iter().map(|r| r.row).collect();
+        batches = vec![rows_to_batch(&rows).map_err(|e| arrow_error(path, e))?];
     }
-    scan.rows_matched = if q.top.is_some() { seq } else { all.len() as u64 };
-    Ok(ObjectQuery { rows: all, scan })
+    scan.rows_matched = seq;
+    tracing::debug!(
+        "{}: read {} of {} row groups, {} of {} rows selected by the page index, {} decoded",
+        path.display(),
+        scan.row_groups_read.len(),
+        scan.row_groups,
+        scan.rows_selected,
+        scan.rows,
+        scan.rows_matched
+    );
+    Ok(ObjectQuery { batches, scan })
+}
+
+/// Rows (the few `--top` keeps) back into a batch of [`summaries_schema`].
+fn rows_to_batch(rows: &[ObjectTrendRow]) -> Result<RecordBatch, ArrowError> {
+    let mut buffer = Buffer::new();
+    for r in rows {
+        buffer.object_id.append_value(&r.object_id);
+        buffer.class.append_value(&r.class);
+        buffer.a.append_value(&r.a);
+        buffer.b.append_value(&r.b);
+        buffer.peak_t.append_option(r.peak_t);
+        buffer.peak_value.append_option(r.peak_value);
+        buffer.mean.append_option(r.mean);
+        buffer.max_abs.append_option(r.max_abs);
+        buffer.std.append_option(r.std);
+        buffer.local_peaks.values().append_slice(&r.local_peaks);
+        buffer.local_peaks.append(true);
+    }
+    buffer.take()
 }
 
 /// A summaries batch's columns, typed.
@@ -1179,7 +1233,8 @@ mod tests {
             let got = query_object_summaries(&path, q).expect("query");
             let want = expected(&input, q);
             assert!(!want.is_empty(), "{q:?} matches some rows");
-            assert_eq!(got.rows.iter().map(key_of_row).collect::<Vec<_>>(), want, "{q:?}");
+            assert_eq!(got.rows().map(|r| key_of_row(&r)).collect::<Vec<_>>(), want, "{q:?}");
+            assert_eq!(got.len(), want.len());
             let scan = &got.scan;
             assert_eq!(scan.rows, input.len() as u64);
             if q.pair.is_some() {
@@ -1204,7 +1259,7 @@ mod tests {
         }
         let none = TrendQuery { pair: pair("s0", "nope"), ..TrendQuery::default() };
         let got = query_object_summaries(&path, &none).expect("query");
-        assert!(got.rows.is_empty());
+        assert!(got.is_empty());
         assert!(got.scan.row_groups_read.is_empty(), "no row group holds sensor 'nope'");
     }
 

@@ -130,7 +130,34 @@ impl Workspace {
         Ok(Some(Self::connect(root, false).await?))
     }
 
+    /// Connects and migrates, retrying while another process holds the catalog's write lock
+    /// (opening it in WAL mode, or migrating a new catalog, at the same moment): migrations
+    /// run in transactions, so a loser of that race finds them applied on its next attempt.
     async fn connect(root: &Path, create: bool) -> Result<Self, StoreError> {
+        let mut attempt = 0u32;
+        loop {
+            match Self::connect_once(root, create).await {
+                Err(e) if attempt < 20 && e.is_contention() => {
+                    attempt += 1;
+                    let pause = 20 * u64::from(attempt) + u64::from(std::process::id() % 17);
+                    tokio::time::sleep(Duration::from_millis(pause)).await;
+                }
+                Err(e) => return Err(e),
+                Ok(ws) => {
+                    // Whatever a killed process left is cleaned up by the next one to open.
+                    let recovered = ws.recover().await?;
+                    for id in &recovered.interrupted_runs {
+                        tracing::info!(
+                            "run {id} was interrupted (its process ended): marked failed"
+                        );
+                    }
+                    return Ok(ws);
+                }
+            }
+        }
+    }
+
+    async fn connect_once(root: &Path, create: bool) -> Result<Self, StoreError> {
         let path = root.join(CATALOG_FILE);
         let catalog_err = |source| StoreError::Catalog { path: path.clone(), source };
         let options = SqliteConnectOptions::from_str("sqlite:")
@@ -262,6 +289,7 @@ impl Workspace {
         let sensors = source.sensors().to_vec();
         let datasets_dir = self.root.join(DATASETS_DIR);
         let written = write_temp(&datasets_dir, source, progress)?;
+        dfr_core::fault::point("import:written");
 
         let existing = self.summary(name).await?;
         if let Some(existing) = &existing {
@@ -370,6 +398,7 @@ impl Workspace {
             .temp
             .persist(&final_path)
             .map_err(|e| StoreError::Io { path: final_path.clone(), source: e.error })?;
+        dfr_core::fault::point("import:renamed");
         if let Err(e) = tx.commit().await {
             let _ = std::fs::remove_file(&final_path);
             return Err(err(e));

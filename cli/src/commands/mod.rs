@@ -6,6 +6,7 @@ use dfr_store::Workspace;
 
 pub mod datasets;
 pub mod demo;
+pub mod doctor;
 pub mod experiment;
 pub mod import;
 pub mod mine;

@@ -1,9 +1,11 @@
 //! `dfr trends RUN`: what a mining run found — class-level trends (their peaks and support) from
 //! the catalog, or object-level summaries from the run's Parquet file.
 
+use std::io::Write as _;
+
 use anyhow::bail;
 use clap::{Args, ValueEnum};
-use dfr_store::{TrendQuery, read_object_summaries};
+use dfr_store::{ObjectQuery, TrendQuery, query_object_summaries};
 
 use super::Context;
 use crate::output;
@@ -64,19 +66,26 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    let rows: anyhow::Result<serde_json::Value> = match ws.mined_run_dir(args.run).await {
+    let rows: anyhow::Result<Rows> = match ws.mined_run_dir(args.run).await {
         Err(e) => Err(e.into()),
         Ok(_) if args.level == Level::Class => ws
             .class_trends(args.run, &query)
             .await
-            .map(|v| serde_json::to_value(v).unwrap_or_default())
+            .map(|v| Rows::Class(serde_json::to_value(v).unwrap_or_default()))
             .map_err(Into::into),
-        Ok(dir) => read_object_summaries(&dir.join("summaries.parquet"), &query)
-            .map(|v| serde_json::to_value(v).unwrap_or_default())
+        // Object level: only the row groups and pages whose statistics can match are read.
+        Ok(dir) => query_object_summaries(&dir.join("summaries.parquet"), &query)
+            .map(Rows::Object)
             .map_err(Into::into),
     };
     ws.close().await;
-    let rows = rows?;
+    let rows = match rows? {
+        Rows::Object(found) if args.json => return print_object_json(&found),
+        Rows::Object(found) => {
+            serde_json::Value::Array(found.rows().map(|r| serde_json::json!(r)).collect())
+        }
+        Rows::Class(rows) => rows,
+    };
     if args.json {
         return output::json(&rows);
     }
@@ -103,5 +112,44 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
         table.add_row(columns.iter().map(|c| fmt(&row[*c])).collect::<Vec<_>>());
     }
     println!("{table}");
+    Ok(())
+}
+
+/// What a trends query found: class-level rows (few: classes × pairs of one run) as JSON, or an
+/// object-level result (up to millions of rows) kept columnar until printed.
+enum Rows {
+    Class(serde_json::Value),
+    Object(ObjectQuery),
+}
+
+/// Prints object-level rows as a pretty JSON array (the layout `output::json` prints), one row
+/// at a time, without first building the whole document in memory. A reader that closes the
+/// pipe early (`| head`) ends the output quietly.
+fn print_object_json(found: &ObjectQuery) -> anyhow::Result<()> {
+    match write_object_json(found) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
+}
+
+fn write_object_json(found: &ObjectQuery) -> std::io::Result<()> {
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
+    let mut first = true;
+    out.write_all(b"[")?;
+    for row in found.rows() {
+        out.write_all(if first { b"\n" } else { b",\n" })?;
+        first = false;
+        let text = serde_json::to_string_pretty(&row).map_err(std::io::Error::other)?;
+        for (i, line) in text.lines().enumerate() {
+            if i > 0 {
+                out.write_all(b"\n")?;
+            }
+            out.write_all(b"  ")?;
+            out.write_all(line.as_bytes())?;
+        }
+    }
+    out.write_all(if first { b"]\n" } else { b"\n]\n" })?;
+    out.flush()?;
     Ok(())
 }

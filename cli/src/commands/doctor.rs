@@ -1,0 +1,85 @@
+//! `dfr doctor`: checks a workspace — the catalog's integrity, every dataset file against the
+//! size and SHA-256 the catalog recorded, every finished run's outputs, runs left `running` by
+//! a killed process, files nothing names, leftover temporary files — and reports. With `--fix`
+//! it repairs what is safe to repair. Exits non-zero while a problem remains.
+
+use anyhow::bail;
+use clap::Args;
+use serde_json::json;
+
+use super::Context;
+use crate::output;
+
+/// Options of `dfr doctor`.
+#[derive(Debug, Args)]
+pub struct DoctorArgs {
+    /// Repair what can be: mark interrupted runs failed, remove temporary files of ended
+    /// processes, and remove orphan files and run folders older than ten minutes.
+    #[arg(long)]
+    fix: bool,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `dfr doctor`.
+pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
+    let Some(ws) = ctx.existing_workspace().await? else {
+        bail!("workspace {} has no catalog: nothing to check", ctx.workspace.display());
+    };
+    let mut health = ws.check().await;
+    let mut repaired = Vec::new();
+    if args.fix
+        && let Ok(h) = &health
+    {
+        repaired = ws.repair(h).await?;
+        health = ws.check().await;
+    }
+    ws.close().await;
+    let health = health?;
+    let problems = health.problems.len();
+    if args.json {
+        output::json(&json!({
+            "workspace": ctx.workspace.display().to_string(),
+            "healthy": problems == 0,
+            "integrity": health.integrity,
+            "datasets_checked": health.datasets_checked,
+            "runs_checked": health.runs_checked,
+            "problems": health.problems,
+            "in_progress": health.in_progress,
+            "repaired": repaired,
+        }))?;
+    } else {
+        println!(
+            "workspace {}: catalog integrity {}; {} dataset file(s) and {} run(s) checked",
+            ctx.workspace.display(),
+            health.integrity.join("; "),
+            health.datasets_checked,
+            health.runs_checked
+        );
+        for line in &repaired {
+            println!("repaired: {line}");
+        }
+        for p in &health.in_progress {
+            println!("in progress (a live process is writing it): {p}");
+        }
+        if problems == 0 {
+            println!("no problems found");
+        } else {
+            let mut table = output::table(["problem", "what", "detail", "--fix"]);
+            for p in &health.problems {
+                table.add_row(vec![
+                    p.kind.to_string(),
+                    p.subject.clone(),
+                    p.detail.clone(),
+                    if p.fixable { "yes" } else { "no" }.to_string(),
+                ]);
+            }
+            println!("{table}");
+        }
+    }
+    if problems > 0 {
+        bail!("{problems} problem(s) found in workspace {}", ctx.workspace.display());
+    }
+    Ok(())
+}

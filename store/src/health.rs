@@ -1,0 +1,364 @@
+//! Keeping a workspace whole after crashes. A process killed mid-import or mid-run leaves at
+//! most hidden temporary files (`.dfr-<pid>-…tmp`), a dataset file the catalog does not name,
+//! or a run stuck in `running`; none of it is visible as data. Every writing open recovers what
+//! ended processes left ([`Workspace::recover`]); `dfr doctor` checks everything else
+//! ([`Workspace::check`]) and, asked to, removes what is safe to remove
+//! ([`Workspace::repair`]).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime};
+
+use dfr_core::atomic::{process_alive, temporary_owner};
+use serde::Serialize;
+use sqlx::Row;
+
+use crate::workspace::{CATALOG_FILE, DATASETS_DIR};
+use crate::{StoreError, Workspace};
+
+/// The folder of run outputs inside a workspace.
+const RUNS_DIR: &str = "runs";
+
+/// How old a leftover file of unknown owner must be before `repair` removes it (a live
+/// process's file is never that old between its write and its commit).
+const STALE_AFTER: Duration = Duration::from_secs(600);
+
+/// This machine's name, to tell this machine's processes from another's on a shared folder.
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+        .map(|s| s.trim().to_string())
+        .ok()
+        .filter(|s| !s.is_empty())
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// What a writing open cleaned up.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Recovered {
+    /// Runs marked failed because their process had ended.
+    pub interrupted_runs: Vec<i64>,
+    /// Temporary files of ended processes, removed.
+    pub removed_temporaries: Vec<PathBuf>,
+}
+
+/// One thing `dfr doctor` found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Problem {
+    /// What kind of problem: `integrity`, `foreign_key`, `missing_file`, `file_mismatch`,
+    /// `interrupted_run`, `orphan_file`, `orphan_run_folder`, `temporary`, `missing_output`.
+    pub kind: &'static str,
+    /// The file, dataset or run concerned.
+    pub subject: String,
+    /// What is wrong, in words.
+    pub detail: String,
+    /// Whether `dfr doctor --fix` can repair it (by removing a file nothing names).
+    pub fixable: bool,
+}
+
+/// What `dfr doctor` found.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Health {
+    /// `PRAGMA integrity_check`'s answer (`["ok"]` when the catalog is sound).
+    pub integrity: Vec<String>,
+    /// Datasets whose file was checked (exists, size and SHA-256 as recorded).
+    pub datasets_checked: usize,
+    /// Runs checked.
+    pub runs_checked: usize,
+    /// Everything that is wrong.
+    pub problems: Vec<Problem>,
+    /// Temporary files of live processes (work in progress, not a problem).
+    pub in_progress: Vec<String>,
+}
+
+/// The files directly inside `dir` (none if it does not exist).
+fn files_in(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .map(|d| d.filter_map(Result::ok).map(|e| e.path()).collect())
+        .unwrap_or_default()
+}
+
+/// `dir` and its run folders: where temporary files may be left.
+fn temporary_homes(root: &Path) -> Vec<PathBuf> {
+    let mut dirs = vec![root.to_path_buf(), root.join(DATASETS_DIR)];
+    dirs.extend(files_in(&root.join(RUNS_DIR)).into_iter().filter(|p| p.is_dir()));
+    dirs
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+/// A file left by an import or a writer of an older dfr, whose names carry no pid.
+fn legacy_temporary(name: &str) -> bool {
+    (name.starts_with(".import-") || name.starts_with(".dfr-")) && name.ends_with(".tmp")
+}
+
+fn older_than(path: &Path, age: Duration) -> bool {
+    std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .is_some_and(|d| d >= age)
+}
+
+impl Workspace {
+    /// Marks `running` runs of this machine whose process has ended as failed, and removes the
+    /// temporary files of ended processes. Safe while other processes work: a live process's
+    /// runs and files are left alone.
+    pub async fn recover(&self) -> Result<Recovered, StoreError> {
+        let err = self.catalog_error();
+        let mut recovered = Recovered::default();
+        let host = host_name();
+        let rows = sqlx::query("SELECT id, pid, host FROM runs WHERE status = 'running'")
+            .fetch_all(self.pool())
+            .await
+            .map_err(&err)?;
+        for row in rows {
+            let id: i64 = row.try_get("id").map_err(&err)?;
+            let pid: Option<i64> = row.try_get("pid").map_err(&err)?;
+            let run_host: Option<String> = row.try_get("host").map_err(&err)?;
+            let Some(pid) = pid.and_then(|p| u32::try_from(p).ok()) else { continue };
+            if run_host.as_deref() != Some(host.as_str()) || process_alive(pid) {
+                continue;
+            }
+            sqlx::query(
+                "UPDATE runs SET status = 'failed', error = ?, \
+                 finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+                 WHERE id = ? AND status = 'running'",
+            )
+            .bind(format!("interrupted: process {pid} ended before the run finished"))
+            .bind(id)
+            .execute(self.pool())
+            .await
+            .map_err(&err)?;
+            recovered.interrupted_runs.push(id);
+        }
+        for dir in temporary_homes(self.root()) {
+            for path in files_in(&dir) {
+                let dead =
+                    temporary_owner(&file_name(&path)).is_some_and(|pid| !process_alive(pid));
+                if dead && std::fs::remove_file(&path).is_ok() {
+                    recovered.removed_temporaries.push(path);
+                }
+            }
+        }
+        Ok(recovered)
+    }
+
+    /// Checks the workspace: the catalog's integrity and foreign keys, every dataset file
+    /// (exists, size and SHA-256 as recorded), every finished run's outputs, runs left
+    /// `running` by an ended process, files nothing names, and leftover temporary files.
+    pub async fn check(&self) -> Result<Health, StoreError> {
+        let err = self.catalog_error();
+        let root = self.root().to_path_buf();
+        let mut health = Health::default();
+        let problem = |kind, subject: String, detail: String, fixable| Problem {
+            kind,
+            subject,
+            detail,
+            fixable,
+        };
+        health.integrity = sqlx::query_scalar::<_, String>("PRAGMA integrity_check")
+            .fetch_all(self.pool())
+            .await
+            .map_err(&err)?;
+        if health.integrity != ["ok"] {
+            health.problems.push(problem(
+                "integrity",
+                CATALOG_FILE.into(),
+                health.integrity.join("; "),
+                false,
+            ));
+        }
+        let broken =
+            sqlx::query("PRAGMA foreign_key_check").fetch_all(self.pool()).await.map_err(&err)?;
+        for row in broken {
+            let table: String = row.try_get(0).map_err(&err)?;
+            let parent: String = row.try_get(2).map_err(&err)?;
+            health.problems.push(problem(
+                "foreign_key",
+                table.clone(),
+                format!("a row of {table} names a missing row of {parent}"),
+                false,
+            ));
+        }
+
+        let datasets = sqlx::query("SELECT name, file, file_sha256, file_bytes FROM datasets")
+            .fetch_all(self.pool())
+            .await
+            .map_err(&err)?;
+        let mut named: BTreeSet<PathBuf> = BTreeSet::new();
+        for row in datasets {
+            let name: String = row.try_get("name").map_err(&err)?;
+            let file: String = row.try_get("file").map_err(&err)?;
+            let sha: String = row.try_get("file_sha256").map_err(&err)?;
+            let bytes: i64 = row.try_get("file_bytes").map_err(&err)?;
+            let path = root.join(&file);
+            named.insert(path.clone());
+            health.datasets_checked += 1;
+            let subject = format!("dataset '{name}' ({file})");
+            match std::fs::metadata(&path) {
+                Err(e) => health.problems.push(problem(
+                    "missing_file",
+                    subject,
+                    format!("cannot read the file: {e}"),
+                    false,
+                )),
+                Ok(m) if m.len() as i64 != bytes => health.problems.push(problem(
+                    "file_mismatch",
+                    subject,
+                    format!("{} bytes, the catalog recorded {bytes}", m.len()),
+                    false,
+                )),
+                Ok(_) => match dfr_core::plugin_host::file_sha256(&path) {
+                    Ok(found) if found == sha => {}
+                    Ok(found) => health.problems.push(problem(
+                        "file_mismatch",
+                        subject,
+                        format!("SHA-256 {found}, the catalog recorded {sha}"),
+                        false,
+                    )),
+                    Err(e) => health.problems.push(problem(
+                        "missing_file",
+                        subject,
+                        format!("cannot read the file: {e}"),
+                        false,
+                    )),
+                },
+            }
+        }
+        for path in files_in(&root.join(DATASETS_DIR)) {
+            let name = file_name(&path);
+            if named.contains(&path) || temporary_owner(&name).is_some() || legacy_temporary(&name)
+            {
+                continue;
+            }
+            health.problems.push(problem(
+                "orphan_file",
+                path.display().to_string(),
+                "no dataset in the catalog names this file (an import killed before its \
+                 commit, or a file put here by hand)"
+                    .into(),
+                true,
+            ));
+        }
+
+        let host = host_name();
+        let runs = sqlx::query("SELECT id, kind, status, pid, host FROM runs")
+            .fetch_all(self.pool())
+            .await
+            .map_err(&err)?;
+        let mut run_ids = BTreeSet::new();
+        for row in runs {
+            let id: i64 = row.try_get("id").map_err(&err)?;
+            let kind: String = row.try_get("kind").map_err(&err)?;
+            let status: String = row.try_get("status").map_err(&err)?;
+            let pid: Option<i64> = row.try_get("pid").map_err(&err)?;
+            let run_host: Option<String> = row.try_get("host").map_err(&err)?;
+            run_ids.insert(id.to_string());
+            health.runs_checked += 1;
+            let dir = root.join(RUNS_DIR).join(id.to_string());
+            match status.as_str() {
+                "running" => {
+                    let dead = pid.and_then(|p| u32::try_from(p).ok()).is_some_and(|p| {
+                        run_host.as_deref() == Some(host.as_str()) && !process_alive(p)
+                    });
+                    if dead {
+                        health.problems.push(problem(
+                            "interrupted_run",
+                            format!("run {id}"),
+                            format!(
+                                "status 'running' but its process {} has ended",
+                                pid.unwrap_or_default()
+                            ),
+                            true,
+                        ));
+                    }
+                }
+                "done" => {
+                    let expected = match kind.as_str() {
+                        "mine" => Some("trends.parquet"),
+                        "pipeline" => Some("output.parquet"),
+                        _ => None,
+                    };
+                    if let Some(file) = expected
+                        && !dir.join(file).is_file()
+                    {
+                        health.problems.push(problem(
+                            "missing_output",
+                            format!("run {id}"),
+                            format!("{} is missing", dir.join(file).display()),
+                            false,
+                        ));
+                    }
+                }
+                _ => {}
+            }
+        }
+        for dir in files_in(&root.join(RUNS_DIR)) {
+            if dir.is_dir() && !run_ids.contains(&file_name(&dir)) {
+                health.problems.push(problem(
+                    "orphan_run_folder",
+                    dir.display().to_string(),
+                    "no run in the catalog has this id".into(),
+                    true,
+                ));
+            }
+        }
+        for dir in temporary_homes(&root) {
+            for path in files_in(&dir) {
+                let name = file_name(&path);
+                match temporary_owner(&name) {
+                    Some(pid) if process_alive(pid) => {
+                        health.in_progress.push(path.display().to_string());
+                    }
+                    Some(pid) => health.problems.push(problem(
+                        "temporary",
+                        path.display().to_string(),
+                        format!("left by process {pid}, which has ended"),
+                        true,
+                    )),
+                    None if legacy_temporary(&name) => health.problems.push(problem(
+                        "temporary",
+                        path.display().to_string(),
+                        "a temporary file of unknown owner".into(),
+                        true,
+                    )),
+                    None => {}
+                }
+            }
+        }
+        Ok(health)
+    }
+
+    /// Repairs what `check` found fixable: interrupted runs marked failed, temporary files of
+    /// ended processes removed, and orphan files and run folders removed once they are older
+    /// than ten minutes (a live import's file is renamed and committed within moments).
+    /// Returns what was done, one line each.
+    pub async fn repair(&self, health: &Health) -> Result<Vec<String>, StoreError> {
+        let mut done = Vec::new();
+        let recovered = self.recover().await?;
+        done.extend(recovered.interrupted_runs.iter().map(|id| format!("marked run {id} failed")));
+        done.extend(
+            recovered.removed_temporaries.iter().map(|p| format!("removed {}", p.display())),
+        );
+        for p in &health.problems {
+            let path = PathBuf::from(&p.subject);
+            let removable = matches!(p.kind, "orphan_file" | "orphan_run_folder" | "temporary");
+            if !removable || !path.exists() || !older_than(&path, STALE_AFTER) {
+                continue;
+            }
+            let removed = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            if removed.is_ok() {
+                done.push(format!("removed {}", path.display()));
+            }
+        }
+        Ok(done)
+    }
+}
