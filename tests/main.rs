@@ -5,6 +5,7 @@ mod util;
 mod bad_input;
 mod demo;
 mod import;
+mod isolation;
 mod mine;
 mod model;
 mod plugin_host;

@@ -66,21 +66,40 @@ enum Command {
     /// Check a workspace: catalog integrity, dataset files against their recorded checksums,
     /// runs' outputs, interrupted runs, orphans and leftovers (`--fix` repairs what it can).
     Doctor(commands::doctor::DoctorArgs),
+    /// Serve one call of an isolated plugin (started by dfr itself; reads the call and Arrow
+    /// IPC on stdin, writes Arrow IPC on stdout).
+    #[command(hide = true)]
+    PluginWorker,
 }
 
-/// Restores the default action of SIGPIPE, which Rust's runtime ignores: `dfr … | head` then
-/// ends quietly when the reader closes the pipe, as other Unix tools do, instead of `println!`
-/// panicking on the write error.
+/// Ends `dfr … | head` quietly when the reader closes the pipe, as other Unix tools do:
+/// `println!` panics on the failed write, and this hook turns that one panic into a silent
+/// exit. SIGPIPE itself stays ignored (Rust's default) so that a plugin worker that dies never
+/// kills the host writing to it.
 fn quiet_broken_pipe() {
-    #[cfg(unix)]
-    // SAFETY: called first in main, before any thread exists; SIG_DFL is a valid disposition.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
 }
 
 fn main() -> ExitCode {
     quiet_broken_pipe();
+    if let Ok(program) = std::env::current_exe() {
+        dfr_core::plugin_host::isolated::set_worker(dfr_core::plugin_host::isolated::Worker {
+            program,
+            args: vec!["plugin-worker".into()],
+        });
+    }
     let cli = Cli::parse();
     init_logging(cli.verbose);
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
@@ -117,6 +136,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
         Command::Doctor(args) => commands::doctor::run(&ctx, args).await,
+        Command::PluginWorker => {
+            Ok(dfr_core::plugin_host::isolated::serve(std::io::stdin(), std::io::stdout().lock())?)
+        }
     }
 }
 

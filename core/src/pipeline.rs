@@ -12,7 +12,7 @@ use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
-use crate::plugin_host::{Discovery, HostError, PluginLibrary, StageInstance};
+use crate::plugin_host::{Discovery, HostError, IsolatedStage, PluginLibrary, StageInstance};
 use crate::protocol::{ConcatFeatures, Pivot, PivotKind};
 
 /// One stage of a chain: a plugin and the parameters it is given.
@@ -30,6 +30,9 @@ pub struct StageSpec {
 pub enum Step {
     /// A plugin stage.
     Plugin(StageSpec),
+    /// A plugin stage run in a child process (`--isolate`): a crash there is an error naming
+    /// the plugin, not the end of the host.
+    Isolated(StageSpec),
     /// A pivot.
     Pivot(PivotKind),
     /// Branches over the same input, each ending in features, whose feature columns are joined
@@ -90,6 +93,21 @@ pub fn plan(stages: Vec<StageSpec>, source: TableKind) -> Result<Vec<Step>, Pipe
     Ok(steps)
 }
 
+/// The steps with every plugin stage that `isolate` picks run in a child process (branches of a
+/// join too).
+pub fn isolate(steps: Vec<Step>, isolate: &dyn Fn(&StageSpec) -> bool) -> Vec<Step> {
+    steps
+        .into_iter()
+        .map(|step| match step {
+            Step::Plugin(spec) if isolate(&spec) => Step::Isolated(spec),
+            Step::Concat(branches) => {
+                Step::Concat(branches.into_iter().map(|b| self::isolate(b, isolate)).collect())
+            }
+            other => other,
+        })
+        .collect()
+}
+
 /// What the catalog records of a stage that ran.
 #[derive(Debug, Clone, Serialize)]
 pub struct StageRecord {
@@ -113,6 +131,7 @@ pub struct StageRecord {
 #[derive(Debug)]
 enum StepInstance {
     Plugin(StageInstance),
+    Isolated(IsolatedStage),
     Pivot(PivotKind),
     Concat(Vec<FittedChain>),
 }
@@ -150,6 +169,7 @@ fn open_through(
     };
     Ok(match last {
         StepInstance::Plugin(instance) => Box::new(instance.apply(open_through(before, source)?)?),
+        StepInstance::Isolated(stage) => stage.apply(open_through(before, source)?)?,
         StepInstance::Pivot(kind) => Box::new(
             Pivot::new(*kind, open_through(before, source)?)
                 .map_err(|e| PipelineError::Source(e.to_string()))?,
@@ -260,6 +280,28 @@ impl FittedChain {
                     chain.records.extend(records);
                     chain.stages.push(StepInstance::Concat(fitted));
                     chain.states.push(Vec::new());
+                    continue;
+                }
+                Step::Isolated(spec) => {
+                    let index = chain.records.len();
+                    let meta = spec.plugin.metadata();
+                    observer.stage_started(index, &meta.name, meta.fitted);
+                    let mut stage = IsolatedStage::new(spec.plugin.clone(), &spec.params)?;
+                    let started = Instant::now();
+                    let state =
+                        if meta.fitted { stage.fit(chain.stream(source)?)? } else { Vec::new() };
+                    chain.records.push(StageRecord {
+                        name: meta.name.clone(),
+                        version: meta.version.clone(),
+                        path: spec.plugin.path().display().to_string(),
+                        sha256: spec.plugin.sha256().to_string(),
+                        params: stage.params().clone(),
+                        fit_seconds: started.elapsed().as_secs_f64(),
+                        state_bytes: state.len(),
+                    });
+                    observer.stage_finished(index, &meta.name, started.elapsed().as_secs_f64());
+                    chain.states.push(state);
+                    chain.stages.push(StepInstance::Isolated(stage));
                     continue;
                 }
                 Step::Plugin(spec) => spec,
@@ -377,6 +419,15 @@ impl FittedChain {
                     version: instance.library().metadata().version.clone(),
                     sha256: instance.library().sha256().to_string(),
                     params: instance.params().clone(),
+                    state: hex::encode(state),
+                },
+                // Isolation is how a stage runs, not what it is: a saved model restores it
+                // in-process.
+                StepInstance::Isolated(stage) => SavedStep::Plugin {
+                    plugin: stage.library().metadata().name.clone(),
+                    version: stage.library().metadata().version.clone(),
+                    sha256: stage.library().sha256().to_string(),
+                    params: stage.params().clone(),
                     state: hex::encode(state),
                 },
             })

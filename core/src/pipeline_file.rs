@@ -186,6 +186,8 @@ pub struct StageEntry {
     pub plugin_line: u64,
     /// Its parameters, in file order.
     pub params: Vec<ParamEntry>,
+    /// Run it in a child process (`isolate = true`), so that a crash is an error naming it.
+    pub isolate: bool,
 }
 
 /// A parsed pipeline file: syntactically valid, with every pipeline-level key checked; its
@@ -456,8 +458,18 @@ impl PipelineFile {
             keys.sort_by_key(|(k, _)| k.span().start);
             let mut plugin = None;
             let mut params = Vec::new();
+            let mut isolate = false;
             for (key, value) in keys {
                 let key_line = line_of(key.span());
+                if key.get_ref() == "isolate" {
+                    isolate = value.get_ref().as_bool().ok_or_else(|| {
+                        invalid(
+                            value.span(),
+                            format!("stage {}: `isolate` must be true or false", i + 1),
+                        )
+                    })?;
+                    continue;
+                }
                 if key.get_ref() == "plugin" {
                     match value.get_ref().as_str() {
                         Some(name) if !name.trim().is_empty() => {
@@ -499,7 +511,7 @@ impl PipelineFile {
                     position: i + 1,
                 });
             };
-            stages.push(StageEntry { plugin, line, plugin_line, params });
+            stages.push(StageEntry { plugin, line, plugin_line, params, isolate });
         }
 
         Ok(PipelineFile {
@@ -645,17 +657,26 @@ impl PipelineFile {
             }
             let params: Map<String, Value> =
                 entries.iter().map(|p| (p.name.clone(), p.value.clone())).collect();
-            let instance = plugin
-                .instantiate(&params)
-                .map_err(|e| self.parameter_error(stage, position, &plugin, &entries, e))?;
+            // An isolated stage's plugin code never runs in the host: its parameters are
+            // checked against its schema only (its own checks run in its process).
+            let checked = if stage.isolate {
+                plugin
+                    .metadata()
+                    .resolve_params(&params)
+                    .map_err(|message| HostError::Params { message })
+            } else {
+                plugin.instantiate(&params).map(|instance| instance.params().clone())
+            };
+            let checked =
+                checked.map_err(|e| self.parameter_error(stage, position, &plugin, &entries, e))?;
             resolved.push(ResolvedStage {
                 plugin: plugin.clone(),
-                params: instance.params().clone(),
+                params: checked,
                 line: stage.line,
             });
-            drop(instance);
             specs.push(StageSpec { plugin, params });
         }
+        let isolated: Vec<bool> = self.stages.iter().map(|s| s.isolate).collect();
         let steps = plan(specs, source).map_err(|e| match e {
             PipelineError::KindMismatch { position, .. } => PipelineFileError::KindMismatch {
                 location: at(position
@@ -669,7 +690,30 @@ impl PipelineFile {
             }
             other => PipelineFileError::Invalid { location: at(1), message: other.to_string() },
         })?;
+        // Stage specs and plugin steps are in the same order: mark the isolated ones.
+        let mut next = isolated.into_iter();
+        let mut flags = Vec::new();
+        for step in &steps {
+            if let Step::Plugin(_) = step {
+                flags.push(next.next().unwrap_or(false));
+            }
+        }
+        let mut flags = flags.into_iter();
+        let steps = steps
+            .into_iter()
+            .map(|step| match step {
+                Step::Plugin(spec) if flags.next().unwrap_or(false) => Step::Isolated(spec),
+                other => other,
+            })
+            .collect();
         Ok(ResolvedPipeline { steps, stages: resolved })
+    }
+
+    /// Runs every stage in a child process (`dfr run --isolate`).
+    pub fn isolate_all(&mut self) {
+        for stage in &mut self.stages {
+            stage.isolate = true;
+        }
     }
 
     /// The error for a stage whose plugin refused its parameters, at the line of the parameter

@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// Print one JSON object (run, status, stages, outputs, metrics) instead of text.
     #[arg(long)]
     json: bool,
+    /// Run every stage in a child process exchanging Arrow IPC with dfr, so that a plugin that
+    /// crashes gives an error naming it (a stage can also say `isolate = true`).
+    #[arg(long)]
+    isolate: bool,
 }
 
 /// Runs `dfr run`.
@@ -65,7 +69,10 @@ pub async fn run(ctx: &Context, args: RunArgs) -> anyhow::Result<()> {
             bail!("--out {}: the folder {} does not exist", out.display(), parent.display());
         }
     }
-    let file = PipelineFile::read(&args.pipeline)?;
+    let mut file = PipelineFile::read(&args.pipeline)?;
+    if args.isolate {
+        file.isolate_all();
+    }
     let plugins = ctx.discover_plugins();
     let resolved = file.resolve(&plugins, TableKind::Panel)?;
     let Some(ws) = ctx.existing_workspace().await? else {

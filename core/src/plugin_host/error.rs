@@ -87,6 +87,16 @@ pub enum HostError {
         /// What does not match.
         message: String,
     },
+    /// An isolated plugin's process failed (crashed, aborted, or refused the call).
+    #[error("plugin '{plugin}' ({}): {message}", path.display())]
+    Isolated {
+        /// Its name.
+        plugin: String,
+        /// Its file.
+        path: PathBuf,
+        /// What happened.
+        message: String,
+    },
     /// Arrow could not exchange data with the plugin.
     #[error("plugin '{plugin}': {source}")]
     Arrow {

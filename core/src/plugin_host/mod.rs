@@ -5,6 +5,7 @@
 mod conformance;
 mod discovery;
 mod error;
+pub mod isolated;
 mod library;
 
 pub use conformance::{CheckResult, check_plugin};
@@ -12,4 +13,5 @@ pub use discovery::{
     Discovery, FoundPlugin, SearchDir, SearchOrigin, ShadowedPlugin, is_plugin_file, search_path,
 };
 pub use error::HostError;
+pub use isolated::IsolatedStage;
 pub use library::{PluginLibrary, PluginOutput, StageInstance, file_sha256};
