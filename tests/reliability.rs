@@ -255,3 +255,37 @@ fn doctor_reports_a_changed_or_missing_dataset_file() {
             .is_some_and(|p| p.iter().any(|x| x["kind"] == "missing_file"))
     );
 }
+
+#[cfg(unix)]
+#[test]
+fn a_plugin_in_a_folder_everyone_may_write_is_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    plugin_build_dir();
+    let t = TestDir::new();
+    let dir = t.install_plugin("dfr_plugin_lagdiff", "lagdiff", "shared");
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).expect("chmod");
+    let out = t.dfr().arg("--plugin-dir").arg(&dir).args(["plugins", "--json"]).output();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("writable by every user"), "{stderr}");
+    let list: Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert!(
+        list.as_array().is_some_and(|a| a.iter().all(|p| p["found_in"] != "flag")),
+        "nothing is loaded from it: {list}"
+    );
+}
+
+#[test]
+fn dataset_names_cannot_leave_the_workspace() {
+    let t = TestDir::new();
+    let good = t.write("good.csv", "object_id,label,t,v\n1,x,0,1\n2,y,0,2\n");
+    t.dfr().args(["import", "--name", "ok"]).arg(&good).ok();
+    let before = t.snapshot();
+    for name in ["../escape", "/tmp/absolute", "a/b", "..", ".hidden", "x\\y"] {
+        let err = t.dfr().args(["import", "--name", name]).arg(&good).fails();
+        assert!(err.contains("dataset name"), "{name}: {err}");
+        let err = t.dfr().args(["simulate", "mira", "--reps", "2", "--name", name]).fails();
+        assert!(err.contains("dataset name"), "{name}: {err}");
+    }
+    crate::util::assert_unchanged(&before, &t.snapshot(), "refused names");
+    assert!(!t.path().join("escape").exists() && !std::path::Path::new("/tmp/absolute").exists());
+}

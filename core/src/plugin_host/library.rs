@@ -266,6 +266,23 @@ fn check_permissions(path: &Path) -> Result<(), HostError> {
                 message: "the file is writable by every user; run `chmod o-w` on it".into(),
             });
         }
+        // A folder every user may write to (without the sticky bit) lets anyone replace it.
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            let dir_mode = std::fs::metadata(dir)
+                .map_err(|e| HostError::Load { path: dir.to_path_buf(), message: e.to_string() })?
+                .permissions()
+                .mode();
+            if dir_mode & 0o002 != 0 && dir_mode & 0o1000 == 0 {
+                return Err(HostError::Unsafe {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "its folder {} is writable by every user, so anyone could replace it; \
+                         run `chmod o-w` on the folder",
+                        dir.display()
+                    ),
+                });
+            }
+        }
     }
     Ok(())
 }

@@ -116,8 +116,10 @@ fn stage(c: &mut Criterion) {
             let params = json!({"epsilon": 0.01, "pairs": null});
             let params = Params::new(params.as_object().cloned().unwrap_or_default());
             let mut miner = DfrMiner::new(params).expect("valid parameters");
-            let input: BatchReader =
-                Box::new(RecordBatchIterator::new(batches.iter().cloned().map(Ok), schema.clone()));
+            let input: BatchReader = Box::new(RecordBatchIterator::new(
+                batches.clone().into_iter().map(Ok),
+                schema.clone(),
+            ));
             let mut rows = 0;
             for batch in miner.apply(input).expect("a panel") {
                 rows += batch.expect("mined").num_rows();
