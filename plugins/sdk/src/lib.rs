@@ -12,6 +12,7 @@
 //! must start with `dfr_plugin_` (`libdfr_plugin_mine.so`) for the host to consider it.
 
 pub mod abi;
+pub mod evaluation;
 pub mod export;
 pub mod metadata;
 mod objects;
