@@ -380,6 +380,9 @@ impl TsLayout {
         if len == 0 {
             return Err(err("the object has no readings (every dimension is empty)".into()));
         }
+        if series.iter().flatten().all(|x| x.is_nan()) {
+            return Err(err("the object has no readings (every value is missing)".into()));
+        }
         let series = series
             .into_iter()
             .map(|mut v| {
@@ -491,8 +494,13 @@ pub(super) fn parse_number(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(x) if x.is_nan() => Ok(f64::NAN),
         Ok(x) if x.is_infinite() => Err(format!(
-            "'{}' is infinite; dfr refuses infinite readings (write a missing value as '?')",
-            preview(text)
+            "'{}' is infinite{}; dfr refuses infinite readings (write a missing value as '?')",
+            preview(text),
+            if text.to_ascii_lowercase().contains("inf") {
+                ""
+            } else {
+                " (beyond the largest double, ±1.8e308)"
+            }
         )),
         Ok(x) => Ok(x),
         Err(_) => {
@@ -855,6 +863,8 @@ pub(super) mod tests {
     #[test]
     fn refuses_an_empty_series() {
         fails_at(&format!("{HEAD}1,2:3,4:a\n : :b\n"), 6, "the object has no readings");
+        // Readings that are all missing make an empty object too, as in CSV and ARFF.
+        fails_at(&format!("{HEAD}1,2:3,4:a\n?,NaN:?:b\n"), 6, "every value is missing");
     }
 
     #[test]

@@ -76,51 +76,214 @@ impl Pairs {
     }
 }
 
-/// `ln(x + ε)` for every reading of one time point; missing (non-finite) readings give NaN, so
-/// that every dFr value that needs them is NaN too.
+/// The logarithm `ln(x + ε)` of one reading, as every path of the miner takes it; a missing
+/// (non-finite) reading, or `x + ε ≤ 0`, gives NaN (so that every dFr value needing it is
+/// missing too).
+///
+/// For `x + ε` a positive normal number (always, for readings in [0, 1] and ε ≥ 1e-12) this is
+/// fdlibm's `__ieee754_log` (Sun, 1993; the algorithm of musl's and FreeBSD's `log`, error
+/// below 1 ulp) written branch-free, so that [`mine_object`] evaluates it on whole vectors of
+/// readings — the same operations in the same order, so a vector lane and this scalar give the
+/// same bits. Elsewhere it falls back to [`f64::ln`].
 #[inline]
-pub fn log_row(readings: &[f64], epsilon: f64, logs: &mut [f64]) {
-    for (l, &x) in logs.iter_mut().zip(readings) {
-        *l = if x.is_finite() { (x + epsilon).ln() } else { f64::NAN };
-    }
-}
-
-/// The dFr values between two consecutive time points from their logs `prev` (t) and `cur`
-/// (t + 1), one per pair in `out`: `|cur_a − cur_b| − |prev_a − prev_b|`.
-#[inline]
-pub fn pair_row(prev: &[f64], cur: &[f64], pairs: &Pairs, all: bool, out: &mut [f64]) {
-    if all {
-        let sensors = prev.len().min(cur.len());
-        let mut k = 0;
-        for a in 0..sensors.saturating_sub(1) {
-            let (pa, ca) = (prev[a], cur[a]);
-            let n = sensors - a - 1;
-            let runs =
-                out[k..k + n].iter_mut().zip(&prev[a + 1..sensors]).zip(&cur[a + 1..sensors]);
-            for ((o, &pb), &cb) in runs {
-                *o = (ca - cb).abs() - (pa - pb).abs();
-            }
-            k += n;
-        }
+pub fn ln_eps(x: f64, epsilon: f64) -> f64 {
+    let y = x + epsilon;
+    if !x.is_finite() {
+        f64::NAN
+    } else if fast_ln_domain(y) {
+        fast_ln(y)
+    } else if y > 0.0 {
+        y.ln()
     } else {
-        for ((o, &a), &b) in out.iter_mut().zip(&pairs.a).zip(&pairs.b) {
-            *o = (cur[a] - cur[b]).abs() - (prev[a] - prev[b]).abs();
-        }
+        f64::NAN
     }
 }
 
-/// Scratch for [`mine_object`]: the logs of two time points.
+/// The smallest positive normal f64, as bits.
+const MIN_NORMAL_BITS: u64 = 0x0010_0000_0000_0000;
+/// +∞, as bits.
+const INFINITY_BITS: u64 = 0x7ff0_0000_0000_0000;
+
+/// Whether `y` is a positive, normal, finite number: the domain of [`fast_ln`].
+#[inline(always)]
+fn fast_ln_domain(y: f64) -> bool {
+    y.to_bits().wrapping_sub(MIN_NORMAL_BITS) < INFINITY_BITS - MIN_NORMAL_BITS
+}
+
+/// fdlibm's `log` for a positive normal `y`, without branches: `y = 2^k · (1 + f)` with
+/// `1 + f` in [√2/2, √2), `s = f / (2 + f)`, and `ln(1 + f) = f − f²/2 + s·(f²/2 + R(s²))`.
+/// `k` becomes a double through the exponent bits (exact, and needs no integer-to-float
+/// conversion, which AVX2 lacks).
+#[inline(always)]
+fn fast_ln(y: f64) -> f64 {
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const LG1: f64 = f64::from_bits(0x3fe5_5555_5555_5593);
+    const LG2: f64 = f64::from_bits(0x3fd9_9999_9997_fa04);
+    const LG3: f64 = f64::from_bits(0x3fd2_4924_9422_9359);
+    const LG4: f64 = f64::from_bits(0x3fcc_71c5_1d8e_78af);
+    const LG5: f64 = f64::from_bits(0x3fc7_4664_96cb_03de);
+    const LG6: f64 = f64::from_bits(0x3fc3_9a09_d078_c69f);
+    const LG7: f64 = f64::from_bits(0x3fc2_f112_df3e_5244);
+    /// 2^52 + 1024: `k + 1024` added to 2^52's bits gives 2^52 + 1024 + k.
+    const K_BIAS: f64 = 4_503_599_627_371_520.0;
+    let bits = y.to_bits();
+    let mantissa = bits & 0x000f_ffff_ffff_ffff;
+    // i is 2^52 when the mantissa is at least √2 − 1: then halve it into [√2/2, 1).
+    let i = (mantissa + 0x0009_5f64_0000_0000) & 0x0010_0000_0000_0000;
+    let m = f64::from_bits(mantissa | (i ^ 0x3ff0_0000_0000_0000));
+    // (bits >> 52) − 1023 + (i >> 52) is k; + 1024 keeps it positive.
+    let dk = f64::from_bits(0x4330_0000_0000_0000 + (bits >> 52) + 1 + (i >> 52)) - K_BIAS;
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (LG2 + w * (LG4 + w * LG6));
+    let t2 = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7)));
+    let r = t2 + t1;
+    let hfsq = 0.5 * f * f;
+    dk * LN2_HI - ((hfsq - (s * (hfsq + r) + dk * LN2_LO)) - f)
+}
+
+/// Lanes of the kernels' blocks: one AVX-512 register, two AVX2 ones.
+const LANES: usize = 8;
+
+/// Scratch for [`mine_object`]: the logs of one object's readings and the pairs' distances
+/// `d = |ln(x_a + ε) − ln(x_b + ε)|` of two time points, each padded by a block so that every
+/// run of pairs is computed in whole blocks (see [`distances`]).
 #[derive(Debug, Clone, Default)]
 pub struct ObjectScratch {
+    logs: Vec<f64>,
     prev: Vec<f64>,
     cur: Vec<f64>,
 }
 
+impl ObjectScratch {
+    fn size(&mut self, readings: usize, pairs: usize) {
+        if self.logs.len() < readings + LANES {
+            self.logs.resize(readings + LANES, 0.0);
+        }
+        if self.prev.len() != pairs + LANES {
+            self.prev = vec![0.0; pairs + LANES];
+            self.cur = vec![0.0; pairs + LANES];
+        }
+    }
+}
+
+/// `ln_eps` of every reading of an object, in one loop the compiler vectorises; if any reading
+/// is outside the fast domain (a missing one), the object goes through the scalar [`ln_eps`],
+/// which gives the same bits where both apply.
+#[inline(always)]
+fn log_all(readings: &[f64], epsilon: f64, logs: &mut [f64]) {
+    let logs = &mut logs[..readings.len()];
+    let fast = readings.iter().fold(true, |ok, &x| ok & fast_ln_domain(x + epsilon));
+    if fast {
+        for (l, &x) in logs.iter_mut().zip(readings) {
+            *l = fast_ln(x + epsilon);
+        }
+    } else {
+        for (l, &x) in logs.iter_mut().zip(readings) {
+            *l = ln_eps(x, epsilon);
+        }
+    }
+}
+
+/// The distances of every pair at one time point from its logs (`logs` starts at the time
+/// point and runs at least a block past its V values). For all pairs, sensor a's partners
+/// a+1 … V−1 are one contiguous run of the logs and of `d`; each run is written in whole
+/// blocks, and the few values a block writes past the end of its run are overwritten by the
+/// next run (or land in the padding after the last), so no run needs a scalar remainder.
+#[inline(always)]
+fn distances(logs: &[f64], sensors: usize, pairs: &Pairs, all: bool, d: &mut [f64]) {
+    if all {
+        let mut k = 0;
+        for a in 0..sensors.saturating_sub(1) {
+            let la = logs[a];
+            let n = sensors - a - 1;
+            let mut i = 0;
+            while i < n {
+                let src: Option<&[f64; LANES]> =
+                    logs.get(a + 1 + i..a + 1 + i + LANES).and_then(|s| s.try_into().ok());
+                let dst: Option<&mut [f64; LANES]> =
+                    d.get_mut(k + i..k + i + LANES).and_then(|s| s.try_into().ok());
+                if let (Some(src), Some(dst)) = (src, dst) {
+                    for j in 0..LANES {
+                        dst[j] = (la - src[j]).abs();
+                    }
+                }
+                i += LANES;
+            }
+            k += n;
+        }
+    } else {
+        for ((o, &a), &b) in d.iter_mut().zip(&pairs.a).zip(&pairs.b) {
+            *o = (logs[a] - logs[b]).abs();
+        }
+    }
+}
+
+/// [`mine_object`]'s body, inlined into one copy per instruction set.
+#[inline(always)]
+fn mine_object_body(
+    readings: &[f64],
+    sensors: usize,
+    pairs: &Pairs,
+    all: bool,
+    epsilon: f64,
+    s: &mut ObjectScratch,
+    out: &mut [f64],
+) {
+    let p = pairs.len();
+    let points = readings.len() / sensors;
+    if points == 0 {
+        return;
+    }
+    log_all(&readings[..points * sensors], epsilon, &mut s.logs);
+    distances(&s.logs, sensors, pairs, all, &mut s.prev);
+    for (t, out) in (1..points).zip(out.chunks_exact_mut(p)) {
+        distances(&s.logs[t * sensors..], sensors, pairs, all, &mut s.cur);
+        for ((o, &c), &q) in out.iter_mut().zip(&s.cur[..p]).zip(&s.prev[..p]) {
+            *o = c - q;
+        }
+        std::mem::swap(&mut s.prev, &mut s.cur);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+fn mine_object_avx512(
+    readings: &[f64],
+    sensors: usize,
+    pairs: &Pairs,
+    all: bool,
+    epsilon: f64,
+    s: &mut ObjectScratch,
+    out: &mut [f64],
+) {
+    mine_object_body(readings, sensors, pairs, all, epsilon, s, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn mine_object_avx2(
+    readings: &[f64],
+    sensors: usize,
+    pairs: &Pairs,
+    all: bool,
+    epsilon: f64,
+    s: &mut ObjectScratch,
+    out: &mut [f64],
+) {
+    mine_object_body(readings, sensors, pairs, all, epsilon, s, out);
+}
+
 /// Mines one object: `readings` is its T time points of `sensors` values each (row-major,
 /// T × sensors; NaN or infinite is missing), `out` receives (T − 1) × pairs dFr values in sweep
-/// order (by t, then pair), NaN where a reading either side is missing. One sweep in time
-/// order, holding the logs of two time points; `all` is `pairs.is_all(sensors)`, computed
-/// once by the caller.
+/// order (by t, then pair), NaN where a reading either side is missing — bit for bit the values
+/// of [`PairSweep`]. One sweep in time order over the object's logs (as many as its readings),
+/// holding two time points' distances;
+/// `all` is `pairs.is_all(sensors)`, computed once by the caller. Compiled for AVX-512 and
+/// AVX2 too, and the widest the CPU has is used.
 pub fn mine_object(
     readings: &[f64],
     sensors: usize,
@@ -130,21 +293,30 @@ pub fn mine_object(
     scratch: &mut ObjectScratch,
     out: &mut [f64],
 ) {
-    if sensors == 0 || pairs.is_empty() {
+    if sensors == 0 || pairs.is_empty() || pairs.sensors_needed() > sensors {
         return;
     }
-    scratch.prev.resize(sensors, 0.0);
-    scratch.cur.resize(sensors, 0.0);
-    let mut rows = readings.chunks_exact(sensors);
-    let Some(first) = rows.next() else { return };
-    log_row(first, epsilon, &mut scratch.prev);
-    for (row, out) in rows.zip(out.chunks_exact_mut(pairs.len())) {
-        log_row(row, epsilon, &mut scratch.cur);
-        pair_row(&scratch.prev, &scratch.cur, pairs, all, out);
-        std::mem::swap(&mut scratch.prev, &mut scratch.cur);
+    scratch.size(readings.len(), pairs.len());
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe {
+                mine_object_avx512(readings, sensors, pairs, all, epsilon, scratch, out)
+            };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe {
+                mine_object_avx2(readings, sensors, pairs, all, epsilon, scratch, out)
+            };
+        }
     }
+    mine_object_body(readings, sensors, pairs, all, epsilon, scratch, out);
 }
-
 /// The shape of a dense panel: every object has the same number of time points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DenseShape {
@@ -279,7 +451,7 @@ impl PairSweep {
     pub fn push(&mut self, readings: &[f64]) -> Option<&[f64]> {
         let eps = self.epsilon;
         for (l, &x) in self.logs.iter_mut().zip(readings) {
-            *l = if x.is_finite() { (x + eps).ln() } else { f64::NAN };
+            *l = ln_eps(x, eps);
         }
         std::mem::swap(&mut self.prev, &mut self.cur);
         let logs = &self.logs;
@@ -407,28 +579,47 @@ mod tests {
         out
     }
 
+    fn same_bits(a: &[f64], b: &[f64]) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()), "{x} vs {y}");
+        }
+    }
+
     #[test]
     fn the_fast_path_is_bit_identical_to_the_sweep() {
-        let (t, v, eps) = (7, 6, 0.01);
-        let data = panel(3, t, v);
-        for pairs in [Pairs::all(v), Pairs::from_indices(&[(4, 1), (0, 5), (2, 3)])] {
-            let all = pairs.is_all(v);
-            let mut scratch = ObjectScratch::default();
-            let mut missing = 0;
-            for readings in data.chunks(t * v) {
-                let mut out = vec![0.0; (t - 1) * pairs.len()];
-                mine_object(readings, v, &pairs, all, eps, &mut scratch, &mut out);
-                let want = sweep_object(readings, v, &pairs, eps);
-                assert_eq!(out.len(), want.len());
-                for (a, b) in out.iter().zip(&want) {
-                    assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{a} {b}");
+        let (t, eps) = (7, 0.01);
+        for v in [2, 6, 13, 64] {
+            let data = panel(3, t, v);
+            for pairs in [Pairs::all(v), Pairs::from_indices(&[(v - 1, 1), (0, v - 1), (0, 1)])] {
+                let all = pairs.is_all(v);
+                let mut scratch = ObjectScratch::default();
+                let mut missing = 0;
+                for readings in data.chunks(t * v) {
+                    let want = sweep_object(readings, v, &pairs, eps);
+                    let mut out = vec![0.0; (t - 1) * pairs.len()];
+                    mine_object(readings, v, &pairs, all, eps, &mut scratch, &mut out);
+                    same_bits(&out, &want);
+                    // Every instruction set this CPU has gives the same bits.
+                    let mut plain = vec![0.0; out.len()];
+                    mine_object_body(readings, v, &pairs, all, eps, &mut scratch, &mut plain);
+                    same_bits(&plain, &want);
+                    #[cfg(target_arch = "x86_64")]
+                    if std::arch::is_x86_feature_detected!("avx2") {
+                        let mut wide = vec![0.0; out.len()];
+                        // SAFETY: the CPU has AVX2.
+                        unsafe {
+                            mine_object_avx2(readings, v, &pairs, all, eps, &mut scratch, &mut wide)
+                        };
+                        same_bits(&wide, &want);
+                    }
+                    missing += out.iter().filter(|x| x.is_nan()).count();
                 }
-                missing += out.iter().filter(|x| x.is_nan()).count();
+                assert!(v < 6 || !all || missing > 0, "the panel has missing readings");
             }
-            assert!(missing > 0, "the panel has missing readings");
         }
-        assert!(Pairs::all(v).is_all(v));
-        assert!(!Pairs::all(v).is_all(v + 1));
+        assert!(Pairs::all(6).is_all(6));
+        assert!(!Pairs::all(6).is_all(7));
         assert!(!Pairs::from_indices(&[(0, 1)]).is_all(3));
     }
 
@@ -451,5 +642,53 @@ mod tests {
         let far = Pairs::from_indices(&[(0, 9)]);
         let mut short = vec![0.0; shape.values(&far)];
         assert!(mine_dense(&data, shape, &far, 0.05, &mut short).is_err());
+    }
+
+    /// The distance in units in the last place between two finite numbers of one sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn the_fast_logarithm_is_within_one_ulp_of_the_library() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut worst = 0;
+        for i in 0..200_000u64 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            // Readings in [0, 1], and numbers spread over many binades.
+            let x = if i % 2 == 0 {
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            } else {
+                f64::from_bits((state >> 2) & 0x7fef_ffff_ffff_ffff).max(1e-300)
+            };
+            for eps in [0.01, 1e-12, 0.0] {
+                let (got, want) = (ln_eps(x, eps), (x + eps).ln());
+                if want == 0.0 {
+                    assert_eq!(got, 0.0);
+                    continue;
+                }
+                worst = worst.max(ulps(got, want));
+            }
+        }
+        assert!(worst <= 1, "worst error {worst} ulp");
+        // Exact where the logarithm is exact, and the edges of the domain.
+        assert_eq!(ln_eps(1.0, 0.0), 0.0);
+        assert_eq!(ln_eps(0.99, 0.01), 0.0);
+        assert_eq!(ln_eps(3.0, 1.0), 4f64.ln());
+        assert!(ln_eps(f64::NAN, 0.01).is_nan());
+        assert!(ln_eps(f64::INFINITY, 0.01).is_nan());
+        assert!(ln_eps(-1.0, 0.01).is_nan());
+        assert!(ln_eps(0.0, 0.0).is_nan(), "ln 0 is no reading's value");
+        assert_eq!(ln_eps(5e-324, 0.0), (5e-324f64).ln(), "subnormals take the library's path");
+        // An object with a missing reading gives the scalar's bits for every reading.
+        let x = [0.1, f64::NAN, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
+        let mut out = [0.0; 9];
+        log_all(&x, 0.01, &mut out);
+        for (o, &x) in out.iter().zip(&x) {
+            let want = ln_eps(x, 0.01);
+            assert!(o.to_bits() == want.to_bits() || (o.is_nan() && want.is_nan()));
+        }
     }
 }
