@@ -258,8 +258,11 @@ mod tests {
         assert_eq!(c.mean[2], Some(0.1), "a missing value is left out of the mean");
     }
 
+    /// One row of a trends batch: object, label, a, b, t, dFr.
+    type TrendRow<'a> = (&'a str, &'a str, &'a str, &'a str, i64, Option<f64>);
+
     /// A trends batch in the miner's layout, one row per (object, pair, t).
-    fn batch(rows: &[(&str, &str, &str, &str, i64, Option<f64>)]) -> arrow::array::RecordBatch {
+    fn batch(rows: &[TrendRow<'_>]) -> arrow::array::RecordBatch {
         use std::sync::Arc;
 
         use arrow::array::{Float64Array, Int64Array, RecordBatch, StringArray};

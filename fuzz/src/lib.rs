@@ -125,17 +125,24 @@ pub fn import(data: &[u8], name: &str, format: Format, options: &ImportOptions) 
     }
 }
 
-/// Imports `data` as a long CSV with the default options, then with sensor `g` declared
-/// discrete (states from the data, then in a declared order).
+/// Imports `data` as a long CSV, with the default options or with sensor `g` declared discrete
+/// (states from the data, or in a declared order), chosen by the input's length so that every
+/// input is imported once (each import opens the file twice with a 1 MiB buffer, which is
+/// what costs under the address sanitizer).
 pub fn csv(data: &[u8]) {
-    import(data, "fuzz.csv", Format::Csv, &ImportOptions::default());
-    for declaration in ["g", "g:open,closed"] {
-        let options = ImportOptions {
-            discrete: vec![DiscreteDeclaration::parse(declaration).expect("a valid declaration")],
-            ..ImportOptions::default()
-        };
-        import(data, "fuzz.csv", Format::Csv, &options);
-    }
+    let declaration = match data.len() % 3 {
+        0 => None,
+        1 => Some("g"),
+        _ => Some("g:open,closed"),
+    };
+    let options = ImportOptions {
+        discrete: declaration
+            .map(|d| DiscreteDeclaration::parse(d).expect("a valid declaration"))
+            .into_iter()
+            .collect(),
+        ..ImportOptions::default()
+    };
+    import(data, "fuzz.csv", Format::Csv, &options);
 }
 
 /// Imports `data` as a `.ts` file.

@@ -265,7 +265,7 @@ fn trend_queries(c: &mut Criterion) {
     group.bench_function("peak_at_6_as_rows", |b| {
         b.iter(|| {
             let found = query_object_summaries(&built.summaries, q).expect("query");
-            black_box(found.rows().map(|r| r.peak_t).count())
+            black_box(found.rows().filter_map(|r| r.peak_t).sum::<i64>())
         })
     });
     group.finish();

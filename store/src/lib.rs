@@ -17,11 +17,11 @@ mod workspace;
 pub use error::StoreError;
 pub use health::{Health, Problem, Recovered};
 pub use runs::{NewRun, RunRecord};
-pub use table_file::{TableFormat, write_table_file};
 pub use summaries::{
-    ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries,
-    query_object_summaries, read_object_summaries, write_object_summaries,
+    ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,
+    read_object_summaries, write_object_summaries,
 };
+pub use table_file::{TableFormat, write_table_file};
 pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,

@@ -34,7 +34,7 @@ use arrow::array::{
 };
 use arrow::compute::kernels::cmp::eq;
 use arrow::compute::{SortOptions, and, interleave, or, take_record_batch};
-use arrow::datatypes::{DataType, Field, Float64Type, Int64Type, Schema, SchemaRef};
+use arrow::datatypes::{DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef};
 use arrow::error::ArrowError;
 use arrow::row::{RowConverter, Rows, SortField};
 use dfr_core::trends::{ObjectTrend, ObjectTrendSink};
@@ -61,6 +61,10 @@ const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
 
 /// Rows per record batch read back from a spill file, and per batch the merge writes.
 const MERGE_BATCH_ROWS: usize = 8192;
+
+/// The most sorted runs one merge reads at once (each an open file and a batch in memory);
+/// more are merged in groups first.
+const MAX_FAN_IN: usize = 64;
 
 /// Rows per record batch a query reads.
 const QUERY_BATCH_ROWS: usize = 8192;
@@ -102,7 +106,7 @@ pub struct SummaryLayout {
 
 impl Default for SummaryLayout {
     fn default() -> Self {
-        SummaryLayout { spill_rows: 500_000, row_group_rows: 131_072, page_rows: 4096 }
+        SummaryLayout { spill_rows: 250_000, row_group_rows: 131_072, page_rows: 4096 }
     }
 }
 
@@ -245,13 +249,20 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
 }
 
 /// Spill files hold one sorted run each and live only until the merge: written fast (no
-/// compression, no statistics), read once.
+/// compression, no statistics), read once. The merge holds a page of every column of every run
+/// at once, so pages are small and only the few-valued columns have a dictionary (a dictionary
+/// page stays in memory while its column chunk is read).
 fn spill_properties() -> WriterProperties {
-    WriterProperties::builder()
+    let mut builder = WriterProperties::builder()
         .set_compression(Compression::UNCOMPRESSED)
         .set_statistics_enabled(EnabledStatistics::None)
         .set_offset_index_disabled(true)
-        .build()
+        .set_dictionary_enabled(false)
+        .set_data_page_size_limit(64 * 1024);
+    for column in ["class", "a", "b"] {
+        builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), true);
+    }
+    builder.build()
 }
 
 /// Writes object-level summaries to `summaries.parquet`, sorted, with bounded memory (see the
@@ -300,23 +311,8 @@ impl SummaryWriter {
         let batch = self.buffer.take().map_err(|e| arrow_error(&self.path, e))?;
         let sorted = sort_batch(&self.converter, &batch).map_err(|e| arrow_error(&self.path, e))?;
         drop(batch);
-        let dir = parent_dir(&self.path);
-        let temp = tempfile::Builder::new()
-            .prefix(".dfr-spill-")
-            .suffix(".parquet.tmp")
-            .tempfile_in(&dir)
-            .map_err(|source| StoreError::Io { path: dir.clone(), source })?;
-        let spill_path = temp.path().to_path_buf();
-        let file = temp
-            .as_file()
-            .try_clone()
-            .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
-        let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
-        let mut writer = ArrowWriter::try_new(file, sorted.schema(), Some(spill_properties()))
-            .map_err(parquet_err)?;
-        writer.write(&sorted).map_err(parquet_err)?;
-        writer.close().map_err(parquet_err)?;
-        self.spills.push(temp);
+        let spill = write_spill(&self.path, std::iter::once(Ok(sorted)))?;
+        self.spills.push(spill);
         Ok(())
     }
 
@@ -333,10 +329,46 @@ impl SummaryWriter {
         if self.buffer.len > 0 {
             self.spill()?;
         }
-        let merge = Merge::open(&self.spills, self.converter)?;
-        let row_groups = write_final(&path, &self.layout, merge)?;
-        Ok(WrittenSummaries { rows: self.rows, spills: self.spills.len(), row_groups })
+        let spills = self.spills.len();
+        // More runs than one merge reads at once (open files, a batch each in memory) are first
+        // merged in groups into longer runs.
+        let mut runs = std::mem::take(&mut self.spills);
+        while runs.len() > MAX_FAN_IN {
+            let mut longer = Vec::with_capacity(runs.len().div_ceil(MAX_FAN_IN));
+            for group in runs.chunks(MAX_FAN_IN) {
+                longer.push(write_spill(&path, Merge::open(group)?)?);
+            }
+            runs = longer; // dropping the shorter runs removes their files
+        }
+        let row_groups = write_final(&path, &self.layout, Merge::open(&runs)?)?;
+        Ok(WrittenSummaries { rows: self.rows, spills, row_groups })
     }
+}
+
+/// Writes sorted batches to a new spill file beside `path` (removed when dropped).
+fn write_spill(
+    path: &Path,
+    batches: impl Iterator<Item = Result<RecordBatch, StoreError>>,
+) -> Result<NamedTempFile, StoreError> {
+    let dir = parent_dir(path);
+    let temp = tempfile::Builder::new()
+        .prefix(&dfr_core::atomic::temporary_prefix("spill"))
+        .suffix(".parquet.tmp")
+        .tempfile_in(&dir)
+        .map_err(|source| StoreError::Io { path: dir.clone(), source })?;
+    let spill_path = temp.path().to_path_buf();
+    let file = temp
+        .as_file()
+        .try_clone()
+        .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
+    let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
+    let mut writer = ArrowWriter::try_new(file, summaries_schema(), Some(spill_properties()))
+        .map_err(parquet_err)?;
+    for batch in batches {
+        writer.write(&batch?).map_err(parquet_err)?;
+    }
+    writer.close().map_err(parquet_err)?;
+    Ok(temp)
 }
 
 impl ObjectTrendSink for SummaryWriter {
@@ -391,10 +423,11 @@ struct Merge {
 }
 
 impl Merge {
-    fn open(spills: &[NamedTempFile], converter: RowConverter) -> Result<Self, StoreError> {
+    fn open(spills: &[NamedTempFile]) -> Result<Self, StoreError> {
+        let path = spills.first().map(|s| s.path().to_path_buf()).unwrap_or_default();
         let mut merge = Merge {
-            path: spills.first().map(|s| s.path().to_path_buf()).unwrap_or_default(),
-            converter,
+            converter: key_converter().map_err(|e| arrow_error(&path, e))?,
+            path,
             cursors: Vec::with_capacity(spills.len()),
             heap: Vec::with_capacity(spills.len()),
             slots: Vec::new(),
@@ -560,8 +593,9 @@ pub struct ObjectQuery {
 }
 
 impl ObjectQuery {
-    /// The matching rows as record batches (columns of [`summaries_schema`], `local_peaks`
-    /// absent in files written before it was stored): file order (pair, peak t, class, object),
+    /// The matching rows as record batches: the columns of [`summaries_schema`], with `a`, `b`
+    /// and `class` dictionary-encoded (`Dictionary<Int32, Utf8>`) as read, and `local_peaks`
+    /// absent in files written before it was stored. File order (pair, peak t, class, object),
     /// or strongest |peak value| first with `--top`.
     pub fn batches(&self) -> &[RecordBatch] {
         &self.batches
@@ -738,23 +772,26 @@ fn column<'b>(batch: &'b RecordBatch, name: &str) -> Result<&'b ArrayRef, ArrowE
 }
 
 /// The exact filter of `q` (pair in either order, peak t, class) over a batch of the filter's
-/// columns.
+/// columns (`a`, `b` and `class` plain or dictionary-encoded: the comparison kernels take
+/// either, and compare a dictionary's few values rather than every row).
 fn matches(q: &TrendQuery, batch: &RecordBatch) -> Result<BooleanArray, ArrowError> {
-    let mut keep = BooleanArray::from(vec![true; batch.num_rows()]);
+    let mut terms = Vec::new();
     if let Some((x, y)) = &q.pair {
         let (a, b) = (column(batch, "a")?, column(batch, "b")?);
         let (x, y) = (StringArray::new_scalar(x), StringArray::new_scalar(y));
         let forward = and(&eq(a, &x)?, &eq(b, &y)?)?;
         let backward = and(&eq(a, &y)?, &eq(b, &x)?)?;
-        keep = and(&keep, &or(&forward, &backward)?)?;
+        terms.push(or(&forward, &backward)?);
     }
     if let Some(t) = q.peak_at {
-        keep = and(&keep, &eq(column(batch, "peak_t")?, &Int64Array::new_scalar(t))?)?;
+        terms.push(eq(column(batch, "peak_t")?, &Int64Array::new_scalar(t))?);
     }
     if let Some(c) = &q.class {
-        keep = and(&keep, &eq(column(batch, "class")?, &StringArray::new_scalar(c))?)?;
+        terms.push(eq(column(batch, "class")?, &StringArray::new_scalar(c))?);
     }
-    Ok(keep)
+    let mut terms = terms.into_iter();
+    let first = terms.next().unwrap_or_else(|| BooleanArray::from(vec![true; batch.num_rows()]));
+    terms.try_fold(first, |all, term| and(&all, &term))
 }
 
 /// A row's strength for `--top`: |peak value| (= max |dFr|); a trend without values is weakest.
@@ -843,9 +880,30 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
     let file =
         File::open(path).map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
     let options = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Optional);
-    let metadata = ArrowReaderMetadata::load(&file, options).map_err(parquet_err)?;
+    let metadata = ArrowReaderMetadata::load(&file, options.clone()).map_err(parquet_err)?;
     let parquet_meta = metadata.metadata().clone();
     let schema = metadata.schema().clone();
+    // a, b and class hold a few distinct values each, stored dictionary-encoded: read them as
+    // dictionaries, so filtering compares a dozen values rather than materialising millions.
+    let read_schema = Arc::new(Schema::new_with_metadata(
+        schema
+            .fields()
+            .iter()
+            .map(|f| match (f.name().as_str(), f.data_type()) {
+                ("a" | "b" | "class", DataType::Utf8) => {
+                    Arc::new(f.as_ref().clone().with_data_type(DataType::Dictionary(
+                        Box::new(DataType::Int32),
+                        Box::new(DataType::Utf8),
+                    )))
+                }
+                _ => f.clone(),
+            })
+            .collect::<Vec<_>>(),
+        schema.metadata().clone(),
+    ));
+    let metadata =
+        ArrowReaderMetadata::try_new(parquet_meta.clone(), options.with_schema(read_schema))
+            .map_err(parquet_err)?;
     let mut scan = ScanStats {
         row_groups: parquet_meta.num_row_groups(),
         rows: parquet_meta.file_metadata().num_rows().max(0) as u64,
@@ -949,10 +1007,10 @@ fn rows_to_batch(rows: &[ObjectTrendRow]) -> Result<RecordBatch, ArrowError> {
 
 /// A summaries batch's columns, typed.
 struct Columns<'b> {
-    object_id: &'b StringArray,
-    class: &'b StringArray,
-    a: &'b StringArray,
-    b: &'b StringArray,
+    object_id: Text<'b>,
+    class: Text<'b>,
+    a: Text<'b>,
+    b: Text<'b>,
     peak_t: &'b Int64Array,
     peak_value: &'b Float64Array,
     mean: &'b Float64Array,
@@ -963,10 +1021,15 @@ struct Columns<'b> {
 
 impl<'b> Columns<'b> {
     fn of(batch: &'b RecordBatch) -> Result<Self, ArrowError> {
-        let text = |name: &str| -> Result<&'b StringArray, ArrowError> {
-            column(batch, name)?
-                .as_string_opt::<i32>()
-                .ok_or_else(|| ArrowError::SchemaError(format!("summaries: '{name}' is not text")))
+        let text = |name: &str| -> Result<Text<'b>, ArrowError> {
+            let c = column(batch, name)?;
+            let not_text = || ArrowError::SchemaError(format!("summaries: '{name}' is not text"));
+            if let Some(plain) = c.as_string_opt::<i32>() {
+                return Ok(Text::Plain(plain));
+            }
+            let dict = c.as_dictionary_opt::<Int32Type>().ok_or_else(not_text)?;
+            let values = dict.values().as_string_opt::<i32>().ok_or_else(not_text)?;
+            Ok(Text::Dictionary(dict.keys(), values))
         };
         let float = |name: &str| -> Result<&'b Float64Array, ArrowError> {
             column(batch, name)?.as_primitive_opt::<Float64Type>().ok_or_else(|| {
@@ -1008,6 +1071,22 @@ impl<'b> Columns<'b> {
             max_abs: opt(self.max_abs),
             std: opt(self.std),
             local_peaks,
+        }
+    }
+}
+
+/// A text column, plain or dictionary-encoded (as queries read `a`, `b` and `class`).
+#[derive(Debug, Clone, Copy)]
+enum Text<'b> {
+    Plain(&'b StringArray),
+    Dictionary(&'b arrow::array::Int32Array, &'b StringArray),
+}
+
+impl Text<'_> {
+    fn value(&self, r: usize) -> &str {
+        match self {
+            Text::Plain(values) => values.value(r),
+            Text::Dictionary(keys, values) => values.value(keys.value(r).max(0) as usize),
         }
     }
 }
@@ -1149,6 +1228,21 @@ mod tests {
         assert_eq!(meta.num_row_groups(), written.row_groups);
         assert!(meta.row_groups().iter().all(|g| g.num_rows() <= 64));
         assert!(meta.row_group(0).sorting_columns().is_some(), "the sort order is recorded");
+    }
+
+    #[test]
+    fn more_runs_than_one_merge_reads_are_merged_in_rounds() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let input = trends(60);
+        let layout = SummaryLayout { spill_rows: 7, ..SMALL };
+        let written = write(&path, &input, layout);
+        assert!(written.spills > MAX_FAN_IN, "{} runs", written.spills);
+        assert_eq!(files_in(dir.path()), ["summaries.parquet"]);
+        let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
+        let keys: Vec<_> = rows.iter().map(sort_key).collect();
+        assert!(keys.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(rows.len(), input.len());
     }
 
     #[test]

@@ -155,6 +155,8 @@ fn find_columns(
     if names.iter().all(|n| n.is_empty()) {
         return Err(SourceError::invalid(Location::line(path, 1), "the file is empty: no header"));
     }
+    // A set, not a scan of the names before: a header of 100 000 columns is checked at once.
+    let mut seen = std::collections::HashSet::with_capacity(names.len());
     for (i, name) in names.iter().enumerate() {
         if name.is_empty() {
             return Err(SourceError::invalid(
@@ -162,7 +164,7 @@ fn find_columns(
                 format!("header column {} has no name", i + 1),
             ));
         }
-        if names[..i].contains(name) {
+        if !seen.insert(*name) {
             return Err(SourceError::invalid(
                 Location::line(path, 1),
                 format!("header names column '{name}' twice"),

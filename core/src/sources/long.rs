@@ -91,6 +91,7 @@ impl<'a> Cell<'a> {
         }
         match field.parse::<f64>() {
             Ok(x) if x.is_finite() => Ok(Cell::Number(x)),
+            Ok(x) if x.is_nan() => Ok(Cell::Missing),
             Ok(_) => Err(format!(
                 "'{field}' is not a finite number; write a missing reading as an empty field or NaN"
             )),

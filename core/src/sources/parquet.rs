@@ -12,6 +12,7 @@ use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, RecordBatchReader};
 use arrow::compute::cast;
 use arrow::datatypes::{DataType, Float64Type, Schema};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+use parquet::file::metadata::ParquetMetaData;
 
 use crate::error::{Location, SourceError};
 use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
@@ -58,13 +59,13 @@ struct Decoded {
 impl ParquetSource {
     /// Opens and validates `path`.
     pub fn open(path: &Path, options: &ImportOptions) -> Result<Self, SourceError> {
-        let (schema, reader) = open_reader(path)?;
+        let (schema, mut reader) = open_reader(path)?;
         let columns = find_columns(path, &schema, options)?;
         let declared = declarations(path, &schema, &columns, options)?;
         let names = columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
         let mut scan = LongScan::new(path, names, &declared)?;
         let mut row_number = 0u64;
-        for batch in reader {
+        while let Some(batch) = guarded(path, || Ok(reader.next()))? {
             let batch = batch.map_err(|e| arrow_error(path, e))?;
             let decoded = decode(path, &batch, &columns)?;
             for r in 0..batch.num_rows() {
@@ -151,7 +152,9 @@ impl PanelSource for ParquetSource {
         }
         loop {
             if self.batch.is_none() {
-                let next = self.reader.as_mut().and_then(Iterator::next);
+                let reader = &mut self.reader;
+                let next = guarded(&self.path, || Ok(reader.as_mut().and_then(Iterator::next)));
+                let next = next.inspect_err(|_| self.done = true)?;
                 match next {
                     None => {
                         self.done = true;
@@ -192,14 +195,73 @@ impl PanelSource for ParquetSource {
 fn open_reader(path: &Path) -> Result<(Schema, ParquetRecordBatchReader), SourceError> {
     let file =
         File::open(path).map_err(|source| SourceError::Io { path: path.to_path_buf(), source })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
-    let schema = builder.schema().as_ref().clone();
-    let reader = builder
-        .with_batch_size(BATCH_ROWS)
-        .build()
-        .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
-    Ok((schema, reader))
+    let size = file
+        .metadata()
+        .map_err(|source| SourceError::Io { path: path.to_path_buf(), source })?
+        .len();
+    guarded(path, || {
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+            .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
+        check_chunks(path, builder.metadata(), size)?;
+        let schema = builder.schema().as_ref().clone();
+        let reader = builder
+            .with_batch_size(BATCH_ROWS)
+            .build()
+            .map_err(|source| SourceError::Parquet { path: path.to_path_buf(), source })?;
+        Ok((schema, reader))
+    })
+}
+
+/// A Parquet decoding error of `path` with `message`.
+fn unreadable(path: &Path, message: String) -> SourceError {
+    SourceError::Parquet {
+        path: path.to_path_buf(),
+        source: parquet::errors::ParquetError::General(message),
+    }
+}
+
+/// Refuses column chunks that lie outside the file: the decoder panics on a negative offset
+/// or size (`ColumnChunkMetaData::byte_range`) instead of returning an error.
+fn check_chunks(path: &Path, metadata: &ParquetMetaData, size: u64) -> Result<(), SourceError> {
+    for (g, group) in metadata.row_groups().iter().enumerate() {
+        for column in group.columns() {
+            let start = column.dictionary_page_offset().unwrap_or(column.data_page_offset());
+            let length = column.compressed_size();
+            let inside = u64::try_from(start)
+                .ok()
+                .zip(u64::try_from(length).ok())
+                .and_then(|(start, length)| start.checked_add(length))
+                .is_some_and(|end| end <= size);
+            if !inside {
+                return Err(unreadable(
+                    path,
+                    format!(
+                        "row group {g}, column '{}': its data ({length} bytes at offset {start}) \
+                         lies outside the file ({size} bytes)",
+                        column.column_path().string()
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Runs a call into the Parquet decoder, turning a panic into an error: the decoder panics on
+/// some malformed files, and bad input must be an error naming the file, never a crash. The
+/// known cases are checked before (see [`check_chunks`]), so that no panic message is printed.
+fn guarded<T>(
+    path: &Path,
+    call: impl FnOnce() -> Result<T, SourceError>,
+) -> Result<T, SourceError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(call)).unwrap_or_else(|payload| {
+        let what = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("a panic");
+        Err(unreadable(path, format!("the decoder failed: {what}")))
+    })
 }
 
 fn arrow_error(path: &Path, e: arrow::error::ArrowError) -> SourceError {
@@ -212,6 +274,17 @@ fn find_columns(
     options: &ImportOptions,
 ) -> Result<KeyColumns, SourceError> {
     let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
+    let mut seen = std::collections::HashSet::with_capacity(names.len());
+    for (i, name) in names.iter().enumerate() {
+        let problem = if name.trim().is_empty() {
+            format!("column {} has no name", i + 1)
+        } else if !seen.insert(*name) {
+            format!("the file names column '{name}' twice")
+        } else {
+            continue;
+        };
+        return Err(SourceError::invalid(Location::file(path), problem));
+    }
     let columns = KeyColumns::find(&names, options, &Location::file(path), "the file")?;
     for &i in &columns.sensors {
         let dt = schema.field(i).data_type();

@@ -144,7 +144,7 @@ fn read_parquet(path: &str) -> Result<(Vec<f64>, DenseShape)> {
         }
         row += n;
     }
-    if objects == 0 || rows % objects != 0 {
+    if objects == 0 || !rows.is_multiple_of(objects) {
         return Err(format!("{path}: {rows} rows are not {objects} objects of equal length"));
     }
     Ok((panel, DenseShape { objects, timepoints: rows / objects, sensors: v }))

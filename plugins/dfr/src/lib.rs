@@ -3,6 +3,11 @@
 //!
 //! Output rows come in sweep order — by object, then t, then pair — because that is the order
 //! the single sweep produces them in without holding more than two time points.
+//!
+//! Where the time goes: the dFr values themselves ([`miner::mine_object`]) are a small part;
+//! most of it is writing the table's text columns, five strings per value. They are built as
+//! offsets and bytes directly — the object's id, label and split repeated, the `a` and `b`
+//! names copied one whole row of pairs at a time — rather than one string at a time.
 
 pub mod miner;
 
@@ -10,8 +15,11 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use dfr_plugin_sdk::arrow::array::{
-    Array, AsArray, Float64Array, Float64Builder, Int64Builder, RecordBatch, RecordBatchReader,
-    StringArray, StringBuilder,
+    Array, AsArray, BooleanBufferBuilder, Float64Array, Int64Array, RecordBatch, RecordBatchReader,
+    StringArray,
+};
+use dfr_plugin_sdk::arrow::buffer::{
+    BooleanBuffer, Buffer, NullBuffer, OffsetBuffer, ScalarBuffer,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
 use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
@@ -23,7 +31,7 @@ use dfr_plugin_sdk::{
 };
 use rayon::prelude::*;
 
-use crate::miner::{PairSweep, Pairs};
+use crate::miner::{ObjectScratch, Pairs};
 
 /// The dFr miner stage.
 #[derive(Debug)]
@@ -119,54 +127,101 @@ pub fn resolve_pairs(list: &[String], names: &[String]) -> Result<Vec<(usize, us
         .collect()
 }
 
-/// The miner's output stream: whole-object input batches, each mined in parallel chunks of
-/// objects (every core), the chunks' outputs handed out in input order.
+/// The miner's output stream: whole-object input batches, each cut into chunks of objects of
+/// at most [`CHUNK_ROWS`] output rows; one chunk per core is mined at a time (rayon) and the
+/// chunks' outputs are handed out in input order. Memory holds one input batch and one output
+/// batch per core, whatever the number of objects.
 struct DfrStream {
     objects: WholeObjects,
-    names: Vec<String>,
-    pairs: Pairs,
-    epsilon: f64,
+    miner: Arc<ChunkMiner>,
+    /// The input batch being mined, and the object chunks of it not yet mined.
+    current: Option<(Arc<PanelColumns>, VecDeque<ObjectChunk>)>,
     queue: VecDeque<RecordBatch>,
-    schema: SchemaRef,
     failed: bool,
 }
 
-struct Builders {
-    id: StringBuilder,
-    label: StringBuilder,
-    split: StringBuilder,
-    a: StringBuilder,
-    b: StringBuilder,
-    t: Int64Builder,
-    dfr: Float64Builder,
+/// The row ranges (one per object) of a chunk of objects mined together.
+type ObjectChunk = Vec<(usize, usize)>;
+
+/// Output rows per mined chunk (about 10 MB of trends): large enough that a chunk's work
+/// dwarfs its scheduling, small enough that memory stays bounded.
+const CHUNK_ROWS: usize = 128 * 1024;
+
+/// What every chunk needs: the sensors' names, the pairs, ε and the output schema.
+struct ChunkMiner {
+    names: Vec<String>,
+    pairs: Pairs,
+    epsilon: f64,
+    schema: SchemaRef,
+    /// One time point's row of `a` names (and of `b` names): their bytes concatenated and the
+    /// end of each name in those bytes, copied once per row of pairs.
+    a_row: NameRow,
+    b_row: NameRow,
 }
 
-impl Builders {
-    fn with_capacity(rows: usize) -> Self {
-        Builders {
-            id: StringBuilder::with_capacity(rows, rows * 8),
-            label: StringBuilder::with_capacity(rows, rows * 8),
-            split: StringBuilder::with_capacity(rows, rows * 5),
-            a: StringBuilder::with_capacity(rows, rows * 8),
-            b: StringBuilder::with_capacity(rows, rows * 8),
-            t: Int64Builder::with_capacity(rows),
-            dfr: Float64Builder::with_capacity(rows),
+/// The names of one row of pairs, ready to be copied into a string column.
+struct NameRow {
+    bytes: Vec<u8>,
+    ends: Vec<usize>,
+}
+
+impl NameRow {
+    fn of<'a>(names: impl Iterator<Item = &'a str>) -> Self {
+        let mut row = NameRow { bytes: Vec::new(), ends: Vec::new() };
+        for n in names {
+            row.bytes.extend_from_slice(n.as_bytes());
+            row.ends.push(row.bytes.len());
         }
+        row
+    }
+}
+
+/// A string column being built: offsets and bytes, appended to in runs.
+struct StringColumn {
+    offsets: Vec<i32>,
+    bytes: Vec<u8>,
+}
+
+impl StringColumn {
+    fn with_capacity(rows: usize, bytes: usize) -> Self {
+        let mut offsets = Vec::with_capacity(rows + 1);
+        offsets.push(0);
+        StringColumn { offsets, bytes: Vec::with_capacity(bytes) }
     }
 
-    fn finish(mut self, schema: &SchemaRef) -> Result<RecordBatch, ArrowError> {
-        RecordBatch::try_new(
-            schema.clone(),
-            vec![
-                Arc::new(self.id.finish()),
-                Arc::new(self.label.finish()),
-                Arc::new(self.split.finish()),
-                Arc::new(self.a.finish()),
-                Arc::new(self.b.finish()),
-                Arc::new(self.t.finish()),
-                Arc::new(self.dfr.finish()),
-            ],
-        )
+    fn end(&self) -> Result<i32, ArrowError> {
+        i32::try_from(self.bytes.len()).map_err(|_| {
+            ArrowError::InvalidArgumentError("a trends batch outgrew 2 GiB of text".into())
+        })
+    }
+
+    /// `value`, `times` times.
+    fn repeat(&mut self, value: &str, times: usize) -> Result<(), ArrowError> {
+        let base = self.end()?;
+        let len = i32::try_from(value.len())
+            .map_err(|_| ArrowError::InvalidArgumentError("a name is over 2 GiB".into()))?;
+        self.offsets.extend((1..=times as i32).map(|i| base + i * len));
+        if value.len() == 1 {
+            self.bytes.resize(self.bytes.len() + times, value.as_bytes()[0]);
+        } else {
+            for _ in 0..times {
+                self.bytes.extend_from_slice(value.as_bytes());
+            }
+        }
+        self.end().map(|_| ())
+    }
+
+    /// One row of names.
+    fn row(&mut self, row: &NameRow) -> Result<(), ArrowError> {
+        let base = self.end()?;
+        self.offsets.extend(row.ends.iter().map(|&e| base + e as i32));
+        self.bytes.extend_from_slice(&row.bytes);
+        self.end().map(|_| ())
+    }
+
+    fn finish(self, nulls: Option<NullBuffer>) -> Result<StringArray, ArrowError> {
+        let offsets = OffsetBuffer::new(ScalarBuffer::from(self.offsets));
+        StringArray::try_new(offsets, Buffer::from_vec(self.bytes), nulls)
     }
 }
 
@@ -192,75 +247,145 @@ impl PanelColumns {
     }
 }
 
-/// Mines the objects at `ranges` (row ranges of one object each) in one sweep per object.
-fn mine_objects(
-    cols: &PanelColumns,
-    ranges: &[(usize, usize)],
-    names: &[String],
-    pairs: &Pairs,
-    epsilon: f64,
-    schema: &SchemaRef,
-) -> Result<RecordBatch, ArrowError> {
-    let rows: usize = ranges.iter().map(|(s, e)| (e - s).saturating_sub(1) * pairs.len()).sum();
-    let mut out = Builders::with_capacity(rows);
-    let mut sweep = PairSweep::new(pairs.clone(), names.len(), epsilon);
-    let mut readings = vec![0.0; names.len()];
-    let pair_columns: Vec<(usize, usize)> = (0..pairs.len()).map(|p| pairs.get(p)).collect();
-    for &(start, end) in ranges {
-        sweep.reset();
-        let id = cols.ids.value(start);
-        let label = cols.labels.value(start);
-        let split = (!cols.splits.is_null(start)).then(|| cols.splits.value(start));
-        for r in start..end {
-            for (x, column) in readings.iter_mut().zip(&cols.sensors) {
-                *x = if column.is_null(r) { f64::NAN } else { column.value(r) };
-                if *x < 0.0 {
-                    return Err(ArrowError::InvalidArgumentError(format!(
-                        "object '{id}': a reading is negative ({x}); dFr needs values in [0, 1] — \
-                         put the normalise stage before the miner"
-                    )));
+impl ChunkMiner {
+    fn new(names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
+        let a_row = NameRow::of((0..pairs.len()).map(|p| names[pairs.get(p).0].as_str()));
+        let b_row = NameRow::of((0..pairs.len()).map(|p| names[pairs.get(p).1].as_str()));
+        ChunkMiner { names, pairs, epsilon, schema: trends_schema(), a_row, b_row }
+    }
+
+    /// Mines the objects at `ranges` (row ranges of one object each) in one sweep per object
+    /// ([`miner::mine_object`]) and builds their rows of the trends table.
+    fn mine(
+        &self,
+        cols: &PanelColumns,
+        ranges: &[(usize, usize)],
+    ) -> Result<RecordBatch, ArrowError> {
+        let (v, p) = (self.names.len(), self.pairs.len());
+        let rows: usize = ranges.iter().map(|(s, e)| (e - s).saturating_sub(1) * p).sum();
+        let text_of = |c: &StringArray| {
+            ranges.iter().map(|&(s, e)| c.value(s).len() * (e - s).saturating_sub(1) * p).sum()
+        };
+        let mut id = StringColumn::with_capacity(rows, text_of(&cols.ids));
+        let mut label = StringColumn::with_capacity(rows, text_of(&cols.labels));
+        let mut split = StringColumn::with_capacity(rows, rows * 5);
+        let mut split_valid = BooleanBufferBuilder::new(rows);
+        let per_row = |r: &NameRow| r.bytes.len() * rows / p.max(1);
+        let mut a = StringColumn::with_capacity(rows, per_row(&self.a_row));
+        let mut b = StringColumn::with_capacity(rows, per_row(&self.b_row));
+        let mut t = Vec::with_capacity(rows);
+        let mut dfr = vec![0.0f64; rows];
+        let all = self.pairs.is_all(v);
+        let mut scratch = ObjectScratch::default();
+        let mut readings = Vec::new();
+        let mut at = 0;
+        for &(start, end) in ranges {
+            let id_value = cols.ids.value(start);
+            readings.clear();
+            for r in start..end {
+                for column in &cols.sensors {
+                    let x = if column.is_null(r) { f64::NAN } else { column.value(r) };
+                    if x < 0.0 {
+                        return Err(ArrowError::InvalidArgumentError(format!(
+                            "object '{id_value}': a reading is negative ({x}); dFr needs values in \
+                             [0, 1] — put the normalise stage before the miner"
+                        )));
+                    }
+                    readings.push(x);
                 }
             }
-            let Some(values) = sweep.push(&readings) else { continue };
-            let t = (r - start) as i64;
-            for (&v, &(a, b)) in values.iter().zip(&pair_columns) {
-                out.id.append_value(id);
-                out.label.append_value(label);
-                out.split.append_option(split);
-                out.a.append_value(&names[a]);
-                out.b.append_value(&names[b]);
-                out.t.append_value(t);
-                out.dfr.append_option(v.is_finite().then_some(v));
+            let n = (end - start).saturating_sub(1) * p;
+            if n == 0 {
+                continue;
+            }
+            let out = &mut dfr[at..at + n];
+            miner::mine_object(&readings, v, &self.pairs, all, self.epsilon, &mut scratch, out);
+            at += n;
+            id.repeat(id_value, n)?;
+            label.repeat(cols.labels.value(start), n)?;
+            if cols.splits.is_null(start) {
+                split.repeat("", n)?;
+                split_valid.append_n(n, false);
+            } else {
+                split.repeat(cols.splits.value(start), n)?;
+                split_valid.append_n(n, true);
+            }
+            for step in 1..(end - start) as i64 {
+                a.row(&self.a_row)?;
+                b.row(&self.b_row)?;
+                t.extend(std::iter::repeat_n(step, p));
             }
         }
+        // A missing value (NaN: a reading either side missing) is null, never NaN.
+        let valid = BooleanBuffer::from_iter(dfr.iter().map(|x| x.is_finite()));
+        for x in dfr.iter_mut().filter(|x| !x.is_finite()) {
+            *x = 0.0;
+        }
+        let dfr_nulls = Some(NullBuffer::new(valid)).filter(|n| n.null_count() > 0);
+        let split_nulls =
+            Some(NullBuffer::new(split_valid.finish())).filter(|n| n.null_count() > 0);
+        RecordBatch::try_new(
+            self.schema.clone(),
+            vec![
+                Arc::new(id.finish(None)?),
+                Arc::new(label.finish(None)?),
+                Arc::new(split.finish(split_nulls)?),
+                Arc::new(a.finish(None)?),
+                Arc::new(b.finish(None)?),
+                Arc::new(Int64Array::from(t)),
+                Arc::new(Float64Array::new(ScalarBuffer::from(dfr), dfr_nulls)),
+            ],
+        )
     }
-    out.finish(schema)
+}
+
+/// Cuts a batch's objects into chunks of at most `max_rows` output rows each (an object larger
+/// than that is a chunk of its own).
+fn chunk_objects(
+    ranges: Vec<(usize, usize)>,
+    pairs: usize,
+    max_rows: usize,
+) -> VecDeque<ObjectChunk> {
+    let mut chunks = VecDeque::new();
+    let mut chunk = Vec::new();
+    let mut rows = 0;
+    for (s, e) in ranges {
+        let n = (e - s).saturating_sub(1) * pairs;
+        if !chunk.is_empty() && rows + n > max_rows {
+            chunks.push_back(std::mem::take(&mut chunk));
+            rows = 0;
+        }
+        chunk.push((s, e));
+        rows += n;
+    }
+    if !chunk.is_empty() {
+        chunks.push_back(chunk);
+    }
+    chunks
 }
 
 impl DfrStream {
     fn new(input: BatchReader, names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
         DfrStream {
             objects: WholeObjects::new(input),
-            names,
-            pairs,
-            epsilon,
+            miner: Arc::new(ChunkMiner::new(names, pairs, epsilon)),
+            current: None,
             queue: VecDeque::new(),
-            schema: trends_schema(),
             failed: false,
         }
     }
 
-    /// Mines one batch of whole objects, split in chunks across the cores.
-    fn mine_batch(&mut self, batch: &RecordBatch) -> Result<(), ArrowError> {
-        let cols = PanelColumns::of(batch)?;
-        let ranges = object_ranges(batch)?;
-        let chunks = (rayon::current_num_threads() * 4).max(1);
-        let per_chunk = ranges.len().div_ceil(chunks).max(1);
-        let (names, pairs, eps, schema) = (&self.names, &self.pairs, self.epsilon, &self.schema);
-        let outputs: Vec<Result<RecordBatch, ArrowError>> = ranges
-            .par_chunks(per_chunk)
-            .map(|chunk| mine_objects(&cols, chunk, names, pairs, eps, schema))
-            .collect();
+    /// Mines the next chunks of the current batch, one per core, into the queue.
+    fn mine_chunks(&mut self) -> Result<(), ArrowError> {
+        let Some((cols, chunks)) = self.current.as_mut() else { return Ok(()) };
+        let take = rayon::current_num_threads().max(1).min(chunks.len());
+        let work: Vec<ObjectChunk> = chunks.drain(..take).collect();
+        let (miner, cols) = (&self.miner, &**cols);
+        let outputs: Vec<Result<RecordBatch, ArrowError>> =
+            work.par_iter().map(|chunk| miner.mine(cols, chunk)).collect();
+        if self.current.as_ref().is_some_and(|(_, c)| c.is_empty()) {
+            self.current = None;
+        }
         for out in outputs {
             let out = out?;
             if out.num_rows() > 0 {
@@ -282,14 +407,27 @@ impl Iterator for DfrStream {
             if self.failed {
                 return None;
             }
-            let batch = match self.objects.next()? {
-                Ok(b) => b,
-                Err(e) => {
-                    self.failed = true;
-                    return Some(Err(e));
+            if self.current.is_none() {
+                let batch = match self.objects.next()? {
+                    Ok(b) => b,
+                    Err(e) => {
+                        self.failed = true;
+                        return Some(Err(e));
+                    }
+                };
+                let columns = PanelColumns::of(&batch).and_then(|cols| {
+                    let ranges = object_ranges(&batch)?;
+                    Ok((cols, chunk_objects(ranges, self.miner.pairs.len(), CHUNK_ROWS)))
+                });
+                match columns {
+                    Ok((cols, chunks)) => self.current = Some((Arc::new(cols), chunks)),
+                    Err(e) => {
+                        self.failed = true;
+                        return Some(Err(e));
+                    }
                 }
-            };
-            if let Err(e) = self.mine_batch(&batch) {
+            }
+            if let Err(e) = self.mine_chunks() {
                 self.failed = true;
                 return Some(Err(e));
             }
@@ -299,8 +437,174 @@ impl Iterator for DfrStream {
 
 impl RecordBatchReader for DfrStream {
     fn schema(&self) -> SchemaRef {
-        self.schema.clone()
+        self.miner.schema.clone()
     }
 }
 
 dfr_plugin_sdk::export_plugin!(DfrMiner);
+
+#[cfg(test)]
+mod tests {
+    use dfr_plugin_sdk::arrow::array::RecordBatchIterator;
+    use dfr_plugin_sdk::arrow::datatypes::{Field, Schema};
+
+    use super::*;
+    use crate::miner::PairSweep;
+
+    /// A panel batch: objects of the given lengths over `v` sensors, every 50th reading
+    /// missing, every third object without a split.
+    fn panel(lengths: &[usize], v: usize) -> RecordBatch {
+        let mut fields = vec![
+            Field::new("object_id", DataType::Utf8, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("split", DataType::Utf8, true),
+            Field::new("t", DataType::Int64, false),
+        ];
+        fields.extend((0..v).map(|s| Field::new(format!("sensor{s}"), DataType::Float64, true)));
+        let (mut ids, mut labels, mut splits, mut ts) = (vec![], vec![], vec![], vec![]);
+        let mut values: Vec<Vec<Option<f64>>> = vec![Vec::new(); v];
+        let mut k = 0u64;
+        for (o, &len) in lengths.iter().enumerate() {
+            for t in 0..len {
+                ids.push(format!("object-{o}"));
+                labels.push(if o % 2 == 0 { "lift" } else { "put" });
+                splits.push((o % 3 != 0).then_some("train"));
+                ts.push(t as i64);
+                for column in values.iter_mut() {
+                    k += 1;
+                    column.push((k % 50 != 7).then(|| ((k * 37) % 101) as f64 / 100.0));
+                }
+            }
+        }
+        let mut columns: Vec<Arc<dyn Array>> = vec![
+            Arc::new(StringArray::from(ids)),
+            Arc::new(StringArray::from(labels)),
+            Arc::new(StringArray::from(splits)),
+            Arc::new(Int64Array::from(ts)),
+        ];
+        columns
+            .extend(values.into_iter().map(|c| Arc::new(Float64Array::from(c)) as Arc<dyn Array>));
+        RecordBatch::try_new(Arc::new(Schema::new(fields)), columns).expect("panel batch")
+    }
+
+    fn mine(batch: RecordBatch, pairs: Option<Vec<String>>) -> Vec<RecordBatch> {
+        let mut params = json!({"epsilon": 0.01});
+        if let Some(p) = pairs {
+            params["pairs"] = json!(p);
+        }
+        let mut miner = DfrMiner::new(Params::new(params.as_object().cloned().unwrap_or_default()))
+            .expect("valid parameters");
+        let schema = batch.schema();
+        let input: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
+        miner.apply(input).expect("a panel").collect::<Result<_, _>>().expect("mined")
+    }
+
+    /// One trends row: object, label, split, a, b, t and the value's bits (None if null).
+    type Row = (String, String, Option<String>, String, String, i64, Option<u64>);
+
+    fn rows(batches: &[RecordBatch]) -> Vec<Row> {
+        let mut out = Vec::new();
+        for b in batches {
+            let s = |i: usize| b.column(i).as_string::<i32>().clone();
+            let (id, label, split, a, bb) = (s(0), s(1), s(2), s(3), s(4));
+            let t = b.column(5).as_primitive::<dfr_plugin_sdk::arrow::datatypes::Int64Type>();
+            let v = b.column(6).as_primitive::<Float64Type>();
+            for r in 0..b.num_rows() {
+                out.push((
+                    id.value(r).to_string(),
+                    label.value(r).to_string(),
+                    (!split.is_null(r)).then(|| split.value(r).to_string()),
+                    a.value(r).to_string(),
+                    bb.value(r).to_string(),
+                    t.value(r),
+                    (!v.is_null(r)).then(|| v.value(r).to_bits()),
+                ));
+            }
+        }
+        out
+    }
+
+    /// The expected rows, from the reference sweep over each object.
+    fn reference(batch: &RecordBatch, pairs: &Pairs) -> Vec<Row> {
+        let cols = PanelColumns::of(batch).expect("columns");
+        let names: Vec<String> =
+            batch.schema().fields()[4..].iter().map(|f| f.name().clone()).collect();
+        let mut out = Vec::new();
+        for (start, end) in object_ranges(batch).expect("ranges") {
+            let mut sweep = PairSweep::new(pairs.clone(), names.len(), 0.01);
+            for r in start..end {
+                let readings: Vec<f64> = cols
+                    .sensors
+                    .iter()
+                    .map(|c| if c.is_null(r) { f64::NAN } else { c.value(r) })
+                    .collect();
+                let Some(values) = sweep.push(&readings) else { continue };
+                for (p, &x) in values.iter().enumerate() {
+                    let (a, b) = pairs.get(p);
+                    out.push((
+                        cols.ids.value(start).to_string(),
+                        cols.labels.value(start).to_string(),
+                        (!cols.splits.is_null(start)).then(|| cols.splits.value(start).to_string()),
+                        names[a].clone(),
+                        names[b].clone(),
+                        (r - start) as i64,
+                        x.is_finite().then(|| x.to_bits()),
+                    ));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_stage_writes_the_sweeps_values_in_sweep_order_across_chunks() {
+        // 12 sensors (66 pairs), 10 points: 594 rows an object, so 600 objects are three
+        // chunks; one object has a single reading (no values), one two.
+        let mut lengths = vec![10; 600];
+        lengths[3] = 1;
+        lengths[4] = 2;
+        let batch = panel(&lengths, 12);
+        let out = mine(batch.clone(), None);
+        assert!(out.len() >= 3, "{} batches", out.len());
+        assert!(out.iter().all(|b| b.num_rows() <= CHUNK_ROWS));
+        let got = rows(&out);
+        assert_eq!(got, reference(&batch, &Pairs::all(12)));
+        assert!(got.iter().any(|r| r.6.is_none()), "missing readings give nulls");
+        assert!(got.iter().any(|r| r.2.is_none()), "objects without a split keep it null");
+    }
+
+    #[test]
+    fn chosen_pairs_are_mined_in_the_order_given() {
+        let batch = panel(&[5, 3, 7], 4);
+        let out =
+            mine(batch.clone(), Some(vec!["sensor3,sensor1".into(), "sensor0,sensor2".into()]));
+        let pairs = Pairs::from_indices(&[(3, 1), (0, 2)]);
+        assert_eq!(rows(&out), reference(&batch, &pairs));
+    }
+
+    #[test]
+    fn negative_readings_are_refused_naming_the_object() {
+        let batch = panel(&[3], 2);
+        let mut columns = batch.columns().to_vec();
+        columns[4] = Arc::new(Float64Array::from(vec![0.5, -0.25, 0.5]));
+        let batch = RecordBatch::try_new(batch.schema(), columns).expect("batch");
+        let mut miner = DfrMiner::new(Params::new(
+            json!({"epsilon": 0.01}).as_object().cloned().unwrap_or_default(),
+        ))
+        .expect("valid");
+        let schema = batch.schema();
+        let input: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
+        let err = miner.apply(input).expect("a panel").find_map(Result::err).expect("refused");
+        assert!(err.to_string().contains("object 'object-0'"), "{err}");
+    }
+
+    #[test]
+    fn chunks_bound_their_rows_and_keep_big_objects_whole() {
+        let ranges = vec![(0, 10), (10, 20), (20, 30), (30, 100), (100, 101)];
+        let chunks = chunk_objects(ranges, 2, 40);
+        assert_eq!(
+            chunks.into_iter().collect::<Vec<_>>(),
+            vec![vec![(0, 10), (10, 20)], vec![(20, 30)], vec![(30, 100)], vec![(100, 101)]]
+        );
+    }
+}

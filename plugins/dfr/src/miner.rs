@@ -148,24 +148,48 @@ fn fast_ln(y: f64) -> f64 {
 /// Lanes of the kernels' blocks: one AVX-512 register, two AVX2 ones.
 const LANES: usize = 8;
 
-/// Scratch for [`mine_object`]: the logs of one object's readings and the pairs' distances
-/// `d = |ln(x_a + ε) − ln(x_b + ε)|` of two time points, each padded by a block so that every
-/// run of pairs is computed in whole blocks (see [`distances`]).
+/// One block of the all-pairs kernel: sensor `a` against the `LANES` sensors from `b`, written
+/// at `k` in a time point's row of pairs.
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    a: usize,
+    b: usize,
+    k: usize,
+}
+
+/// Scratch for [`mine_object`]: the logs of one object's readings (padded by a block), the
+/// block plan of all pairs of V sensors, and one padded row of output.
 #[derive(Debug, Clone, Default)]
 pub struct ObjectScratch {
     logs: Vec<f64>,
-    prev: Vec<f64>,
-    cur: Vec<f64>,
+    last: Vec<f64>,
+    blocks: Vec<Block>,
+    blocks_for: usize,
 }
 
 impl ObjectScratch {
-    fn size(&mut self, readings: usize, pairs: usize) {
+    fn size(&mut self, readings: usize, sensors: usize, pairs: usize) {
         if self.logs.len() < readings + LANES {
             self.logs.resize(readings + LANES, 0.0);
         }
-        if self.prev.len() != pairs + LANES {
-            self.prev = vec![0.0; pairs + LANES];
-            self.cur = vec![0.0; pairs + LANES];
+        if self.last.len() != pairs + LANES {
+            self.last = vec![0.0; pairs + LANES];
+        }
+        if self.blocks_for != sensors {
+            // Sensor a's partners a+1 … V−1 are one run of the logs and of the row of pairs;
+            // it is covered by whole blocks, the last one reaching past the run's end.
+            self.blocks.clear();
+            let mut k = 0;
+            for a in 0..sensors.saturating_sub(1) {
+                let n = sensors - a - 1;
+                self.blocks.extend((0..n).step_by(LANES).map(|i| Block {
+                    a,
+                    b: a + 1 + i,
+                    k: k + i,
+                }));
+                k += n;
+            }
+            self.blocks_for = sensors;
         }
     }
 }
@@ -188,36 +212,40 @@ fn log_all(readings: &[f64], epsilon: f64, logs: &mut [f64]) {
     }
 }
 
-/// The distances of every pair at one time point from its logs (`logs` starts at the time
-/// point and runs at least a block past its V values). For all pairs, sensor a's partners
-/// a+1 … V−1 are one contiguous run of the logs and of `d`; each run is written in whole
-/// blocks, and the few values a block writes past the end of its run are overwritten by the
-/// next run (or land in the padding after the last), so no run needs a scalar remainder.
+/// One time point's dFr values: `prev` and `cur` are the logs of time points t and t + 1
+/// (each running at least a block past its V values), `row` receives one value per pair and
+/// must have a block of room past them.
+///
+/// For all pairs the row is written in [`Block`]s: a block writes a few values past the end of
+/// its run, which the next block overwrites (and past the last run, into the room), so no run
+/// needs a scalar remainder and the loop has the same trip count at every time point.
 #[inline(always)]
-fn distances(logs: &[f64], sensors: usize, pairs: &Pairs, all: bool, d: &mut [f64]) {
-    if all {
-        let mut k = 0;
-        for a in 0..sensors.saturating_sub(1) {
-            let la = logs[a];
-            let n = sensors - a - 1;
-            let mut i = 0;
-            while i < n {
-                let src: Option<&[f64; LANES]> =
-                    logs.get(a + 1 + i..a + 1 + i + LANES).and_then(|s| s.try_into().ok());
-                let dst: Option<&mut [f64; LANES]> =
-                    d.get_mut(k + i..k + i + LANES).and_then(|s| s.try_into().ok());
-                if let (Some(src), Some(dst)) = (src, dst) {
-                    for j in 0..LANES {
-                        dst[j] = (la - src[j]).abs();
-                    }
+fn dfr_row(prev: &[f64], cur: &[f64], pairs: &Pairs, blocks: Option<&[Block]>, row: &mut [f64]) {
+    match blocks {
+        Some(blocks) => {
+            for &Block { a, b, k } in blocks {
+                let (pa, ca) = (prev[a], cur[a]);
+                let pb: &[f64; LANES] = match prev[b..b + LANES].try_into() {
+                    Ok(x) => x,
+                    Err(_) => continue,
+                };
+                let cb: &[f64; LANES] = match cur[b..b + LANES].try_into() {
+                    Ok(x) => x,
+                    Err(_) => continue,
+                };
+                let out: &mut [f64; LANES] = match (&mut row[k..k + LANES]).try_into() {
+                    Ok(x) => x,
+                    Err(_) => continue,
+                };
+                for j in 0..LANES {
+                    out[j] = (ca - cb[j]).abs() - (pa - pb[j]).abs();
                 }
-                i += LANES;
             }
-            k += n;
         }
-    } else {
-        for ((o, &a), &b) in d.iter_mut().zip(&pairs.a).zip(&pairs.b) {
-            *o = (logs[a] - logs[b]).abs();
+        None => {
+            for ((o, &a), &b) in row.iter_mut().zip(&pairs.a).zip(&pairs.b) {
+                *o = (cur[a] - cur[b]).abs() - (prev[a] - prev[b]).abs();
+            }
         }
     }
 }
@@ -234,18 +262,23 @@ fn mine_object_body(
     out: &mut [f64],
 ) {
     let p = pairs.len();
-    let points = readings.len() / sensors;
-    if points == 0 {
+    let points = (readings.len() / sensors).min(out.len() / p + 1);
+    if points < 2 {
         return;
     }
     log_all(&readings[..points * sensors], epsilon, &mut s.logs);
-    distances(&s.logs, sensors, pairs, all, &mut s.prev);
-    for (t, out) in (1..points).zip(out.chunks_exact_mut(p)) {
-        distances(&s.logs[t * sensors..], sensors, pairs, all, &mut s.cur);
-        for ((o, &c), &q) in out.iter_mut().zip(&s.cur[..p]).zip(&s.prev[..p]) {
-            *o = c - q;
-        }
-        std::mem::swap(&mut s.prev, &mut s.cur);
+    let blocks = all.then_some(&s.blocks[..]);
+    let logs = &s.logs;
+    // Every row but the last has the next row as its room when a row is at least a block
+    // long; the others are written to scratch and copied.
+    let direct = if p >= LANES { points - 2 } else { 0 };
+    for t in 1..=direct {
+        let (prev, cur) = (&logs[(t - 1) * sensors..], &logs[t * sensors..]);
+        dfr_row(prev, cur, pairs, blocks, &mut out[(t - 1) * p..]);
+    }
+    for t in direct + 1..points {
+        dfr_row(&logs[(t - 1) * sensors..], &logs[t * sensors..], pairs, blocks, &mut s.last);
+        out[(t - 1) * p..t * p].copy_from_slice(&s.last[..p]);
     }
 }
 
@@ -296,7 +329,7 @@ pub fn mine_object(
     if sensors == 0 || pairs.is_empty() || pairs.sensors_needed() > sensors {
         return;
     }
-    scratch.size(readings.len(), pairs.len());
+    scratch.size(readings.len(), sensors, pairs.len());
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f")

@@ -199,6 +199,23 @@ impl Mlp {
         targets: &[usize],
         rows: &[usize],
     ) -> f64 {
+        if let [row] = rows
+            && self.standard_layout()
+        {
+            return self.step_online(params, ws, x, targets, *row);
+        }
+        self.step_batch(params, ws, x, targets, rows)
+    }
+
+    /// [`step`](Self::step) on ndarray views, for any batch (the online path's reference).
+    fn step_batch(
+        &mut self,
+        params: &MlpValidParams,
+        ws: &mut Workspace,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        rows: &[usize],
+    ) -> f64 {
         let m = rows.len();
         let depth = self.layers.len();
         // Gather the batch's inputs and one-hot targets.
@@ -331,6 +348,37 @@ impl Mlp {
         0.5 * loss
     }
 
+    /// Whether every weight matrix is in row-major order, which the online path reads as
+    /// slices (a network from [`Mlp::from_layers`] may be in any order; the others always are).
+    fn standard_layout(&self) -> bool {
+        self.layers.iter().all(|l| l.weights.is_standard_layout())
+    }
+
+    /// [`step`](Self::step) for one object (batch size 1), on the CPU's widest vectors: the same
+    /// operations in the same order as the general path, so the same bits (see
+    /// [`online_step`]).
+    fn step_online(
+        &mut self,
+        params: &MlpValidParams,
+        ws: &mut Workspace,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        row: usize,
+    ) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the feature the function is compiled for.
+                return unsafe { online_step_avx512(self, params, ws, x, targets, row) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: as above.
+                return unsafe { online_step_avx2(self, params, ws, x, targets, row) };
+            }
+        }
+        online_step(self, params, ws, x, targets, row)
+    }
+
     /// The outputs (objects × classes, each in [0, 1]) for `x` (objects × inputs).
     pub fn predict(&self, x: ArrayView2<'_, f64>) -> Result<Array2<f64>, MlpError> {
         if x.ncols() != self.inputs() {
@@ -379,6 +427,219 @@ impl Mlp {
     pub fn outputs(&self) -> usize {
         self.layers.last().map_or(0, |l| l.weights.ncols())
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn online_step_avx512(
+    net: &mut Mlp,
+    params: &MlpValidParams,
+    ws: &mut Workspace,
+    x: ArrayView2<'_, f64>,
+    targets: &[usize],
+    row: usize,
+) -> f64 {
+    online_step(net, params, ws, x, targets, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn online_step_avx2(
+    net: &mut Mlp,
+    params: &MlpValidParams,
+    ws: &mut Workspace,
+    x: ArrayView2<'_, f64>,
+    targets: &[usize],
+    row: usize,
+) -> f64 {
+    online_step(net, params, ws, x, targets, row)
+}
+
+/// `z ← z + a·w`, element by element (ndarray's `scaled_add`).
+#[inline(always)]
+fn axpy(z: &mut [f64], a: f64, w: &[f64]) {
+    for (z, &w) in z.iter_mut().zip(w) {
+        *z += a * w;
+    }
+}
+
+/// `Σ x_i·y_i` with ndarray's 1-D `dot` (`numeric_util::unrolled_dot`): eight partial sums
+/// over blocks of eight, combined as (p0 + p4) + (p1 + p5) + …, then the remainder in order —
+/// so that this gives the bits the general path gets from ndarray.
+#[inline(always)]
+fn dot8(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (mut xs, mut ys) = (&x[..n], &y[..n]);
+    let mut p = [0.0f64; 8];
+    while let (Some((xb, xr)), Some((yb, yr))) =
+        (xs.split_first_chunk::<8>(), ys.split_first_chunk::<8>())
+    {
+        for j in 0..8 {
+            p[j] += xb[j] * yb[j];
+        }
+        (xs, ys) = (xr, yr);
+    }
+    let mut sum = 0.0;
+    sum += p[0] + p[4];
+    sum += p[1] + p[5];
+    sum += p[2] + p[6];
+    sum += p[3] + p[7];
+    for (&x, &y) in xs.iter().zip(ys) {
+        sum += x * y;
+    }
+    sum
+}
+
+/// One online step (batch size 1): forward, backward and update of every layer, the hot loops
+/// on slices so that they inline into the per-instruction-set copies above.
+///
+/// Per layer of k inputs and n units: the forward pass adds `a_i · W[i, :]` for each nonzero
+/// input (one pass over W), the backward pass takes `δ_i = W[i, :] · δ_next` (one more), and the
+/// update fuses the outer product `aᵀδ` with the velocity (SGD: `V ← μV − η·a_i·δ`, `W ← W + V`)
+/// or with Adam's moments — one pass over W and its state.
+#[inline(always)]
+fn online_step(
+    net: &mut Mlp,
+    params: &MlpValidParams,
+    ws: &mut Workspace,
+    x: ArrayView2<'_, f64>,
+    targets: &[usize],
+    row: usize,
+) -> f64 {
+    let depth = net.layers.len();
+    let activation = net.activation;
+    for (dst, &v) in ws.acts[0].iter_mut().zip(x.row(row)) {
+        *dst = v;
+    }
+    // Forward: acts[l + 1] = f(b_l + Σ_i a_i·W_l[i, :]), skipping zero inputs.
+    for (l, layer) in net.layers.iter().enumerate() {
+        let (before, after) = ws.acts.split_at_mut(l + 1);
+        let units = layer.biases.len();
+        let (Some(a_in), Some(z), Some(w), Some(b)) = (
+            before[l].as_slice(),
+            after[0].as_slice_mut(),
+            layer.weights.as_slice(),
+            layer.biases.as_slice(),
+        ) else {
+            unreachable_layout();
+            return f64::NAN;
+        };
+        let z = &mut z[..units];
+        z.copy_from_slice(b);
+        for (&a, w) in a_in.iter().zip(w.chunks_exact(units)) {
+            if a != 0.0 {
+                axpy(z, a, w);
+            }
+        }
+        let f = if l + 1 == depth { Activation::Sigmoid } else { activation };
+        match f {
+            Activation::Sigmoid => z.iter_mut().for_each(|v| *v = sigmoid(*v)),
+            f => z.iter_mut().for_each(|v| *v = f.apply(*v)),
+        }
+    }
+    // Output delta and loss: δ = (y − t) ⊙ y(1 − y).
+    let target = targets[row];
+    let mut loss = 0.0;
+    {
+        let classes = net.layers[depth - 1].biases.len();
+        let (Some(d), Some(y)) = (ws.deltas[depth - 1].as_slice_mut(), ws.acts[depth].as_slice())
+        else {
+            unreachable_layout();
+            return f64::NAN;
+        };
+        for (k, (d, &y)) in d[..classes].iter_mut().zip(&y[..classes]).enumerate() {
+            let e = y - if k == target { 1.0 } else { 0.0 };
+            loss += e * e;
+            *d = e * y * (1.0 - y);
+        }
+    }
+    // Backward, with the weights before this update: δ_l = (W_{l+1} · δ_{l+1}) ⊙ f′.
+    for l in (0..depth - 1).rev() {
+        let (before, after) = ws.deltas.split_at_mut(l + 1);
+        let next = &net.layers[l + 1];
+        let (units, next_units) = (net.layers[l].biases.len(), next.biases.len());
+        let (Some(d), Some(d_next), Some(w), Some(a)) = (
+            before[l].as_slice_mut(),
+            after[0].as_slice(),
+            next.weights.as_slice(),
+            ws.acts[l + 1].as_slice(),
+        ) else {
+            unreachable_layout();
+            return f64::NAN;
+        };
+        let d_next = &d_next[..next_units];
+        for ((d, w), &a) in d[..units].iter_mut().zip(w.chunks_exact(next_units)).zip(a) {
+            *d = dot8(w, d_next) * activation.derivative_from_output(a);
+        }
+    }
+    // Update.
+    let lr = params.learning_rate();
+    match &mut ws.optimizer {
+        OptimizerState::Sgd { vw, vb } => {
+            let mu = params.momentum();
+            for (l, layer) in net.layers.iter_mut().enumerate() {
+                let units = layer.biases.len();
+                let (Some(a), Some(d), Some(v), Some(w)) = (
+                    ws.acts[l].as_slice(),
+                    ws.deltas[l].as_slice(),
+                    vw[l].as_slice_mut(),
+                    layer.weights.as_slice_mut(),
+                ) else {
+                    unreachable_layout();
+                    return f64::NAN;
+                };
+                let d = &d[..units];
+                for ((v, w), &a) in v.chunks_exact_mut(units).zip(w.chunks_exact_mut(units)).zip(a)
+                {
+                    let g = -lr * a;
+                    for ((v, w), &d) in v.iter_mut().zip(w.iter_mut()).zip(d) {
+                        *v = mu * *v + g * d;
+                        *w += *v;
+                    }
+                }
+                vb[l] *= mu;
+                vb[l].scaled_add(-lr, &ws.deltas[l].row(0));
+                layer.biases += &vb[l];
+            }
+        }
+        OptimizerState::Adam { gb, mw, vw, mb, vb, t, .. } => {
+            *t += 1;
+            let t = *t as i32;
+            let step = lr * (1.0 - ADAM_BETA2.powi(t)).sqrt() / (1.0 - ADAM_BETA1.powi(t));
+            for (l, layer) in net.layers.iter_mut().enumerate() {
+                let units = layer.biases.len();
+                let (Some(a), Some(d), Some(m1), Some(m2), Some(w)) = (
+                    ws.acts[l].as_slice(),
+                    ws.deltas[l].as_slice(),
+                    mw[l].as_slice_mut(),
+                    vw[l].as_slice_mut(),
+                    layer.weights.as_slice_mut(),
+                ) else {
+                    unreachable_layout();
+                    return f64::NAN;
+                };
+                let d = &d[..units];
+                let rows = w.chunks_exact_mut(units).zip(m1.chunks_exact_mut(units));
+                for (((w, m1), m2), &a) in rows.zip(m2.chunks_exact_mut(units)).zip(a) {
+                    for (((w, m1), m2), &d) in w.iter_mut().zip(m1).zip(m2).zip(d) {
+                        adam_step(w, m1, m2, a * d, step);
+                    }
+                }
+                gb[l].fill(0.0);
+                gb[l].scaled_add(1.0, &ws.deltas[l].row(0));
+                adam_update(&mut layer.biases, &gb[l], &mut mb[l], &mut vb[l], step);
+            }
+        }
+    }
+    0.5 * loss
+}
+
+/// The online path's buffers and weights are all row-major (the workspace makes them so and
+/// [`Mlp::step`] checks the weights first), so a non-slice view is a bug, caught in debug
+/// builds; release builds return a NaN loss, which `fit` reports as divergence.
+#[inline(always)]
+fn unreachable_layout() {
+    debug_assert!(false, "the online path needs row-major matrices");
 }
 
 /// One Adam step on `w` with gradient `g` and moments `m`, `v`.
@@ -677,5 +938,45 @@ mod tests {
         let (net, _) = Mlp::fit(&params, x.view(), &t, 2).expect("fits");
         assert!(net.predict(Array2::zeros((1, 3)).view()).is_err());
         assert!(Mlp::from_layers(Activation::Sigmoid, net.layers()[..1].to_vec()).is_err());
+    }
+
+    /// The online path gives the bits of the general (ndarray) path, for every activation and
+    /// optimiser, on inputs with zeros (which the forward pass skips), and so does each
+    /// instruction set's copy of it.
+    #[test]
+    fn the_online_path_is_bit_identical_to_the_general_one() {
+        let sizes = [21, 13, 9, 4];
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let x = Array2::from_shape_fn((12, 21), |(i, j)| {
+            if (i + j) % 5 == 0 { 0.0 } else { rng.random::<f64>() }
+        });
+        let t: Vec<usize> = (0..12).map(|i| i % 4).collect();
+        for optimizer in [Optimizer::Sgd, Optimizer::Adam] {
+            for activation in [Activation::Sigmoid, Activation::Tanh, Activation::Relu] {
+                let params = MlpParams::new()
+                    .activation(activation)
+                    .optimizer(optimizer)
+                    .learning_rate(0.1)
+                    .momentum(0.5)
+                    .check()
+                    .expect("valid");
+                let start = Mlp::initialise(activation, &sizes, &mut ChaCha8Rng::seed_from_u64(1));
+                let (mut general, mut online, mut plain) = (start.clone(), start.clone(), start);
+                let mut wg = Workspace::new(&sizes, 1, optimizer);
+                let mut wo = Workspace::new(&sizes, 1, optimizer);
+                let mut wp = Workspace::new(&sizes, 1, optimizer);
+                for epoch in 0..3 {
+                    for r in 0..12 {
+                        let lg = general.step_batch(&params, &mut wg, x.view(), &t, &[r]);
+                        let lo = online.step(&params, &mut wo, x.view(), &t, &[r]);
+                        let lp = online_step(&mut plain, &params, &mut wp, x.view(), &t, r);
+                        assert_eq!(lg.to_bits(), lo.to_bits(), "{optimizer} {activation} {epoch}");
+                        assert_eq!(lg.to_bits(), lp.to_bits(), "{optimizer} {activation} {epoch}");
+                    }
+                }
+                assert_eq!(general, online, "{optimizer} {activation}");
+                assert_eq!(general, plain, "{optimizer} {activation}");
+            }
+        }
     }
 }

@@ -11,9 +11,13 @@
 //!   self-adjoint eigendecomposition;
 //! - `n < p`: the thin SVD of the centred `n × p` matrix `Z`, explained variance `σ² / (n − 1)`.
 
+use faer::diag::Diag;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::evd::{ComputeEigenvectors, self_adjoint_evd, self_adjoint_evd_scratch};
 use faer::linalg::matmul::matmul;
+use faer::linalg::svd::{ComputeSvdVectors, svd, svd_scratch};
 use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{Accum, Mat, MatMut, MatRef, Side, get_global_parallelism};
+use faer::{Accum, Mat, MatMut, MatRef, Par, get_global_parallelism};
 
 use crate::errors::{PcaError, Result};
 use crate::hyperparams::{PcaValidParams, Retain};
@@ -57,6 +61,75 @@ fn column_mean(values: &[f64]) -> f64 {
     // One correcting pass (as numpy's two-pass mean does in effect): removes most rounding.
     let correction: f64 = values.iter().filter(|v| v.is_finite()).map(|v| v - mean).sum::<f64>();
     mean + correction / count as f64
+}
+
+/// Work (multiply-adds, roughly `min(n, p)² · max(n, p)`) below which a decomposition runs on
+/// one thread: measured on 60 × 135 (0.6 ms on one thread, 1.4 ms on two) and 210 × 240.
+const PARALLEL_WORK: usize = 4_000_000;
+
+/// The parallelism for a fit of `n` rows and `p` features: one thread for small problems, else
+/// faer's global setting (rayon, every core).
+fn parallelism(n: usize, p: usize) -> Par {
+    let (lo, hi) = (n.min(p), n.max(p));
+    if lo.saturating_mul(lo).saturating_mul(hi) < PARALLEL_WORK {
+        Par::Seq
+    } else {
+        get_global_parallelism()
+    }
+}
+
+/// The eigenvalues (nondecreasing) and eigenvectors (columns) of the symmetric `c`, from its
+/// lower triangle.
+fn eigh(c: MatRef<'_, f64>, par: Par) -> Result<(Vec<f64>, Mat<f64>)> {
+    let n = c.nrows();
+    let mut u = Mat::<f64>::zeros(n, n);
+    let mut values = Diag::<f64>::zeros(n);
+    let mut buffer = MemBuffer::new(self_adjoint_evd_scratch::<f64>(
+        n,
+        ComputeEigenvectors::Yes,
+        par,
+        Default::default(),
+    ));
+    self_adjoint_evd(
+        c,
+        values.as_mut(),
+        Some(u.as_mut()),
+        par,
+        MemStack::new(&mut buffer),
+        Default::default(),
+    )
+    .map_err(|_| PcaError::NoConvergence("eigendecomposition of the covariance"))?;
+    let values = values.column_vector();
+    Ok(((0..n).map(|i| values[i]).collect(), u))
+}
+
+/// The singular values (nonincreasing) and right singular vectors (`p × min(n, p)`) of `z`;
+/// the left ones are not computed.
+fn right_singular(z: MatRef<'_, f64>, par: Par) -> Result<(Vec<f64>, Mat<f64>)> {
+    let (n, p) = z.shape();
+    let k = n.min(p);
+    let mut v = Mat::<f64>::zeros(p, k);
+    let mut sigma = Diag::<f64>::zeros(k);
+    let mut buffer = MemBuffer::new(svd_scratch::<f64>(
+        n,
+        p,
+        ComputeSvdVectors::No,
+        ComputeSvdVectors::Thin,
+        par,
+        Default::default(),
+    ));
+    svd(
+        z,
+        sigma.as_mut(),
+        None,
+        Some(v.as_mut()),
+        par,
+        MemStack::new(&mut buffer),
+        Default::default(),
+    )
+    .map_err(|_| PcaError::NoConvergence("SVD"))?;
+    let sigma = sigma.column_vector();
+    Ok(((0..k).map(|i| sigma[i]).collect(), v))
 }
 
 impl Pca {
@@ -107,9 +180,9 @@ impl Pca {
             return Err(PcaError::NonFinite("the total variance"));
         }
 
-        let par = get_global_parallelism();
+        let par = parallelism(n, p);
         // Explained variance per axis, nonincreasing, and the axes as columns.
-        let (variances, axes): (Vec<f64>, Mat<f64>) = if n >= p {
+        let (variances, axes): (Vec<f64>, Mat<f64>) = if p <= 2 * n {
             let mut covariance = Mat::<f64>::zeros(p, p);
             matmul(
                 covariance.as_mut(),
@@ -119,20 +192,14 @@ impl Pca {
                 1.0 / denom,
                 par,
             );
-            let evd = covariance
-                .self_adjoint_eigen(Side::Lower)
-                .map_err(|_| PcaError::NoConvergence("eigendecomposition of the covariance"))?;
+            let (values, u) = eigh(covariance.as_ref(), par)?;
             // faer sorts eigenvalues nondecreasing: reverse. Rounding can leave the null
             // space's eigenvalues slightly negative; they are 0.
-            let values = evd.S().column_vector();
-            let u = evd.U();
-            let variances = (0..p).rev().map(|i| values[i].max(0.0)).collect();
+            let variances = values.iter().rev().map(|v| v.max(0.0)).collect();
             (variances, Mat::from_fn(p, p, |r, c| u[(r, p - 1 - c)]))
         } else {
-            let svd = z.thin_svd().map_err(|_| PcaError::NoConvergence("SVD"))?;
-            let sigma = svd.S().column_vector();
-            let variances = (0..sigma.nrows()).map(|i| sigma[i] * sigma[i] / denom).collect();
-            (variances, svd.V().to_owned())
+            let (sigma, v) = right_singular(z.as_ref(), par)?;
+            (sigma.iter().map(|s| s * s / denom).collect(), v)
         };
 
         let available = (n - 1).min(p).min(variances.len());
@@ -570,5 +637,33 @@ mod tests {
             0,
         );
         assert!(matches!(wrong, Err(PcaError::InvalidState(_))));
+    }
+
+    /// Between p = n and p = 2n the covariance route serves more features than objects; it
+    /// agrees with the SVD of the centred matrix, and one thread agrees with all of them.
+    #[test]
+    fn the_covariance_and_svd_routes_agree() {
+        let (n, p) = (30, 50);
+        let x = random(n, p, 21);
+        let pca = Pca::fit(&params(10), x.as_ref()).expect("fits");
+        let mut z = x.clone();
+        for j in 0..p {
+            let mean = pca.means()[j];
+            for i in 0..n {
+                z[(i, j)] -= mean;
+            }
+        }
+        for par in [Par::Seq, get_global_parallelism()] {
+            let (sigma, v) = right_singular(z.as_ref(), par).expect("SVD");
+            for c in 0..10 {
+                let ev = sigma[c] * sigma[c] / (n - 1) as f64;
+                let got = pca.explained_variance()[c];
+                assert!((got - ev).abs() <= 1e-9 * ev, "component {c}: {got} vs {ev}");
+                let cos: f64 = (0..p).map(|r| pca.loadings()[(r, c)] * v[(r, c)]).sum();
+                assert!((cos.abs() - 1.0).abs() < 1e-9, "component {c}: |cos| = {}", cos.abs());
+            }
+        }
+        assert_eq!(parallelism(60, 135), Par::Seq);
+        assert_eq!(parallelism(20_000, 200), get_global_parallelism());
     }
 }
