@@ -691,8 +691,6 @@ fn negative_readings_normalise_into_the_unit_range() {
 }
 
 #[test]
-#[ignore = "open: the normalise plugin maps a sensor whose range max − min exceeds f64::MAX \
-            (readings near ±1e308) to 0 instead of scaling it (plugins/normalise, Range::scale)"]
 fn huge_readings_normalise_into_the_unit_range() {
     plugin_build_dir();
     let t = TestDir::new();

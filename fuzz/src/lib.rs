@@ -19,23 +19,36 @@ use dfr_core::error::SourceError;
 use dfr_core::sources::{self, DiscreteDeclaration, Format, ImportOptions};
 use dfr_core::{SensorKind, Series};
 
-/// A folder for this process's input files: in memory (`/dev/shm`) where there is one.
+/// The folder of the input files: in memory (`/dev/shm`) where there is one.
 fn folder() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let shm = Path::new("/dev/shm");
         let base = if shm.is_dir() { shm.to_path_buf() } else { std::env::temp_dir() };
-        let dir = base.join(format!("dfr-fuzz-{}", std::process::id()));
+        let dir = base.join("dfr-fuzz");
         std::fs::create_dir_all(&dir).expect("create the fuzz input folder");
         dir
     })
 }
 
-/// Writes `data` to `name` in this process's folder.
-fn input_file(name: &str, data: &[u8]) -> PathBuf {
-    let path = folder().join(name);
-    std::fs::write(&path, data).expect("write the fuzz input");
-    path
+/// An input written to a file of its own (this process's, so that `-fork`/`-jobs` workers do
+/// not share one), removed when dropped.
+struct InputFile(PathBuf);
+
+impl InputFile {
+    /// Writes `data` to `<pid>-<name>`: `name` keeps what the importer reads from a file name
+    /// (`_TRAIN.ts`).
+    fn new(name: &str, data: &[u8]) -> Self {
+        let path = folder().join(format!("{}-{name}", std::process::id()));
+        std::fs::write(&path, data).expect("write the fuzz input");
+        InputFile(path)
+    }
+}
+
+impl Drop for InputFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }
 
 /// The number of lines of `data`, as a line reader counts them (a last line without a line
@@ -63,10 +76,11 @@ fn check_error(error: &SourceError, path: &Path, data: &[u8], format: Format) {
 
 /// Imports `data` saved as `name` with `options` and checks every promise.
 pub fn import(data: &[u8], name: &str, format: Format, options: &ImportOptions) {
-    let path = input_file(name, data);
-    let mut source = match sources::open(&path, Some(format), options) {
+    let file = InputFile::new(name, data);
+    let path = file.0.as_path();
+    let mut source = match sources::open(path, Some(format), options) {
         Ok(source) => source,
-        Err(error) => return check_error(&error, &path, data, format),
+        Err(error) => return check_error(&error, path, data, format),
     };
     let sensors = source.sensors().to_vec();
     assert!(!sensors.is_empty(), "a source without sensors");

@@ -10,13 +10,22 @@
 //! and of the current one — two vectors of one value per pair — whatever T and however many
 //! objects.
 //!
-//! [`mine_object`] is the hot path the stage and the benchmarks use: it keeps the logarithms of
-//! two consecutive time points (2·V values) instead of the `d` of every pair, and for every
-//! pairs (the default) walks them as V − 1 contiguous runs `(a, a+1 … V−1)`, so that each dFr
-//! value is `|ln x_a − ln x_b|` at t+1 minus the same at t — two subtractions, two absolute
-//! values and one more subtraction over slices the compiler vectorises. The values are bit for
-//! bit those of [`PairSweep`] (the same operations in the same order). [`mine_dense`] runs it
-//! over a dense panel on every core.
+//! [`mine_object`] is the hot path the stage and the benchmarks use (`benches/mine.rs`, and
+//! docs/performance.md for the figures). Per object it:
+//!
+//! 1. takes the logs of all its readings in one vectorised loop ([`ln_eps`]: fdlibm's `log`
+//!    without branches, within 1 ulp of the C library's);
+//! 2. sweeps its time points in order, and for each one writes the row of dFr values
+//!    `|ln x_a − ln x_b|` at t+1 minus the same at t — two subtractions, two absolute values and
+//!    one more subtraction per value, in blocks of 8: with AVX-512 and at most 16 sensors, each
+//!    block gathers its pairs' logs from two registers with permutes; otherwise every pairs
+//!    (the default) are V − 1 contiguous runs `(a, a+1 … V−1)` covered by whole blocks.
+//!
+//! It is compiled three times — AVX-512, AVX2 and the baseline — and the widest the CPU has is
+//! used; every copy gives bit for bit the values of [`PairSweep`] (the same operations in the
+//! same order), which the tests check. [`mine_dense`] runs it over a dense panel on every core.
+//! At the shapes the output is the limit: mining writes its values at 1–2× the time a
+//! plain write of as many f64 takes.
 
 /// Which sensors form the pairs, by column index (a before b).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -165,12 +174,15 @@ pub struct ObjectScratch {
     last: Vec<f64>,
     blocks: Vec<Block>,
     blocks_for: usize,
+    /// For at most 16 sensors, each block of 8 pairs as the sensor indices of its a's and its
+    /// b's (see `small_avx512`).
+    small: Vec<([i64; LANES], [i64; LANES])>,
 }
 
 impl ObjectScratch {
     fn size(&mut self, readings: usize, sensors: usize, pairs: usize) {
-        if self.logs.len() < readings + LANES {
-            self.logs.resize(readings + LANES, 0.0);
+        if self.logs.len() < readings + 2 * LANES {
+            self.logs.resize(readings + 2 * LANES, 0.0);
         }
         if self.last.len() != pairs + LANES {
             self.last = vec![0.0; pairs + LANES];
@@ -189,6 +201,19 @@ impl ObjectScratch {
                 }));
                 k += n;
             }
+            let all: Vec<(i64, i64)> = (0..sensors)
+                .flat_map(|a| (a + 1..sensors).map(move |b| (a as i64, b as i64)))
+                .collect();
+            self.small = all
+                .chunks(LANES)
+                .map(|c| {
+                    let (mut a, mut b) = ([0; LANES], [0; LANES]);
+                    for (j, &(x, y)) in c.iter().enumerate() {
+                        (a[j], b[j]) = (x, y);
+                    }
+                    (a, b)
+                })
+                .collect();
             self.blocks_for = sensors;
         }
     }
@@ -282,6 +307,72 @@ fn mine_object_body(
     }
 }
 
+/// Every pair of at most 16 sensors with AVX-512: a time point's logs fit in two registers, so
+/// each block of 8 pairs gathers its a's and b's from them with one permute each
+/// (`vpermt2pd`) and no run is cut short — 66 pairs of 12 sensors are 9 full blocks, where the
+/// runs of [`Block`]s need 14. The arithmetic is that of [`dfr_row`], so the bits are too.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+fn small_avx512(
+    readings: &[f64],
+    sensors: usize,
+    pairs: usize,
+    epsilon: f64,
+    s: &mut ObjectScratch,
+    out: &mut [f64],
+) {
+    use std::arch::x86_64::{
+        __m512d, _mm512_abs_pd, _mm512_loadu_epi64, _mm512_loadu_pd, _mm512_permutex2var_pd,
+        _mm512_setzero_si512, _mm512_storeu_pd, _mm512_sub_pd,
+    };
+    let points = (readings.len() / sensors).min(out.len() / pairs + 1);
+    if points < 2 {
+        return;
+    }
+    log_all(&readings[..points * sensors], epsilon, &mut s.logs);
+    let logs = &s.logs;
+    // The logs of time point t: two registers (16 values; the padding keeps them in bounds).
+    let row = |t: usize| -> (__m512d, __m512d) {
+        let lo = &logs[t * sensors..t * sensors + LANES];
+        let hi = &logs[t * sensors + LANES..t * sensors + 2 * LANES];
+        // SAFETY: each slice holds 8 values.
+        unsafe { (_mm512_loadu_pd(lo.as_ptr()), _mm512_loadu_pd(hi.as_ptr())) }
+    };
+    // At most 16 sensors: at most 120 pairs, 15 blocks, kept on the stack.
+    let zero = _mm512_setzero_si512();
+    let mut index = [(zero, zero); 15];
+    for (slot, (a, b)) in index.iter_mut().zip(&s.small) {
+        // SAFETY: each array holds 8 values.
+        *slot = unsafe { (_mm512_loadu_epi64(a.as_ptr()), _mm512_loadu_epi64(b.as_ptr())) };
+    }
+    let index = &index[..s.small.len().min(15)];
+    let (mut p0, mut p1) = row(0);
+    for t in 1..points {
+        let (c0, c1) = row(t);
+        // Rows but the last are written in place, their last block reaching into the next
+        // row (written after); the last row goes through scratch.
+        let last = t + 1 == points;
+        let dst: &mut [f64] = if last { &mut s.last } else { &mut out[(t - 1) * pairs..] };
+        for (k, &(ia, ib)) in index.iter().enumerate() {
+            let ca = _mm512_permutex2var_pd(c0, ia, c1);
+            let cb = _mm512_permutex2var_pd(c0, ib, c1);
+            let pa = _mm512_permutex2var_pd(p0, ia, p1);
+            let pb = _mm512_permutex2var_pd(p0, ib, p1);
+            let v = _mm512_sub_pd(
+                _mm512_abs_pd(_mm512_sub_pd(ca, cb)),
+                _mm512_abs_pd(_mm512_sub_pd(pa, pb)),
+            );
+            let slot = &mut dst[k * LANES..k * LANES + LANES];
+            // SAFETY: the slot holds 8 values.
+            unsafe { _mm512_storeu_pd(slot.as_mut_ptr(), v) };
+        }
+        if last {
+            out[(t - 1) * pairs..t * pairs].copy_from_slice(&s.last[..pairs]);
+        }
+        (p0, p1) = (c0, c1);
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
 fn mine_object_avx512(
@@ -336,7 +427,13 @@ pub fn mine_object(
             && std::arch::is_x86_feature_detected!("avx512dq")
             && std::arch::is_x86_feature_detected!("avx512vl")
         {
-            // SAFETY: the CPU has the features the function is compiled for.
+            if all && (2..=2 * LANES).contains(&sensors) && pairs.len() >= LANES {
+                // SAFETY: the CPU has the features the function is compiled for.
+                return unsafe {
+                    small_avx512(readings, sensors, pairs.len(), epsilon, scratch, out)
+                };
+            }
+            // SAFETY: as above.
             return unsafe {
                 mine_object_avx512(readings, sensors, pairs, all, epsilon, scratch, out)
             };

@@ -35,8 +35,18 @@ impl Range {
         if !x.is_finite() {
             return f64::NAN;
         }
+        if self.max.partial_cmp(&self.min) != Some(std::cmp::Ordering::Greater) {
+            return 0.0;
+        }
         let span = self.max - self.min;
-        if span <= 0.0 || !span.is_finite() { 0.0 } else { ((x - self.min) / span).clamp(0.0, 1.0) }
+        let share = if span.is_finite() {
+            (x - self.min) / span
+        } else {
+            // Readings near ±f64::MAX: the span overflows, but half of it does not (halving is
+            // exact), and the share is the same.
+            (x / 2.0 - self.min / 2.0) / (self.max / 2.0 - self.min / 2.0)
+        };
+        share.clamp(0.0, 1.0)
     }
 }
 
@@ -312,6 +322,18 @@ dfr_plugin_sdk::export_plugin!(Normaliser);
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn ranges_near_the_largest_double_still_scale() {
+        let r = Range { min: -1e308, max: 1e308 };
+        assert_eq!(r.scale(-1e308), 0.0);
+        assert_eq!(r.scale(0.0), 0.5);
+        assert_eq!(r.scale(1e308), 1.0);
+        assert_eq!(r.scale(f64::MAX), 1.0, "clipped");
+        let ordinary = Range { min: -5.0, max: -1.0 };
+        assert_eq!(ordinary.scale(-3.0), 0.5);
+        assert_eq!(Range { min: 2.0, max: 2.0 }.scale(2.0), 0.0, "a constant sensor maps to 0");
+    }
+
     use super::*;
 
     fn sensors() -> Vec<SensorMeta> {
