@@ -309,16 +309,30 @@ def item_b(ctx, shapes):
         ctx.dfr.measured("import", parquet, "--name", dataset)
         secs, rss, out = ctx.dfr.measured("mine", dataset, "--timepoints", t, "--json")
         report = json.loads(out)
+        forget_runs(ctx)
         trends = ctx.work / f"peer-trends{name}.parquet"
         psecs, prss, _ = run_measured(
             [sys.executable, __file__, "mine-peer", "--file", parquet, "--out", trends]
         )
+        for f in (trends, Path(str(trends) + ".summaries.parquet")):
+            f.unlink(missing_ok=True)
         rows.append(
             row(f"b  dfr mine {name} ({report['dfr_values'] / 1e6:.1f} M trends), whole process",
                 secs, psecs, f"peak memory dfr {rss:.0f} MiB, Python {prss:.0f} MiB")
         )
         ctx.extra[f"mine_rss_{name}"] = rss
     return rows
+
+
+def forget_runs(ctx):
+    """Deletes the mined trends of the workspace's runs (gigabytes at these sizes; the catalog
+    keeps the runs, which nothing here reads again)."""
+    import shutil
+
+    runs = ctx.work / "workspace" / "runs"
+    if runs.exists():
+        for run_dir in runs.iterdir():
+            shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def item_m(ctx, objects):
@@ -354,6 +368,7 @@ def item_m(ctx, objects):
     isecs, irss, _ = ctx.dfr.measured("import", parquet, "--name", dataset)
     secs, rss, out = ctx.dfr.measured("mine", dataset, "--timepoints", t, "--json")
     report = json.loads(out)
+    forget_runs(ctx)
     small = ctx.extra.get(f"mine_rss_100000x{v}x{t}")
     note = f"peak memory {rss:.0f} MiB (target < 256 MiB)"
     if small:
@@ -665,8 +680,12 @@ def item_e(ctx, target_bytes):
 
 
 def row(item, dfr, peer, note=""):
-    return {"item": item, "dfr": dfr, "peer": peer,
-            "ratio": (peer / dfr) if (peer and dfr) else None, "note": note}
+    """One line of the table, printed as soon as it is measured."""
+    r = {"item": item, "dfr": dfr, "peer": peer,
+         "ratio": (peer / dfr) if (peer and dfr) else None, "note": note}
+    print(f"  {item}: dfr {fmt(dfr)}, peer {fmt(peer)}"
+          + (f", {r['ratio']:.1f}×" if r["ratio"] else "") + f" — {note}", flush=True)
+    return r
 
 
 def fmt(seconds):
@@ -719,6 +738,8 @@ def main():
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--epochs", type=int, default=500)
     parser.add_argument("--big-objects", type=int, default=1_000_000)
+    parser.add_argument("--mine-shapes", default="100000x12x10,10000x64x50",
+                        help="the panels of item b, NxVxT, comma-separated")
     parser.add_argument("--work", default=str(ROOT / "target" / "peers"))
     parser.add_argument("--json", help="also write the rows to this file")
     parser.add_argument("--no-build", action="store_true")
@@ -749,13 +770,16 @@ def main():
         shapes = [(5_000, 12, 10), (500, 64, 50)]
         ctx.epochs = min(ctx.epochs, 20)
         args.big_objects = 50_000
+    mine_shapes = [tuple(int(x) for x in s.split("x")) for s in args.mine_shapes.split(",")]
+    if args.quick:
+        mine_shapes = shapes
     load = os.getloadavg()[0]
     print(f"machine: {machine()}; load average {load:.2f} at the start", flush=True)
     items = args.items.split(",")
     rows = []
     steps = [
         ("a", lambda: item_a(ctx, shapes)),
-        ("b", lambda: item_b(ctx, shapes)),
+        ("b", lambda: item_b(ctx, mine_shapes)),
         ("m", lambda: item_m(ctx, args.big_objects)),
         ("c", lambda: item_c(ctx)),
         ("d", lambda: item_d(ctx)),
@@ -764,12 +788,7 @@ def main():
     for key, step in steps:
         if key in items:
             started = time.perf_counter()
-            new = step()
-            for r in new:
-                print(f"  {r['item']}: dfr {fmt(r['dfr'])}, peer {fmt(r['peer'])}"
-                      + (f", {r['ratio']:.1f}×" if r["ratio"] else "") + f" — {r['note']}",
-                      flush=True)
-            rows += new
+            rows += step()
             print(f"[{key} done in {time.perf_counter() - started:.0f} s, "
                   f"load {os.getloadavg()[0]:.2f}]", flush=True)
     print()

@@ -42,9 +42,6 @@ fn run(args: &[String]) -> Result<String> {
     }
     let rows = values.len() / inputs;
     let x = Mat::from_fn(rows, inputs, |i, j| values[i * inputs + j]);
-    if std::env::var("DFR_PCA_PAR").as_deref() == Ok("seq") {
-        faer::set_global_parallelism(faer::Par::Seq);
-    }
     let params = PcaParams::new().variance(0.95).check().map_err(|e| e.to_string())?;
     let mut seconds = Vec::new();
     let mut kept = (0, 0.0);
