@@ -10,7 +10,7 @@ use arrow::array::{
     StringBuilder,
 };
 use arrow::compute::cast;
-use arrow::datatypes::{DataType, Field, Float64Type, Schema, SchemaRef};
+use arrow::datatypes::{DataType, Float64Type, SchemaRef};
 use arrow::error::ArrowError;
 use dfr_plugin_sdk::{BatchReader, WholeObjects, object_ranges};
 use rand::SeedableRng;
@@ -257,16 +257,8 @@ impl Pivot {
     }
 }
 
-/// A features schema with these feature columns.
-pub fn features_schema(names: &[String]) -> SchemaRef {
-    let mut fields = vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("label", DataType::Utf8, false),
-        Field::new("split", DataType::Utf8, true),
-    ];
-    fields.extend(names.iter().map(|n| Field::new(n, DataType::Float64, true)));
-    Arc::new(Schema::new(fields))
-}
+/// A features schema with these feature columns (the SDK's, which plugins use too).
+pub use dfr_plugin_sdk::features_schema;
 
 impl Iterator for Pivot {
     type Item = Result<RecordBatch, ArrowError>;

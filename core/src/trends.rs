@@ -266,20 +266,11 @@ mod tests {
         use std::sync::Arc;
 
         use arrow::array::{Float64Array, Int64Array, RecordBatch, StringArray};
-        use arrow::datatypes::{DataType, Field, Schema};
         let text = |column: usize| {
             let values = rows.iter().map(|r| [r.0, r.1, r.2, r.3][column]);
             Arc::new(StringArray::from(values.collect::<Vec<_>>()))
         };
-        let schema = Arc::new(Schema::new(vec![
-            Field::new("object_id", DataType::Utf8, false),
-            Field::new("label", DataType::Utf8, false),
-            Field::new("split", DataType::Utf8, true),
-            Field::new("a", DataType::Utf8, false),
-            Field::new("b", DataType::Utf8, false),
-            Field::new("t", DataType::Int64, false),
-            Field::new("dfr", DataType::Float64, true),
-        ]));
+        let schema = dfr_plugin_sdk::trends_schema();
         RecordBatch::try_new(
             schema,
             vec![

@@ -20,7 +20,9 @@ mod stage;
 mod trend_summary;
 
 pub use arrow;
-pub use metadata::{ParamSpec, ParamType, PluginMetadata, StageKind, TableKind, trends_schema};
+pub use metadata::{
+    ParamSpec, ParamType, PluginMetadata, StageKind, TableKind, features_schema, trends_schema,
+};
 pub use objects::{WholeObjects, object_ranges};
 pub use serde_json;
 pub use stage::{BatchReader, Params, Stage, StageError, train_rows};

@@ -141,6 +141,19 @@ impl TableKind {
     }
 }
 
+/// The schema of a features table: `object_id, label, split`, then one nullable `Float64`
+/// column per feature name, in order.
+pub fn features_schema(names: &[String]) -> arrow::datatypes::SchemaRef {
+    use arrow::datatypes::Field;
+    let mut fields = vec![
+        Field::new("object_id", DataType::Utf8, false),
+        Field::new("label", DataType::Utf8, false),
+        Field::new("split", DataType::Utf8, true),
+    ];
+    fields.extend(names.iter().map(|n| Field::new(n, DataType::Float64, true)));
+    std::sync::Arc::new(Schema::new(fields))
+}
+
 /// The schema of a trends table, as every miner writes it: `object_id, label, split, a, b, t,
 /// dfr` (t 1-based, dfr nullable), tagged `dfr.table = trends`.
 pub fn trends_schema() -> arrow::datatypes::SchemaRef {

@@ -15,14 +15,12 @@ use dfr_plugin_sdk::arrow::array::{
     StringBuilder,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{
-    DataType, Field, Float64Type, Int64Type, Schema, SchemaRef,
-};
+use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, Int64Type, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
     BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind, TrendSummary, WholeObjects, object_ranges,
+    TableKind, TrendSummary, WholeObjects, features_schema, object_ranges,
 };
 
 /// The summary features of one pair, in column order.
@@ -157,19 +155,13 @@ impl RecordBatchReader for Summaries {
     }
 }
 
-/// The features schema for these pairs.
+/// The features schema for these pairs: `a|b|<feature>` for each pair, in order.
 fn schema(pairs: &[(String, String)]) -> SchemaRef {
-    let mut fields = vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("label", DataType::Utf8, false),
-        Field::new("split", DataType::Utf8, true),
-    ];
-    for (a, b) in pairs {
-        fields.extend(
-            FEATURES.iter().map(|f| Field::new(format!("{a}|{b}|{f}"), DataType::Float64, true)),
-        );
-    }
-    Arc::new(Schema::new(fields))
+    let names: Vec<String> = pairs
+        .iter()
+        .flat_map(|(a, b)| FEATURES.iter().map(move |f| format!("{a}|{b}|{f}")))
+        .collect();
+    features_schema(&names)
 }
 
 impl Stage for SummaryStage {
