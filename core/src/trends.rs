@@ -7,6 +7,8 @@
 //! class-level trend is the mean trend of a (class, pair) over the class's objects, with its own
 //! peak and a support: the share of the class's objects whose own peak is at the same t.
 
+use std::collections::HashMap;
+
 use serde::Serialize;
 
 pub use dfr_plugin_sdk::TrendSummary;
@@ -45,6 +47,11 @@ impl ClassTrendBuilder {
 
     /// Adds one object's trend.
     pub fn add(&mut self, values: &[Option<f64>]) {
+        self.add_summarised(values, TrendSummary::of(values, f64::INFINITY).peak_t);
+    }
+
+    /// Adds one object's trend whose peak t is already known.
+    fn add_summarised(&mut self, values: &[Option<f64>], peak_t: Option<usize>) {
         if self.sums.len() < values.len() {
             self.sums.resize(values.len(), 0.0);
             self.counts.resize(values.len(), 0);
@@ -56,7 +63,7 @@ impl ClassTrendBuilder {
             }
         }
         self.objects += 1;
-        if let Some(t) = TrendSummary::of(values, f64::INFINITY).peak_t {
+        if let Some(t) = peak_t {
             if self.peaks_at.len() < t {
                 self.peaks_at.resize(t, 0);
             }
@@ -115,8 +122,47 @@ pub struct ClassPairTrend {
     pub trend: ClassTrend,
 }
 
-/// A sensor pair by name, and a trend's values by t − 1.
-type PairValues = ((String, String), Vec<Option<f64>>);
+/// One (object, pair) trend's summary as the collector hands it on: borrowed, so that handing
+/// on millions of them allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectTrendRef<'a> {
+    /// The object.
+    pub object_id: &'a str,
+    /// Its class.
+    pub class: &'a str,
+    /// The pair's first sensor.
+    pub a: &'a str,
+    /// The pair's second sensor.
+    pub b: &'a str,
+    /// The summary.
+    pub summary: &'a TrendSummary,
+}
+
+impl ObjectTrendRef<'_> {
+    /// An owned copy.
+    pub fn to_owned(&self) -> ObjectTrend {
+        ObjectTrend {
+            object_id: self.object_id.to_string(),
+            class: self.class.to_string(),
+            a: self.a.to_string(),
+            b: self.b.to_string(),
+            summary: self.summary.clone(),
+        }
+    }
+}
+
+impl ObjectTrend {
+    /// A borrowed view.
+    pub fn as_ref(&self) -> ObjectTrendRef<'_> {
+        ObjectTrendRef {
+            object_id: &self.object_id,
+            class: &self.class,
+            a: &self.a,
+            b: &self.b,
+            summary: &self.summary,
+        }
+    }
+}
 
 /// Where a [`TrendCollector`] hands each object's per-pair summaries, as soon as the object's
 /// trends have streamed past. The store's sorted Parquet writer is one; a `Vec` is another (for
@@ -127,31 +173,97 @@ pub trait ObjectTrendSink {
     type Error: std::error::Error + Send + Sync + 'static;
 
     /// Takes one (object, pair) summary.
-    fn accept(&mut self, trend: ObjectTrend) -> Result<(), Self::Error>;
+    fn accept(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), Self::Error>;
 }
 
 /// Collects every summary in memory: for tests and small data only.
 impl ObjectTrendSink for Vec<ObjectTrend> {
     type Error = std::convert::Infallible;
 
-    fn accept(&mut self, trend: ObjectTrend) -> Result<(), Self::Error> {
-        self.push(trend);
+    fn accept(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), Self::Error> {
+        self.push(trend.to_owned());
         Ok(())
     }
+}
+
+/// Names to small dense ids, looked up by `&str` without allocating.
+#[derive(Debug, Default)]
+struct PairIds {
+    names: Vec<(String, String)>,
+    ids: HashMap<String, HashMap<String, usize>>,
+    /// Pair ids in the order rows first presented them, and each id's place in that cycle: a
+    /// miner repeats its pairs in one order (at every t, or t after t for one pair), so a row's
+    /// pair is nearly always the previous row's or the next in the cycle, checked by comparing
+    /// the names rather than hashing them.
+    cycle: Vec<usize>,
+    place: Vec<usize>,
+    last: usize,
+}
+
+impl PairIds {
+    fn is(&self, id: usize, a: &str, b: &str) -> bool {
+        let (x, y) = &self.names[id];
+        x == a && y == b
+    }
+
+    /// The id of the pair (a, b), registering it when new.
+    fn of(&mut self, a: &str, b: &str) -> usize {
+        if let Some(&id) = self.cycle.get(self.last) {
+            if self.is(id, a, b) {
+                return id;
+            }
+            let next = (self.last + 1) % self.cycle.len();
+            if self.is(self.cycle[next], a, b) {
+                self.last = next;
+                return self.cycle[next];
+            }
+        }
+        let id = match self.ids.get(a).and_then(|partners| partners.get(b)) {
+            Some(&id) => id,
+            None => {
+                let id = self.names.len();
+                self.names.push((a.to_string(), b.to_string()));
+                self.ids.entry(a.to_string()).or_default().insert(b.to_string(), id);
+                self.place.push(self.cycle.len());
+                self.cycle.push(id);
+                id
+            }
+        };
+        self.last = self.place[id];
+        id
+    }
+}
+
+/// The object whose trends are streaming past.
+#[derive(Debug)]
+struct CurrentObject {
+    id: String,
+    class: usize,
 }
 
 /// Summarises a trends stream (rows grouped by object, in any t and pair order within an
 /// object) as it streams past: each object's per-pair summaries go to the sink `S` as the object
 /// completes, and per-(class, pair) accumulators build the class-level trends. Memory holds one
 /// object's trends plus one accumulator per (class, pair), whatever the number of objects.
+///
+/// Pairs and classes are given dense ids as they first appear, so a row costs a few short
+/// string comparisons and no hashing or allocation.
 #[derive(Debug)]
 pub struct TrendCollector<S> {
     local_threshold: f64,
-    current: Option<(String, String)>,
-    values: Vec<PairValues>,
-    index: std::collections::HashMap<(String, String), usize>,
+    pairs: PairIds,
+    class_ids: HashMap<String, usize>,
+    class_names: Vec<String>,
+    /// By class id, then pair id.
+    builders: Vec<Vec<ClassTrendBuilder>>,
+    current: Option<CurrentObject>,
+    /// The current object's trend values by pair id (index t − 1), and the pair ids it has so
+    /// far in the order they first appeared.
+    values: Vec<Vec<Option<f64>>>,
+    present: Vec<usize>,
+    in_object: Vec<bool>,
+    objects: u64,
     sink: S,
-    classes: std::collections::BTreeMap<(String, String, String), ClassTrendBuilder>,
 }
 
 impl<S: ObjectTrendSink> TrendCollector<S> {
@@ -160,11 +272,16 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     pub fn new(local_threshold: f64, sink: S) -> Self {
         TrendCollector {
             local_threshold,
+            pairs: PairIds::default(),
+            class_ids: HashMap::new(),
+            class_names: Vec::new(),
+            builders: Vec::new(),
             current: None,
             values: Vec::new(),
-            index: std::collections::HashMap::new(),
+            present: Vec::new(),
+            in_object: Vec::new(),
+            objects: 0,
             sink,
-            classes: std::collections::BTreeMap::new(),
         }
     }
 
@@ -187,21 +304,25 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         let dfr = cast(batch.column(6), &DataType::Float64)?;
         let dfr = dfr.as_primitive::<Float64Type>();
         for r in 0..batch.num_rows() {
-            if self.current.as_ref().is_none_or(|(id, _)| id != ids.value(r)) {
+            let id = ids.value(r);
+            if self.current.as_ref().is_none_or(|c| c.id != id) {
                 self.end_object().map_err(|e| arrow::error::ArrowError::ExternalError(e.into()))?;
-                self.current = Some((ids.value(r).to_string(), labels.value(r).to_string()));
+                let class = self.class_id(labels.value(r));
+                self.objects += 1;
+                self.current = Some(CurrentObject { id: id.to_string(), class });
             }
-            let pair = (a.value(r).to_string(), b.value(r).to_string());
-            let slot = match self.index.get(&pair) {
-                Some(&i) => i,
-                None => {
-                    self.index.insert(pair.clone(), self.values.len());
-                    self.values.push((pair, Vec::new()));
-                    self.values.len() - 1
-                }
-            };
+            let pair = self.pairs.of(a.value(r), b.value(r));
+            if self.values.len() <= pair {
+                self.values.resize_with(pair + 1, Vec::new);
+                self.in_object.resize(pair + 1, false);
+            }
+            let values = &mut self.values[pair];
+            if !self.in_object[pair] {
+                self.in_object[pair] = true;
+                self.present.push(pair);
+                values.clear();
+            }
             let index = (t.value(r).max(1) - 1) as usize;
-            let values = &mut self.values[slot].1;
             if values.len() <= index {
                 values.resize(index + 1, None);
             }
@@ -210,32 +331,67 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         Ok(())
     }
 
+    /// The objects seen so far (the last one perhaps still incomplete).
+    pub fn objects(&self) -> u64 {
+        self.objects
+    }
+
+    fn class_id(&mut self, class: &str) -> usize {
+        if let Some(&id) = self.class_ids.get(class) {
+            return id;
+        }
+        let id = self.class_names.len();
+        self.class_names.push(class.to_string());
+        self.class_ids.insert(class.to_string(), id);
+        self.builders.push(Vec::new());
+        id
+    }
+
     /// Summarises the object that just completed and hands its summaries to the sink.
     fn end_object(&mut self) -> Result<(), S::Error> {
-        let Some((id, class)) = self.current.take() else { return Ok(()) };
-        self.index.clear();
-        for ((a, b), values) in self.values.drain(..) {
-            self.classes.entry((class.clone(), a.clone(), b.clone())).or_default().add(&values);
-            self.sink.accept(ObjectTrend {
-                object_id: id.clone(),
-                class: class.clone(),
+        let Some(object) = self.current.take() else { return Ok(()) };
+        let builders = &mut self.builders[object.class];
+        for &pair in &self.present {
+            self.in_object[pair] = false;
+            let values = &self.values[pair];
+            let summary = TrendSummary::of(values, self.local_threshold);
+            if builders.len() <= pair {
+                builders.resize_with(pair + 1, ClassTrendBuilder::new);
+            }
+            builders[pair].add_summarised(values, summary.peak_t);
+            let (a, b) = &self.pairs.names[pair];
+            self.sink.accept(ObjectTrendRef {
+                object_id: &object.id,
+                class: &self.class_names[object.class],
                 a,
                 b,
-                summary: TrendSummary::of(&values, self.local_threshold),
+                summary: &summary,
             })?;
         }
+        self.present.clear();
         Ok(())
     }
 
     /// Hands the last object to the sink; returns the sink (to be finished by its owner) and
-    /// the class-level trends (by class, pair).
+    /// the class-level trends, ordered by class, then pair.
     pub fn finish(mut self) -> Result<(S, Vec<ClassPairTrend>), S::Error> {
         self.end_object()?;
-        let classes = self
-            .classes
-            .into_iter()
-            .map(|((class, a, b), builder)| ClassPairTrend { class, a, b, trend: builder.finish() })
-            .collect();
+        let mut classes: Vec<ClassPairTrend> = Vec::new();
+        for (class, builders) in self.builders.iter().enumerate() {
+            for (pair, builder) in builders.iter().enumerate() {
+                if builder.objects == 0 {
+                    continue;
+                }
+                let (a, b) = &self.pairs.names[pair];
+                classes.push(ClassPairTrend {
+                    class: self.class_names[class].clone(),
+                    a: a.clone(),
+                    b: b.clone(),
+                    trend: builder.finish(),
+                });
+            }
+        }
+        classes.sort_by(|x, y| (&x.class, &x.a, &x.b).cmp(&(&y.class, &y.a, &y.b)));
         Ok((self.sink, classes))
     }
 }
@@ -313,7 +469,7 @@ mod tests {
     impl ObjectTrendSink for Full {
         type Error = std::io::Error;
 
-        fn accept(&mut self, _: ObjectTrend) -> Result<(), Self::Error> {
+        fn accept(&mut self, _: ObjectTrendRef<'_>) -> Result<(), Self::Error> {
             Err(std::io::Error::other("disk full"))
         }
     }

@@ -27,7 +27,7 @@ use std::time::Instant;
 
 use arrow::array::{Array, AsArray, RecordBatchReader};
 use criterion::{Criterion, criterion_group, criterion_main};
-use dfr_core::trends::{ClassPairTrend, ClassTrendBuilder, ObjectTrend, TrendSummary};
+use dfr_core::trends::{ClassPairTrend, ClassTrendBuilder, ObjectTrendRef, TrendSummary};
 use dfr_store::{
     NewRun, SummaryLayout, SummaryWriter, TrendQuery, Workspace, open_panel_file,
     query_object_summaries,
@@ -119,13 +119,15 @@ async fn build(root: &Path, objects: usize, layout: SummaryLayout, other_runs: u
                 *v = (rng.next() > 0.01).then_some(noise + signal);
             }
             builders[c][p].add(&values);
+            let class = class(c);
+            let summary = TrendSummary::of(&values, 0.0);
             writer
-                .push(&ObjectTrend {
-                    object_id: object_id.clone(),
-                    class: class(c),
-                    a: a.clone(),
-                    b: b.clone(),
-                    summary: TrendSummary::of(&values, 0.0),
+                .push(ObjectTrendRef {
+                    object_id: &object_id,
+                    class: &class,
+                    a,
+                    b,
+                    summary: &summary,
                 })
                 .expect("push");
         }

@@ -21,7 +21,7 @@ pub use summaries::{
     ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,
     read_object_summaries, write_object_summaries,
 };
-pub use table_file::{TableFormat, write_table_file};
+pub use table_file::{TableFormat, write_table_file, write_trends_file};
 pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,

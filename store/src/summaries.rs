@@ -37,7 +37,7 @@ use arrow::compute::{SortOptions, and, interleave, or, take_record_batch};
 use arrow::datatypes::{DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef};
 use arrow::error::ArrowError;
 use arrow::row::{RowConverter, Rows, SortField};
-use dfr_core::trends::{ObjectTrend, ObjectTrendSink};
+use dfr_core::trends::{ObjectTrend, ObjectTrendRef, ObjectTrendSink};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
@@ -155,19 +155,20 @@ impl Buffer {
         }
     }
 
-    fn push(&mut self, t: &ObjectTrend) {
-        self.object_id.append_value(&t.object_id);
-        self.class.append_value(&t.class);
-        self.a.append_value(&t.a);
-        self.b.append_value(&t.b);
+    fn push(&mut self, t: ObjectTrendRef<'_>) {
+        self.object_id.append_value(t.object_id);
+        self.class.append_value(t.class);
+        self.a.append_value(t.a);
+        self.b.append_value(t.b);
         self.peak_t.append_option(t.summary.peak_t.map(|p| p as i64));
         self.peak_value.append_option(t.summary.peak_value);
         self.mean.append_option(t.summary.mean);
         self.max_abs.append_option(t.summary.max_abs);
         self.std.append_option(t.summary.std);
-        self.local_peaks
-            .values()
-            .append_slice(&t.summary.local_peaks.iter().map(|&p| p as i64).collect::<Vec<_>>());
+        let peaks = self.local_peaks.values();
+        for &p in &t.summary.local_peaks {
+            peaks.append_value(p as i64);
+        }
         self.local_peaks.append(true);
         self.len += 1;
     }
@@ -297,7 +298,7 @@ impl SummaryWriter {
     }
 
     /// Adds one (object, pair) summary; a full buffer is sorted and spilled.
-    pub fn push(&mut self, trend: &ObjectTrend) -> Result<(), StoreError> {
+    pub fn push(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
         self.buffer.push(trend);
         self.rows += 1;
         if self.buffer.len >= self.layout.spill_rows {
@@ -374,8 +375,8 @@ fn write_spill(
 impl ObjectTrendSink for SummaryWriter {
     type Error = StoreError;
 
-    fn accept(&mut self, trend: ObjectTrend) -> Result<(), StoreError> {
-        self.push(&trend)
+    fn accept(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
+        self.push(trend)
     }
 }
 
@@ -559,7 +560,7 @@ impl Iterator for Merge {
 pub fn write_object_summaries(path: &Path, rows: &[ObjectTrend]) -> Result<u64, StoreError> {
     let mut writer = SummaryWriter::create(path)?;
     for row in rows {
-        writer.push(row)?;
+        writer.push(row.as_ref())?;
     }
     Ok(writer.finish()?.rows)
 }
@@ -1184,7 +1185,7 @@ mod tests {
     fn write(path: &Path, input: &[ObjectTrend], layout: SummaryLayout) -> WrittenSummaries {
         let mut writer = SummaryWriter::with_layout(path, layout).expect("writer");
         for t in input {
-            writer.push(t).expect("push");
+            writer.push(t.as_ref()).expect("push");
         }
         writer.finish().expect("finish")
     }
@@ -1268,7 +1269,7 @@ mod tests {
         let path = dir.path().join("summaries.parquet");
         let mut writer = SummaryWriter::with_layout(&path, SMALL).expect("writer");
         for t in &trends(10) {
-            writer.push(t).expect("push");
+            writer.push(t.as_ref()).expect("push");
         }
         assert_eq!(files_in(dir.path()).len(), 1, "spilled while pushing");
         drop(writer);
@@ -1365,7 +1366,7 @@ mod tests {
         let input = trends(4);
         let mut batch = Buffer::new();
         for t in &input {
-            batch.push(t);
+            batch.push(t.as_ref());
         }
         let batch = batch.take().expect("batch");
         let keep: Vec<usize> = (0..9).collect();

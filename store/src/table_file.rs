@@ -7,6 +7,7 @@ use arrow::array::RecordBatchReader;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 
 use crate::StoreError;
 
@@ -34,6 +35,33 @@ impl TableFormat {
 pub fn write_table_file(
     path: &Path,
     reader: &mut dyn RecordBatchReader,
+) -> Result<u64, StoreError> {
+    write_with(path, reader, default_properties())
+}
+
+/// Writes a mining run's trends (`object_id, label, split, a, b, t, dfr`) to `path` as Parquet:
+/// as [`write_table_file`], but with no dictionary for `dfr`, whose values are nearly all
+/// distinct (a dictionary would be tried and abandoned in every row group).
+pub fn write_trends_file(
+    path: &Path,
+    reader: &mut dyn RecordBatchReader,
+) -> Result<u64, StoreError> {
+    let props = default_properties()
+        .into_builder()
+        .set_column_dictionary_enabled(ColumnPath::from("dfr"), false)
+        .build();
+    write_with(path, reader, props)
+}
+
+/// Parquet's properties for a user's table: zstd, the rest parquet's defaults.
+fn default_properties() -> WriterProperties {
+    WriterProperties::builder().set_compression(Compression::ZSTD(ZstdLevel::default())).build()
+}
+
+fn write_with(
+    path: &Path,
+    reader: &mut dyn RecordBatchReader,
+    props: WriterProperties,
 ) -> Result<u64, StoreError> {
     let format = TableFormat::from_path(path).ok_or_else(|| StoreError::Io {
         path: path.to_path_buf(),
@@ -68,9 +96,6 @@ pub fn write_table_file(
             std::io::Write::flush(&mut inner).map_err(io)?;
         }
         TableFormat::Parquet => {
-            let props = WriterProperties::builder()
-                .set_compression(Compression::ZSTD(ZstdLevel::default()))
-                .build();
             let mut writer =
                 ArrowWriter::try_new(file, reader.schema(), Some(props)).map_err(parquet_err)?;
             for batch in reader {

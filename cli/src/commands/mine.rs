@@ -8,12 +8,15 @@ use std::time::Instant;
 use anyhow::{Context as _, bail};
 use arrow::array::{Array, AsArray, RecordBatch, RecordBatchIterator, RecordBatchReader};
 use arrow::datatypes::SchemaRef;
+use arrow::error::ArrowError;
 use clap::Args;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
 use dfr_core::pipeline::{FittedChain, StageSpec, plan};
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::{NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file};
+use dfr_store::{
+    NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file, write_trends_file,
+};
 use serde_json::{Map, Value, json};
 
 use super::Context;
@@ -284,7 +287,22 @@ async fn mine(
     Ok(())
 }
 
+/// What flows from the mining thread to the two consumers: a batch, or word that the run has
+/// failed elsewhere (so that a consumer drops its output instead of committing it).
+type Delivery = Result<RecordBatch, ArrowError>;
+
+/// Batches in flight per consumer: enough to keep both busy while the miner works on the next
+/// chunk, few enough that memory stays a handful of batches.
+const IN_FLIGHT: usize = 2;
+
 /// Streams the trends into the run's folder (and `out`); returns the rows and the stored file.
+///
+/// Three threads share the work: this one pulls the trends out of the plugins (the miner mines
+/// each chunk on every core), one writes `trends.parquet`, and one summarises the trends
+/// (object summaries to `summaries.parquet`, class-level trends for the catalog). Each batch
+/// goes to both consumers; a bounded channel to each keeps memory to a few batches. The first
+/// error anywhere stops the stream, and the consumers that did not fail are told to drop what
+/// they wrote.
 fn mine_into(
     ws: &Workspace,
     chain: &mut FittedChain,
@@ -297,21 +315,84 @@ fn mine_into(
     let stored = dir.join("trends.parquet");
     let bar = progress::objects("mining", Some(counts.objects as usize));
     let reader = chain.stream(source)?;
+    let schema = reader.schema();
     // Object summaries go to the sorted writer as each object completes (bounded memory: it
     // spills sorted runs beside the file and merges them at the end).
     let summaries = SummaryWriter::create(&dir.join("summaries.parquet"))?;
-    let mut reader = Progress {
-        inner: reader,
-        bar: bar.clone(),
-        current: None,
-        done: 0,
-        collector: TrendCollector::new(0.0, summaries),
-    };
-    let rows = write_table_file(&stored, &mut reader);
+    let outcome = std::thread::scope(|scope| {
+        let (to_writer, for_writer) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
+        let (to_collector, for_collector) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
+        let writer = {
+            let stored = &stored;
+            std::thread::Builder::new().name("trends-writer".into()).spawn_scoped(
+                scope,
+                move || {
+                    let mut batches = RecordBatchIterator::new(for_writer, schema);
+                    write_trends_file(stored, &mut batches)
+                },
+            )?
+        };
+        let collector = {
+            let bar = bar.clone();
+            let work = move || -> anyhow::Result<Vec<ClassPairTrend>> {
+                let mut collector = TrendCollector::new(0.0, summaries);
+                for delivery in for_collector {
+                    collector.observe(&delivery?)?;
+                    bar.set_position(collector.objects());
+                }
+                let (summaries, classes) = collector.finish()?;
+                summaries.finish()?;
+                Ok(classes)
+            };
+            std::thread::Builder::new().name("trend-summaries".into()).spawn_scoped(scope, work)?
+        };
+        let mut failed: Option<ArrowError> = None;
+        for item in reader {
+            match item {
+                Ok(batch) => {
+                    // A consumer that hung up has failed; its error comes from its join.
+                    if to_writer.send(Ok(batch.clone())).is_err()
+                        || to_collector.send(Ok(batch)).is_err()
+                    {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
+        }
+        let written = match failed {
+            Some(e) => {
+                let abandon = || Err(ArrowError::ExternalError("the run failed".into()));
+                let _ = to_writer.send(abandon());
+                let _ = to_collector.send(abandon());
+                drop((to_writer, to_collector));
+                let _ = (writer.join(), collector.join());
+                return Err(anyhow::Error::new(e));
+            }
+            None => {
+                drop(to_writer);
+                // If the writer failed, the collector must not commit: tell it first.
+                let written =
+                    writer.join().map_err(|_| anyhow::anyhow!("the trends writer panicked"))?;
+                if written.is_err() {
+                    let _ = to_collector.send(Err(ArrowError::ExternalError(
+                        "the trends file was not written".into(),
+                    )));
+                }
+                drop(to_collector);
+                let classes = collector
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("the trend collector panicked"))?;
+                (written?, classes?)
+            }
+        };
+        Ok(written)
+    });
     bar.finish_and_clear();
-    let rows = rows?;
-    let (summaries, classes) = reader.collector.finish()?;
-    summaries.finish()?;
+    let (rows, classes) = outcome?;
     if let Some(out) = out {
         // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
         let mut back = open_panel_file(&stored)?;
@@ -328,43 +409,6 @@ fn mine_into(
     }
     let relative = stored.strip_prefix(ws.root()).unwrap_or(&stored).display().to_string();
     Ok((rows, relative, classes))
-}
-
-/// Advances a progress bar as objects stream past.
-struct Progress {
-    inner: BatchReader,
-    bar: indicatif::ProgressBar,
-    current: Option<String>,
-    done: u64,
-    collector: TrendCollector<SummaryWriter>,
-}
-
-impl Iterator for Progress {
-    type Item = Result<RecordBatch, arrow::error::ArrowError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        let item = self.inner.next()?;
-        if let Ok(batch) = &item {
-            if let Err(e) = self.collector.observe(batch) {
-                return Some(Err(e));
-            }
-            let ids = batch.column(0).as_string::<i32>();
-            for i in 0..batch.num_rows() {
-                if self.current.as_deref() != Some(ids.value(i)) {
-                    self.current = Some(ids.value(i).to_string());
-                    self.done += 1;
-                }
-            }
-            self.bar.set_position(self.done);
-        }
-        Some(item)
-    }
-}
-
-impl RecordBatchReader for Progress {
-    fn schema(&self) -> SchemaRef {
-        self.inner.schema()
-    }
 }
 
 /// Seconds per dFr value of the miner plugin on this machine, measured on a generated panel
