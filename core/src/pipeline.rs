@@ -8,6 +8,9 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use arrow::array::{RecordBatch, RecordBatchReader};
+use arrow::datatypes::SchemaRef;
+use arrow::error::ArrowError;
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -188,6 +191,30 @@ fn open_through(
             )
         }
     })
+}
+
+/// A stream that shows each of its batches to a tap as it passes.
+struct Tapped {
+    inner: BatchReader,
+    tap: Box<dyn FnMut(&RecordBatch) + Send>,
+}
+
+impl Iterator for Tapped {
+    type Item = Result<RecordBatch, ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let item = self.inner.next()?;
+        if let Ok(batch) = &item {
+            (self.tap)(batch);
+        }
+        Some(item)
+    }
+}
+
+impl RecordBatchReader for Tapped {
+    fn schema(&self) -> SchemaRef {
+        self.inner.schema()
+    }
 }
 
 /// Why a chain cannot run.
@@ -450,6 +477,25 @@ impl FittedChain {
     ) -> Result<BatchReader, PipelineError> {
         let stages = stages.min(self.stages.len());
         open_through(&mut self.stages[..stages], source)
+    }
+
+    /// One streaming pass of a fresh source through every stage, showing `tap` each batch that
+    /// stage `after` (0-based) hands to the next: what flows between two stages is seen without
+    /// a second pass (`dfr mine` counts the normalised panel this way as it mines it).
+    pub fn stream_tapped(
+        &mut self,
+        after: usize,
+        tap: Box<dyn FnMut(&RecordBatch) + Send>,
+        source: &dyn Fn() -> Result<BatchReader, String>,
+    ) -> Result<BatchReader, PipelineError> {
+        let split = (after + 1).min(self.stages.len());
+        let (head, tail) = self.stages.split_at_mut(split);
+        let tapped: BatchReader = Box::new(Tapped { inner: open_through(head, source)?, tap });
+        let upstream = std::cell::RefCell::new(Some(tapped));
+        let once = || {
+            upstream.borrow_mut().take().ok_or_else(|| "the tapped stream read twice".to_string())
+        };
+        open_through(tail, &once)
     }
 
     /// What ran, for the catalog.

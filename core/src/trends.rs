@@ -186,9 +186,10 @@ impl ObjectTrendSink for Vec<ObjectTrend> {
     }
 }
 
-/// Names to small dense ids, looked up by `&str` without allocating.
+/// Dense ids (0, 1, …, in order of first appearance) for sensor pairs by name, looked up by
+/// `&str` without allocating. Streams name a pair on every row, so the common cases are fast.
 #[derive(Debug, Default)]
-struct PairIds {
+pub struct PairIndex {
     names: Vec<(String, String)>,
     ids: HashMap<String, HashMap<String, usize>>,
     /// Pair ids in the order rows first presented them, and each id's place in that cycle: a
@@ -200,14 +201,35 @@ struct PairIds {
     last: usize,
 }
 
-impl PairIds {
+impl PairIndex {
+    /// An empty index.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The names of pair `id`.
+    pub fn names(&self, id: usize) -> (&str, &str) {
+        let (a, b) = &self.names[id];
+        (a, b)
+    }
+
+    /// How many pairs have ids.
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Whether no pair has an id yet.
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+
     fn is(&self, id: usize, a: &str, b: &str) -> bool {
         let (x, y) = &self.names[id];
         x == a && y == b
     }
 
     /// The id of the pair (a, b), registering it when new.
-    fn of(&mut self, a: &str, b: &str) -> usize {
+    pub fn of(&mut self, a: &str, b: &str) -> usize {
         if let Some(&id) = self.cycle.get(self.last) {
             if self.is(id, a, b) {
                 return id;
@@ -251,7 +273,7 @@ struct CurrentObject {
 #[derive(Debug)]
 pub struct TrendCollector<S> {
     local_threshold: f64,
-    pairs: PairIds,
+    pairs: PairIndex,
     class_ids: HashMap<String, usize>,
     class_names: Vec<String>,
     /// By class id, then pair id.
@@ -272,7 +294,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     pub fn new(local_threshold: f64, sink: S) -> Self {
         TrendCollector {
             local_threshold,
-            pairs: PairIds::default(),
+            pairs: PairIndex::new(),
             class_ids: HashMap::new(),
             class_names: Vec::new(),
             builders: Vec::new(),

@@ -8,6 +8,7 @@
 mod dataset_file;
 mod error;
 mod health;
+mod parallel_parquet;
 mod runs;
 pub mod summaries;
 mod table_file;
@@ -16,6 +17,7 @@ mod workspace;
 
 pub use error::StoreError;
 pub use health::{Health, Problem, Recovered};
+pub use parallel_parquet::ParallelParquetWriter;
 pub use runs::{NewRun, RunRecord};
 pub use summaries::{
     ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,

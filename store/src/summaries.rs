@@ -23,21 +23,22 @@
 //! [`TrendCollector`]: dfr_core::trends::TrendCollector
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashMap};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow::array::{
-    Array, ArrayRef, AsArray, BooleanArray, Float64Array, Float64Builder, Int64Array, Int64Builder,
-    ListArray, ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
+    Array, ArrayRef, AsArray, BooleanArray, Float64Array, Int64Array, Int64Builder, ListArray,
+    ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
 };
 use arrow::compute::kernels::cmp::eq;
-use arrow::compute::{SortOptions, and, interleave, or, take_record_batch};
-use arrow::datatypes::{DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef};
+use arrow::compute::{and, interleave, or};
+use arrow::datatypes::{
+    DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef, UInt32Type,
+};
 use arrow::error::ArrowError;
-use arrow::row::{RowConverter, Rows, SortField};
-use dfr_core::trends::{ObjectTrend, ObjectTrendRef, ObjectTrendSink};
+use dfr_core::trends::{ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
@@ -62,9 +63,16 @@ const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
 /// Rows per record batch read back from a spill file, and per batch the merge writes.
 const MERGE_BATCH_ROWS: usize = 8192;
 
+/// Rows per batch each sorted run is read in during a merge: small, because a merge holds one
+/// batch of every run at once (with [`MAX_FAN_IN`] runs, about 20 MB in all).
+const RUN_BATCH_ROWS: usize = 1024;
+
 /// The most sorted runs one merge reads at once (each an open file and a batch in memory);
 /// more are merged in groups first.
 const MAX_FAN_IN: usize = 64;
+
+/// The most rows a writer reserves room for up front (a layout may allow more).
+const MAX_RESERVED_ROWS: usize = 1 << 20;
 
 /// Rows per record batch a query reads.
 const QUERY_BATCH_ROWS: usize = 8192;
@@ -121,104 +129,240 @@ pub struct WrittenSummaries {
     pub row_groups: usize,
 }
 
-/// The columns being buffered, in [`summaries_schema`] order.
-#[derive(Debug)]
-struct Buffer {
-    object_id: StringBuilder,
-    class: StringBuilder,
-    a: StringBuilder,
-    b: StringBuilder,
-    peak_t: Int64Builder,
-    peak_value: Float64Builder,
-    mean: Float64Builder,
-    max_abs: Float64Builder,
-    std: Float64Builder,
-    local_peaks: ListBuilder<Int64Builder>,
-    len: usize,
+/// The spill files' schema: the final columns, then the writer's pair and class ids, by which
+/// the merge orders rows without comparing their names.
+fn spill_schema() -> SchemaRef {
+    let mut fields: Vec<Field> =
+        summaries_schema().fields().iter().map(|f| f.as_ref().clone()).collect();
+    fields.push(Field::new("pair_id", DataType::UInt32, false));
+    fields.push(Field::new("class_id", DataType::UInt32, false));
+    Arc::new(Schema::new(fields))
 }
 
+/// Columns of [`spill_schema`] that are not in the final file.
+const SPILL_ONLY_COLUMNS: usize = 2;
+
+/// The pairs and classes a writer has seen, by dense id, for the whole of its life (so that
+/// ids mean the same in every spilled run).
+#[derive(Debug, Default)]
+struct Names {
+    pairs: PairIndex,
+    classes: Vec<String>,
+    class_ids: HashMap<String, u32>,
+    last_class: Option<u32>,
+}
+
+impl Names {
+    /// The id of `class` (consecutive summaries mostly share it: one object's pairs).
+    fn class(&mut self, class: &str) -> u32 {
+        if let Some(last) = self.last_class
+            && self.classes[last as usize] == class
+        {
+            return last;
+        }
+        let id = match self.class_ids.get(class) {
+            Some(&id) => id,
+            None => {
+                let id = self.classes.len() as u32;
+                self.classes.push(class.to_string());
+                self.class_ids.insert(class.to_string(), id);
+                id
+            }
+        };
+        self.last_class = Some(id);
+        id
+    }
+
+    /// Every id's place in the names' order: by (a, b) for pairs, by name for classes. The
+    /// ranks of the names known so far keep their relative order when names are added, so a
+    /// run sorted by the ranks of its time is sorted by the final ones too.
+    fn ranks(&self) -> Ranks {
+        Ranks {
+            pair: ranks_of((0..self.pairs.len()).map(|id| self.pairs.names(id)).collect()),
+            class: ranks_of(self.classes.iter().map(String::as_str).collect()),
+        }
+    }
+}
+
+/// The rank of each element of `keys` in their sorted order.
+fn ranks_of<K: Ord>(keys: Vec<K>) -> Vec<u32> {
+    let mut order: Vec<usize> = (0..keys.len()).collect();
+    order.sort_unstable_by(|&x, &y| keys[x].cmp(&keys[y]));
+    let mut rank = vec![0u32; keys.len()];
+    for (r, &i) in order.iter().enumerate() {
+        rank[i] = r as u32;
+    }
+    rank
+}
+
+/// Pair and class ids' ranks (see [`Names::ranks`]).
+#[derive(Debug, Clone, Default)]
+struct Ranks {
+    pair: Vec<u32>,
+    class: Vec<u32>,
+}
+
+impl Ranks {
+    /// The sort key's leading part — (a, b), peak_t (nulls last), class — as one integer whose
+    /// low 32 bits are left for the object's rank; object ids break the ties in a merge.
+    fn prefix(&self, pair: u32, peak_t: Option<i64>, class: u32) -> u128 {
+        let peak = peak_t.map_or(u32::MAX, |t| t.clamp(0, i64::from(u32::MAX - 1)) as u32);
+        (u128::from(self.pair[pair as usize]) << 96)
+            | (u128::from(peak) << 64)
+            | (u128::from(self.class[class as usize]) << 32)
+    }
+}
+
+/// The rows being buffered, compactly (about 50 bytes a row): names by id (an object's id
+/// once, as consecutive summaries share it), the numbers in columns with NaN or `u32::MAX` for
+/// a missing value (a trend's summaries are otherwise finite).
+#[derive(Debug, Default)]
+struct Buffer {
+    object_text: String,
+    object_ends: Vec<usize>,
+    object: Vec<u32>,
+    pair: Vec<u32>,
+    class: Vec<u32>,
+    peak_t: Vec<u32>,
+    peak_value: Vec<f64>,
+    mean: Vec<f64>,
+    max_abs: Vec<f64>,
+    std: Vec<f64>,
+    local_peaks: Vec<u32>,
+    local_peak_ends: Vec<u32>,
+}
+
+/// `peak_t`'s missing value in a [`Buffer`].
+const NO_PEAK: u32 = u32::MAX;
+
 impl Buffer {
-    fn new() -> Self {
+    /// An empty buffer with room for `rows` rows, so that filling it never doubles a column.
+    fn with_capacity(rows: usize) -> Self {
         Buffer {
-            object_id: StringBuilder::new(),
-            class: StringBuilder::new(),
-            a: StringBuilder::new(),
-            b: StringBuilder::new(),
-            peak_t: Int64Builder::new(),
-            peak_value: Float64Builder::new(),
-            mean: Float64Builder::new(),
-            max_abs: Float64Builder::new(),
-            std: Float64Builder::new(),
-            local_peaks: ListBuilder::new(Int64Builder::new())
-                .with_field(Arc::new(Field::new_list_field(DataType::Int64, false))),
-            len: 0,
+            object: Vec::with_capacity(rows),
+            pair: Vec::with_capacity(rows),
+            class: Vec::with_capacity(rows),
+            peak_t: Vec::with_capacity(rows),
+            peak_value: Vec::with_capacity(rows),
+            mean: Vec::with_capacity(rows),
+            max_abs: Vec::with_capacity(rows),
+            std: Vec::with_capacity(rows),
+            local_peak_ends: Vec::with_capacity(rows),
+            ..Buffer::default()
         }
     }
 
-    fn push(&mut self, t: ObjectTrendRef<'_>) {
-        self.object_id.append_value(t.object_id);
-        self.class.append_value(t.class);
-        self.a.append_value(t.a);
-        self.b.append_value(t.b);
-        self.peak_t.append_option(t.summary.peak_t.map(|p| p as i64));
-        self.peak_value.append_option(t.summary.peak_value);
-        self.mean.append_option(t.summary.mean);
-        self.max_abs.append_option(t.summary.max_abs);
-        self.std.append_option(t.summary.std);
-        let peaks = self.local_peaks.values();
-        for &p in &t.summary.local_peaks {
-            peaks.append_value(p as i64);
-        }
-        self.local_peaks.append(true);
-        self.len += 1;
+    fn len(&self) -> usize {
+        self.object.len()
     }
 
-    /// The buffered rows as a batch; the buffer is empty afterwards.
-    fn take(&mut self) -> Result<RecordBatch, ArrowError> {
-        self.len = 0;
+    fn object_id(&self, k: usize) -> &str {
+        let start = if k == 0 { 0 } else { self.object_ends[k - 1] };
+        &self.object_text[start..self.object_ends[k]]
+    }
+
+    fn push(&mut self, t: ObjectTrendRef<'_>, pair: u32, class: u32) {
+        let objects = self.object_ends.len();
+        if objects == 0 || self.object_id(objects - 1) != t.object_id {
+            self.object_text.push_str(t.object_id);
+            self.object_ends.push(self.object_text.len());
+        }
+        self.object.push((self.object_ends.len() - 1) as u32);
+        self.pair.push(pair);
+        self.class.push(class);
+        let s = t.summary;
+        let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+        self.peak_t.push(s.peak_t.map_or(NO_PEAK, |p| p.min(NO_PEAK as usize - 1) as u32));
+        self.peak_value.push(nan(s.peak_value));
+        self.mean.push(nan(s.mean));
+        self.max_abs.push(nan(s.max_abs));
+        self.std.push(nan(s.std));
+        self.local_peaks.extend(s.local_peaks.iter().map(|&p| p.min(u32::MAX as usize) as u32));
+        self.local_peak_ends.push(self.local_peaks.len() as u32);
+    }
+
+    fn peak(&self, r: usize) -> Option<i64> {
+        (self.peak_t[r] != NO_PEAK).then(|| i64::from(self.peak_t[r]))
+    }
+
+    /// The rows in the sort order (a, b, peak_t nulls last, class, object_id), compared as
+    /// integers: the names' ranks, and each object id's rank among the buffer's objects.
+    fn order(&self, ranks: &Ranks) -> Vec<u32> {
+        let ids = (0..self.object_ends.len()).map(|k| self.object_id(k)).collect();
+        let object_rank = ranks_of(ids);
+        let mut keyed: Vec<(u128, u32)> = (0..self.len())
+            .map(|r| {
+                let prefix = ranks.prefix(self.pair[r], self.peak(r), self.class[r]);
+                (prefix | u128::from(object_rank[self.object[r] as usize]), r as u32)
+            })
+            .collect();
+        keyed.sort_unstable();
+        keyed.into_iter().map(|(_, r)| r).collect()
+    }
+
+    /// Rows `rows`, in that order, as a batch of [`spill_schema`].
+    fn batch(&self, rows: &[u32], names: &Names) -> Result<RecordBatch, ArrowError> {
+        let n = rows.len();
+        let rows = || rows.iter().map(|&r| r as usize);
+        let mut object_id = StringBuilder::with_capacity(n, n * 8);
+        let mut class = StringBuilder::with_capacity(n, n * 4);
+        let mut a = StringBuilder::with_capacity(n, n * 4);
+        let mut b = StringBuilder::with_capacity(n, n * 4);
+        let mut local_peaks = ListBuilder::new(Int64Builder::new())
+            .with_field(Arc::new(Field::new_list_field(DataType::Int64, false)));
+        for r in rows() {
+            object_id.append_value(self.object_id(self.object[r] as usize));
+            class.append_value(&names.classes[self.class[r] as usize]);
+            let (x, y) = names.pairs.names(self.pair[r] as usize);
+            a.append_value(x);
+            b.append_value(y);
+            let start = if r == 0 { 0 } else { self.local_peak_ends[r - 1] as usize };
+            let peaks = &self.local_peaks[start..self.local_peak_ends[r] as usize];
+            for &p in peaks {
+                local_peaks.values().append_value(i64::from(p));
+            }
+            local_peaks.append(true);
+        }
+        let numbers = |column: &[f64]| -> ArrayRef {
+            Arc::new(
+                rows().map(|r| Some(column[r]).filter(|v| !v.is_nan())).collect::<Float64Array>(),
+            )
+        };
         RecordBatch::try_new(
-            summaries_schema(),
+            spill_schema(),
             vec![
-                Arc::new(self.object_id.finish()),
-                Arc::new(self.class.finish()),
-                Arc::new(self.a.finish()),
-                Arc::new(self.b.finish()),
-                Arc::new(self.peak_t.finish()),
-                Arc::new(self.peak_value.finish()),
-                Arc::new(self.mean.finish()),
-                Arc::new(self.max_abs.finish()),
-                Arc::new(self.std.finish()),
-                Arc::new(self.local_peaks.finish()),
+                Arc::new(object_id.finish()),
+                Arc::new(class.finish()),
+                Arc::new(a.finish()),
+                Arc::new(b.finish()),
+                Arc::new(rows().map(|r| self.peak(r)).collect::<Int64Array>()),
+                numbers(&self.peak_value),
+                numbers(&self.mean),
+                numbers(&self.max_abs),
+                numbers(&self.std),
+                Arc::new(local_peaks.finish()),
+                Arc::new(rows().map(|r| self.pair[r]).collect::<UInt32Array>()),
+                Arc::new(rows().map(|r| self.class[r]).collect::<UInt32Array>()),
             ],
         )
     }
+
+    /// The buffer in sort order, as batches of [`spill_schema`] of at most
+    /// [`MERGE_BATCH_ROWS`] rows, built one at a time so that sorting costs little memory.
+    fn sorted_batches<'a>(
+        &'a self,
+        names: &'a Names,
+    ) -> impl Iterator<Item = Result<RecordBatch, ArrowError>> + 'a {
+        let order = self.order(&names.ranks());
+        let chunks: Vec<Vec<u32>> = order.chunks(MERGE_BATCH_ROWS).map(<[u32]>::to_vec).collect();
+        chunks.into_iter().map(move |rows| self.batch(&rows, names))
+    }
 }
 
-/// Turns the sort key's columns into byte strings that compare as the key does (arrow's row
-/// format), so sorting and merging compare bytes rather than five typed columns.
-fn key_converter() -> Result<RowConverter, ArrowError> {
-    let ascending = SortOptions { descending: false, nulls_first: false };
-    let schema = summaries_schema();
-    RowConverter::new(
-        SORT_KEY
-            .iter()
-            .map(|&c| SortField::new_with_options(schema.field(c).data_type().clone(), ascending))
-            .collect(),
-    )
-}
-
-/// The sort key of every row of `batch`.
-fn sort_keys(converter: &RowConverter, batch: &RecordBatch) -> Result<Rows, ArrowError> {
-    let columns: Vec<ArrayRef> = SORT_KEY.iter().map(|&c| batch.column(c).clone()).collect();
-    converter.convert_columns(&columns)
-}
-
-/// `batch` sorted by the sort key.
-fn sort_batch(converter: &RowConverter, batch: &RecordBatch) -> Result<RecordBatch, ArrowError> {
-    let keys = sort_keys(converter, batch)?;
-    let mut order: Vec<u32> = (0..batch.num_rows() as u32).collect();
-    order.sort_unstable_by(|&i, &j| keys.row(i as usize).cmp(&keys.row(j as usize)));
-    take_record_batch(batch, &UInt32Array::from(order))
+/// A batch of [`spill_schema`] without its spill-only columns.
+fn final_columns(batch: RecordBatch) -> Result<RecordBatch, ArrowError> {
+    let keep: Vec<usize> = (0..batch.num_columns() - SPILL_ONLY_COLUMNS).collect();
+    batch.project(&keep)
 }
 
 /// The final file's writer properties: zstd, statistics per row group and per page (the
@@ -259,7 +403,7 @@ fn spill_properties() -> WriterProperties {
         .set_statistics_enabled(EnabledStatistics::None)
         .set_offset_index_disabled(true)
         .set_dictionary_enabled(false)
-        .set_data_page_size_limit(64 * 1024);
+        .set_data_page_size_limit(8 * 1024);
     for column in ["class", "a", "b"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), true);
     }
@@ -273,8 +417,8 @@ fn spill_properties() -> WriterProperties {
 pub struct SummaryWriter {
     path: PathBuf,
     layout: SummaryLayout,
+    names: Names,
     buffer: Buffer,
-    converter: RowConverter,
     spills: Vec<NamedTempFile>,
     rows: u64,
 }
@@ -290,8 +434,8 @@ impl SummaryWriter {
         Ok(SummaryWriter {
             path: path.to_path_buf(),
             layout: SummaryLayout { spill_rows: layout.spill_rows.max(1), ..layout },
-            buffer: Buffer::new(),
-            converter: key_converter().map_err(|e| arrow_error(path, e))?,
+            names: Names::default(),
+            buffer: Buffer::with_capacity(layout.spill_rows.clamp(1, MAX_RESERVED_ROWS)),
             spills: Vec::new(),
             rows: 0,
         })
@@ -299,9 +443,11 @@ impl SummaryWriter {
 
     /// Adds one (object, pair) summary; a full buffer is sorted and spilled.
     pub fn push(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
-        self.buffer.push(trend);
+        let pair = self.names.pairs.of(trend.a, trend.b) as u32;
+        let class = self.names.class(trend.class);
+        self.buffer.push(trend, pair, class);
         self.rows += 1;
-        if self.buffer.len >= self.layout.spill_rows {
+        if self.buffer.len() >= self.layout.spill_rows {
             self.spill()?;
         }
         Ok(())
@@ -309,11 +455,12 @@ impl SummaryWriter {
 
     /// Sorts the buffer and writes it to a new spill file beside the destination.
     fn spill(&mut self) -> Result<(), StoreError> {
-        let batch = self.buffer.take().map_err(|e| arrow_error(&self.path, e))?;
-        let sorted = sort_batch(&self.converter, &batch).map_err(|e| arrow_error(&self.path, e))?;
-        drop(batch);
-        let spill = write_spill(&self.path, std::iter::once(Ok(sorted)))?;
+        let path = &self.path;
+        let batches =
+            self.buffer.sorted_batches(&self.names).map(|b| b.map_err(|e| arrow_error(path, e)));
+        let spill = write_spill(path, batches)?;
         self.spills.push(spill);
+        self.buffer = Buffer::with_capacity(self.layout.spill_rows.clamp(1, MAX_RESERVED_ROWS));
         Ok(())
     }
 
@@ -322,26 +469,55 @@ impl SummaryWriter {
     pub fn finish(mut self) -> Result<WrittenSummaries, StoreError> {
         let path = self.path.clone();
         if self.spills.is_empty() {
-            let batch = self.buffer.take().map_err(|e| arrow_error(&path, e))?;
-            let sorted = sort_batch(&self.converter, &batch).map_err(|e| arrow_error(&path, e))?;
-            let row_groups = write_final(&path, &self.layout, std::iter::once(Ok(sorted)))?;
+            let batches = self
+                .buffer
+                .sorted_batches(&self.names)
+                .map(|b| b.and_then(final_columns).map_err(|e| arrow_error(&path, e)));
+            let row_groups = write_final(&path, &self.layout, batches)?;
             return Ok(WrittenSummaries { rows: self.rows, spills: 0, row_groups });
         }
-        if self.buffer.len > 0 {
+        if self.buffer.len() > 0 {
             self.spill()?;
         }
         let spills = self.spills.len();
+        let ranks = self.names.ranks();
         // More runs than one merge reads at once (open files, a batch each in memory) are first
         // merged in groups into longer runs.
         let mut runs = std::mem::take(&mut self.spills);
         while runs.len() > MAX_FAN_IN {
             let mut longer = Vec::with_capacity(runs.len().div_ceil(MAX_FAN_IN));
-            for group in runs.chunks(MAX_FAN_IN) {
-                longer.push(write_spill(&path, Merge::open(group)?)?);
+            let mut shorter = runs.into_iter();
+            loop {
+                let group: Vec<NamedTempFile> = shorter.by_ref().take(MAX_FAN_IN).collect();
+                if group.is_empty() {
+                    break;
+                }
+                longer.push(write_spill(&path, Merge::open(&group, &ranks)?)?);
+                // Dropping a group removes its files, so the disk holds the runs about once.
             }
-            runs = longer; // dropping the shorter runs removes their files
+            runs = longer;
         }
-        let row_groups = write_final(&path, &self.layout, Merge::open(&runs)?)?;
+        let merged = Merge::open(&runs, &ranks)?
+            .map(|b| b.and_then(|b| final_columns(b).map_err(|e| arrow_error(&path, e))));
+        // The merge and the final file's encoding (zstd, statistics) run on two threads.
+        let layout = self.layout;
+        let row_groups = std::thread::scope(|scope| {
+            let (to_writer, batches) = std::sync::mpsc::sync_channel(2);
+            let writer = scope.spawn(|| write_final(&path, &layout, batches.into_iter()));
+            for batch in merged {
+                let failed = batch.is_err();
+                if to_writer.send(batch).is_err() || failed {
+                    break;
+                }
+            }
+            drop(to_writer);
+            writer.join().unwrap_or_else(|_| {
+                Err(StoreError::Io {
+                    path: path.clone(),
+                    source: std::io::Error::other("the summaries' writer panicked"),
+                })
+            })
+        })?;
         Ok(WrittenSummaries { rows: self.rows, spills, row_groups })
     }
 }
@@ -363,7 +539,7 @@ fn write_spill(
         .try_clone()
         .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
     let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
-    let mut writer = ArrowWriter::try_new(file, summaries_schema(), Some(spill_properties()))
+    let mut writer = ArrowWriter::try_new(file, spill_schema(), Some(spill_properties()))
         .map_err(parquet_err)?;
     for batch in batches {
         writer.write(&batch?).map_err(parquet_err)?;
@@ -400,23 +576,57 @@ fn write_final(
     Ok(metadata.num_row_groups())
 }
 
-/// One sorted run being merged: its reader, the batch it is in and that batch's sort keys.
+/// One sorted run being merged: its reader, the batch it is in, and that batch's key
+/// prefixes and object ids.
 #[derive(Debug)]
 struct Cursor {
     reader: ParquetRecordBatchReader,
-    keys: Rows,
+    prefixes: Vec<u128>,
+    objects: StringArray,
     pos: usize,
     slot: usize,
 }
 
-/// A k-way merge of sorted spill files into sorted batches. The heap holds the cursors (by
-/// index) ordered by their current row's key; output rows are gathered as (batch, row) pairs
-/// and assembled with `interleave` every [`MERGE_BATCH_ROWS`] rows, after which the batches no
-/// cursor still reads are released.
+impl Cursor {
+    /// The key of every row of `batch` (of [`spill_schema`]): its prefix and object id.
+    fn keys(batch: &RecordBatch, ranks: &Ranks) -> Result<(Vec<u128>, StringArray), ArrowError> {
+        let column = |name: &str| {
+            batch.column_by_name(name).ok_or_else(|| {
+                ArrowError::SchemaError(format!("a spill file has no column {name}"))
+            })
+        };
+        let pairs = column("pair_id")?.as_primitive_opt::<UInt32Type>().cloned();
+        let classes = column("class_id")?.as_primitive_opt::<UInt32Type>().cloned();
+        let peaks = column("peak_t")?.as_primitive_opt::<Int64Type>().cloned();
+        let objects = column("object_id")?.as_string_opt::<i32>().cloned();
+        let (Some(pairs), Some(classes), Some(peaks), Some(objects)) =
+            (pairs, classes, peaks, objects)
+        else {
+            return Err(ArrowError::SchemaError("a spill file's columns have other types".into()));
+        };
+        let mut prefixes = Vec::with_capacity(batch.num_rows());
+        for r in 0..batch.num_rows() {
+            let (pair, class) = (pairs.value(r), classes.value(r));
+            if pair as usize >= ranks.pair.len() || class as usize >= ranks.class.len() {
+                return Err(ArrowError::InvalidArgumentError(
+                    "a spill file names a pair or class its writer never saw".into(),
+                ));
+            }
+            let peak = (!peaks.is_null(r)).then(|| peaks.value(r));
+            prefixes.push(ranks.prefix(pair, peak, class));
+        }
+        Ok((prefixes, objects))
+    }
+}
+
+/// A k-way merge of sorted spill files into sorted batches (of [`spill_schema`]). The heap
+/// holds the cursors (by index) ordered by their current row's key; output rows are gathered
+/// as (batch, row) pairs and assembled with `interleave` every [`MERGE_BATCH_ROWS`] rows, after
+/// which the batches no cursor still reads are released.
 #[derive(Debug)]
 struct Merge {
     path: PathBuf,
-    converter: RowConverter,
+    ranks: Ranks,
     cursors: Vec<Cursor>,
     heap: Vec<usize>,
     slots: Vec<RecordBatch>,
@@ -424,11 +634,11 @@ struct Merge {
 }
 
 impl Merge {
-    fn open(spills: &[NamedTempFile]) -> Result<Self, StoreError> {
+    fn open(spills: &[NamedTempFile], ranks: &Ranks) -> Result<Self, StoreError> {
         let path = spills.first().map(|s| s.path().to_path_buf()).unwrap_or_default();
         let mut merge = Merge {
-            converter: key_converter().map_err(|e| arrow_error(&path, e))?,
             path,
+            ranks: ranks.clone(),
             cursors: Vec::with_capacity(spills.len()),
             heap: Vec::with_capacity(spills.len()),
             slots: Vec::new(),
@@ -442,14 +652,16 @@ impl Merge {
             let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
             let mut reader = ParquetRecordBatchReaderBuilder::try_new(file)
                 .map_err(parquet_err)?
-                .with_batch_size(MERGE_BATCH_ROWS)
+                .with_batch_size(RUN_BATCH_ROWS)
                 .build()
                 .map_err(parquet_err)?;
             let Some(batch) = reader.next() else { continue };
             let batch = batch.map_err(|e| arrow_error(path, e))?;
-            let keys = sort_keys(&merge.converter, &batch).map_err(|e| arrow_error(path, e))?;
+            let (prefixes, objects) =
+                Cursor::keys(&batch, &merge.ranks).map_err(|e| arrow_error(path, e))?;
             merge.slots.push(batch);
-            merge.cursors.push(Cursor { reader, keys, pos: 0, slot: merge.slots.len() - 1 });
+            let slot = merge.slots.len() - 1;
+            merge.cursors.push(Cursor { reader, prefixes, objects, pos: 0, slot });
             merge.heap.push(merge.cursors.len() - 1);
         }
         for at in (0..merge.heap.len() / 2).rev() {
@@ -461,7 +673,7 @@ impl Merge {
     /// Whether cursor `i`'s current row sorts before cursor `j`'s.
     fn less(&self, i: usize, j: usize) -> bool {
         let (x, y) = (&self.cursors[i], &self.cursors[j]);
-        x.keys.row(x.pos) < y.keys.row(y.pos)
+        (x.prefixes[x.pos], x.objects.value(x.pos)) < (y.prefixes[y.pos], y.objects.value(y.pos))
     }
 
     fn sift_down(&mut self, mut at: usize) {
@@ -488,18 +700,19 @@ impl Merge {
     fn advance(&mut self, c: usize) -> Result<bool, StoreError> {
         let cursor = &mut self.cursors[c];
         cursor.pos += 1;
-        if cursor.pos < cursor.keys.num_rows() {
+        if cursor.pos < cursor.prefixes.len() {
             return Ok(true);
         }
         match cursor.reader.next() {
             None => Ok(false),
             Some(batch) => {
                 let batch = batch.map_err(|e| arrow_error(&self.path, e))?;
-                let keys =
-                    sort_keys(&self.converter, &batch).map_err(|e| arrow_error(&self.path, e))?;
+                let (prefixes, objects) =
+                    Cursor::keys(&batch, &self.ranks).map_err(|e| arrow_error(&self.path, e))?;
                 self.slots.push(batch);
                 let cursor = &mut self.cursors[c];
-                cursor.keys = keys;
+                cursor.prefixes = prefixes;
+                cursor.objects = objects;
                 cursor.pos = 0;
                 cursor.slot = self.slots.len() - 1;
                 Ok(true)
@@ -509,7 +722,7 @@ impl Merge {
 
     /// Assembles the pending rows into a batch and releases the batches no cursor reads.
     fn flush(&mut self) -> Result<RecordBatch, StoreError> {
-        let schema = summaries_schema();
+        let schema = spill_schema();
         let columns = (0..schema.fields().len())
             .map(|c| {
                 let arrays: Vec<&dyn Array> =
@@ -989,21 +1202,33 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
 
 /// Rows (the few `--top` keeps) back into a batch of [`summaries_schema`].
 fn rows_to_batch(rows: &[ObjectTrendRow]) -> Result<RecordBatch, ArrowError> {
-    let mut buffer = Buffer::new();
+    let text = |f: fn(&ObjectTrendRow) -> &str| -> ArrayRef {
+        Arc::new(rows.iter().map(|r| Some(f(r))).collect::<StringArray>())
+    };
+    let numbers = |f: fn(&ObjectTrendRow) -> Option<f64>| -> ArrayRef {
+        Arc::new(rows.iter().map(f).collect::<Float64Array>())
+    };
+    let mut local_peaks = ListBuilder::new(Int64Builder::new())
+        .with_field(Arc::new(Field::new_list_field(DataType::Int64, false)));
     for r in rows {
-        buffer.object_id.append_value(&r.object_id);
-        buffer.class.append_value(&r.class);
-        buffer.a.append_value(&r.a);
-        buffer.b.append_value(&r.b);
-        buffer.peak_t.append_option(r.peak_t);
-        buffer.peak_value.append_option(r.peak_value);
-        buffer.mean.append_option(r.mean);
-        buffer.max_abs.append_option(r.max_abs);
-        buffer.std.append_option(r.std);
-        buffer.local_peaks.values().append_slice(&r.local_peaks);
-        buffer.local_peaks.append(true);
+        local_peaks.values().append_slice(&r.local_peaks);
+        local_peaks.append(true);
     }
-    buffer.take()
+    RecordBatch::try_new(
+        summaries_schema(),
+        vec![
+            text(|r| &r.object_id),
+            text(|r| &r.class),
+            text(|r| &r.a),
+            text(|r| &r.b),
+            Arc::new(rows.iter().map(|r| r.peak_t).collect::<Int64Array>()),
+            numbers(|r| r.peak_value),
+            numbers(|r| r.mean),
+            numbers(|r| r.max_abs),
+            numbers(|r| r.std),
+            Arc::new(local_peaks.finish()),
+        ],
+    )
 }
 
 /// A summaries batch's columns, typed.
@@ -1247,6 +1472,31 @@ mod tests {
     }
 
     #[test]
+    fn names_first_seen_late_and_objects_out_of_order_still_merge_sorted() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let mut input = trends(30);
+        // Objects arrive in no order of their ids; the last ones bring a class and a pair
+        // that sort before every earlier name, after several runs have been spilled.
+        input.reverse();
+        for t in input.iter_mut().rev().take(40) {
+            t.class = "a-late-class".into();
+            t.a = "a-late-sensor".into();
+        }
+        let written = write(&path, &input, SMALL);
+        assert!(written.spills > 2, "{} runs", written.spills);
+        let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
+        let keys: Vec<_> = rows.iter().map(sort_key).collect();
+        assert!(keys.windows(2).all(|w| w[0] <= w[1]), "sorted by (a, b, peak_t, class, id)");
+        assert_eq!(rows[0].a, "a-late-sensor");
+        let mut got: Vec<Key> = rows.iter().map(key_of_row).collect();
+        let mut want: Vec<Key> = input.iter().map(key_of_trend).collect();
+        got.sort();
+        want.sort();
+        assert_eq!(got, want);
+    }
+
+    #[test]
     fn a_run_that_fits_the_buffer_is_sorted_in_memory_alike() {
         let dir = tempfile::tempdir().expect("tempdir");
         let (spilled, in_memory) = (dir.path().join("x.parquet"), dir.path().join("y.parquet"));
@@ -1364,11 +1614,14 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("old.parquet");
         let input = trends(4);
-        let mut batch = Buffer::new();
+        let (mut names, mut buffer) = (Names::default(), Buffer::default());
         for t in &input {
-            batch.push(t.as_ref());
+            let pair = names.pairs.of(&t.a, &t.b) as u32;
+            let class = names.class(&t.class);
+            buffer.push(t.as_ref(), pair, class);
         }
-        let batch = batch.take().expect("batch");
+        let in_order: Vec<u32> = (0..buffer.len() as u32).collect();
+        let batch = buffer.batch(&in_order, &names).and_then(final_columns).expect("batch");
         let keep: Vec<usize> = (0..9).collect();
         let old = batch.project(&keep).expect("project");
         let schema = old.schema();

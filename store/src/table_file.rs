@@ -4,12 +4,11 @@
 use std::path::Path;
 
 use arrow::array::RecordBatchReader;
-use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 
-use crate::StoreError;
+use crate::{ParallelParquetWriter, StoreError};
 
 /// The file formats a table is written in, by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,17 +39,20 @@ pub fn write_table_file(
 }
 
 /// Writes a mining run's trends (`object_id, label, split, a, b, t, dfr`) to `path` as Parquet:
-/// as [`write_table_file`], but with no dictionary for `dfr`, whose values are nearly all
-/// distinct (a dictionary would be tried and abandoned in every row group).
+/// as [`write_table_file`], but with no dictionary for the text columns and `dfr`. A text
+/// value repeats in runs (an object's id and label over its hundreds of rows, a pair's names at
+/// every t), which zstd compresses as well as a dictionary would (462 MB against 473 MB for
+/// 59.4 M trends) at a fifth less encoding time; `dfr`'s values are nearly all distinct, so a
+/// dictionary would be tried and abandoned in every row group.
 pub fn write_trends_file(
     path: &Path,
     reader: &mut dyn RecordBatchReader,
 ) -> Result<u64, StoreError> {
-    let props = default_properties()
-        .into_builder()
-        .set_column_dictionary_enabled(ColumnPath::from("dfr"), false)
-        .build();
-    write_with(path, reader, props)
+    let mut props = default_properties().into_builder();
+    for column in ["object_id", "label", "split", "a", "b", "dfr"] {
+        props = props.set_column_dictionary_enabled(ColumnPath::from(column), false);
+    }
+    write_with(path, reader, props.build())
 }
 
 /// Parquet's properties for a user's table: zstd, the rest parquet's defaults.
@@ -96,8 +98,8 @@ fn write_with(
             std::io::Write::flush(&mut inner).map_err(io)?;
         }
         TableFormat::Parquet => {
-            let mut writer =
-                ArrowWriter::try_new(file, reader.schema(), Some(props)).map_err(parquet_err)?;
+            let mut writer = ParallelParquetWriter::try_new(file, reader.schema(), props)
+                .map_err(parquet_err)?;
             for batch in reader {
                 let batch = batch.map_err(arrow_err)?;
                 rows += batch.num_rows() as u64;

@@ -65,42 +65,76 @@ struct Counts {
     max_t: u64,
 }
 
-/// Counts objects, time points and the ratios `Σ_t v_t(v_t − 1)/2` (v_t the sensors present).
-fn count(reader: BatchReader, pairs: u64) -> anyhow::Result<Counts> {
-    let mut counts = Counts { min_t: u64::MAX, ..Counts::default() };
-    let mut current: Option<String> = None;
-    let mut t = 0u64;
-    let close = |counts: &mut Counts, t: u64| {
-        counts.objects += 1;
-        counts.dfr_values += pairs * t.saturating_sub(1);
-        counts.min_t = counts.min_t.min(t);
-        counts.max_t = counts.max_t.max(t);
-    };
-    for batch in reader {
-        let batch = batch?;
-        let ids = batch.column(0).as_string::<i32>();
-        for r in 0..batch.num_rows() {
-            let id = ids.value(r);
-            if current.as_deref() != Some(id) {
-                if current.is_some() {
-                    close(&mut counts, t);
-                }
-                current = Some(id.to_string());
-                t = 0;
-            }
-            t += 1;
-            let v =
-                (4..batch.num_columns()).filter(|&c| !batch.column(c).is_null(r)).count() as u64;
-            counts.ratios += v * v.saturating_sub(1) / 2;
+/// Counts objects, time points and the ratios `Σ_t v_t(v_t − 1)/2` (v_t the sensors present)
+/// of a normalised panel as its batches pass.
+#[derive(Debug)]
+struct Counter {
+    pairs: u64,
+    counts: Counts,
+    current: Option<String>,
+    t: u64,
+}
+
+impl Counter {
+    fn new(pairs: u64) -> Self {
+        Counter {
+            pairs,
+            counts: Counts { min_t: u64::MAX, ..Counts::default() },
+            current: None,
+            t: 0,
         }
     }
-    if current.is_some() {
-        close(&mut counts, t);
+
+    fn observe(&mut self, batch: &RecordBatch) {
+        let rows = batch.num_rows();
+        let sensors = batch.num_columns().saturating_sub(4) as u64;
+        let mut present = vec![sensors; rows];
+        for column in batch.columns().iter().skip(4) {
+            if let Some(nulls) = column.logical_nulls() {
+                for (r, v) in present.iter_mut().enumerate() {
+                    *v -= u64::from(nulls.is_null(r));
+                }
+            }
+        }
+        let Some(ids) = batch.column(0).as_string_opt::<i32>() else { return };
+        for (r, &v) in present.iter().enumerate() {
+            let id = ids.value(r);
+            if self.current.as_deref() != Some(id) {
+                self.close_object();
+                self.current = Some(id.to_string());
+            }
+            self.t += 1;
+            self.counts.ratios += v * v.saturating_sub(1) / 2;
+        }
     }
-    if counts.objects == 0 {
-        counts.min_t = 0;
+
+    fn close_object(&mut self) {
+        if self.current.is_some() {
+            let c = &mut self.counts;
+            c.objects += 1;
+            c.dfr_values += self.pairs * self.t.saturating_sub(1);
+            c.min_t = c.min_t.min(self.t);
+            c.max_t = c.max_t.max(self.t);
+        }
+        self.t = 0;
     }
-    Ok(counts)
+
+    fn finish(mut self) -> Counts {
+        self.close_object();
+        if self.counts.objects == 0 {
+            self.counts.min_t = 0;
+        }
+        self.counts
+    }
+}
+
+/// The counts of a whole pass of `reader`.
+fn count(reader: BatchReader, pairs: u64) -> anyhow::Result<Counts> {
+    let mut counter = Counter::new(pairs);
+    for batch in reader {
+        counter.observe(&batch?);
+    }
+    Ok(counter.finish())
 }
 
 fn param_map(value: Value) -> Map<String, Value> {
@@ -191,10 +225,10 @@ async fn mine(
             format!("dataset '{}'", args.dataset)
         }
     })?;
-    let counts = count(chain.stream_through(1, &source)?, pairs)?;
     let timepoints_json = if timepoints == 0 { json!("all") } else { json!(timepoints) };
 
     if args.dry_run {
+        let counts = count(chain.stream_through(1, &source)?, pairs)?;
         let per_value = calibrate(&miner, sensors.len())?;
         let estimate = per_value * counts.dfr_values as f64;
         let report = json!({
@@ -231,8 +265,9 @@ async fn mine(
             seed: None,
         })
         .await?;
-    let outcome = mine_into(ws, &mut chain, &source, run_id, args.out.as_deref(), counts);
-    let (rows, trends_file, class_trends) = match outcome {
+    let objects = summary.objects.max(0) as u64;
+    let outcome = mine_into(ws, &mut chain, &source, run_id, args.out.as_deref(), objects, pairs);
+    let (rows, trends_file, class_trends, counts) = match outcome {
         Ok(done) => done,
         Err(e) => {
             ws.fail_run(run_id, &format!("{e:#}")).await?;
@@ -293,9 +328,11 @@ type Delivery = Result<RecordBatch, ArrowError>;
 
 /// Batches in flight per consumer: enough to keep both busy while the miner works on the next
 /// chunk, few enough that memory stays a handful of batches.
-const IN_FLIGHT: usize = 2;
+const IN_FLIGHT: usize = 4;
 
-/// Streams the trends into the run's folder (and `out`); returns the rows and the stored file.
+/// Streams the trends into the run's folder (and `out`); returns the rows, the stored file, the
+/// class-level trends and the counts of eq. 6 (taken from the normalised panel on its way into
+/// the miner).
 ///
 /// Three threads share the work: this one pulls the trends out of the plugins (the miner mines
 /// each chunk on every core), one writes `trends.parquet`, and one summarises the trends
@@ -309,12 +346,22 @@ fn mine_into(
     source: &dyn Fn() -> Result<BatchReader, String>,
     run_id: i64,
     out: Option<&Path>,
-    counts: Counts,
-) -> anyhow::Result<(u64, String, Vec<ClassPairTrend>)> {
+    objects: u64,
+    pairs: u64,
+) -> anyhow::Result<(u64, String, Vec<ClassPairTrend>, Counts)> {
     let dir = ws.run_dir(run_id)?;
     let stored = dir.join("trends.parquet");
-    let bar = progress::objects("mining", Some(counts.objects as usize));
-    let reader = chain.stream(source)?;
+    let bar = progress::objects("mining", Some(objects as usize));
+    let counter = Arc::new(std::sync::Mutex::new(Counter::new(pairs)));
+    let tap = {
+        let counter = Arc::clone(&counter);
+        Box::new(move |batch: &RecordBatch| {
+            if let Ok(mut counter) = counter.lock() {
+                counter.observe(batch);
+            }
+        })
+    };
+    let reader = chain.stream_tapped(0, tap, source)?;
     let schema = reader.schema();
     // Object summaries go to the sorted writer as each object completes (bounded memory: it
     // spills sorted runs beside the file and merges them at the end).
@@ -408,7 +455,12 @@ fn mine_into(
         write_table_file(out, &mut reader)?;
     }
     let relative = stored.strip_prefix(ws.root()).unwrap_or(&stored).display().to_string();
-    Ok((rows, relative, classes))
+    let counts = Arc::try_unwrap(counter)
+        .ok()
+        .and_then(|c| c.into_inner().ok())
+        .map(Counter::finish)
+        .ok_or_else(|| anyhow::anyhow!("the panel's counts are still in use"))?;
+    Ok((rows, relative, classes, counts))
 }
 
 /// Seconds per dFr value of the miner plugin on this machine, measured on a generated panel
