@@ -2,6 +2,7 @@
 //! ratios (DESIGN.md section 7 is its contract).
 
 mod commands;
+mod memory;
 mod output;
 mod progress;
 
@@ -92,24 +93,8 @@ fn quiet_broken_pipe() {
     }));
 }
 
-/// Bounds glibc's malloc arenas at two (unless `MALLOC_ARENA_MAX` says otherwise). glibc gives
-/// threads that allocate at once arenas of their own, up to eight per core, and an arena keeps
-/// the memory its thread freed: `dfr mine` streams batches through three threads, and their
-/// arenas held about 40 % more than the live data (228 MB against 174 MB peak RSS on a
-/// 20 000-object run with one arena, at the same speed).
-fn bound_malloc_arenas() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
-        // SAFETY: mallopt only sets an allocator parameter; it is called before any other
-        // thread exists.
-        unsafe {
-            libc::mallopt(libc::M_ARENA_MAX, 2);
-        }
-    }
-}
-
 fn main() -> ExitCode {
-    bound_malloc_arenas();
+    memory::bound_malloc_arenas();
     quiet_broken_pipe();
     if let Ok(program) = std::env::current_exe() {
         dfr_core::plugin_host::isolated::set_worker(dfr_core::plugin_host::isolated::Worker {

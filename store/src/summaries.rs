@@ -71,6 +71,9 @@ const RUN_BATCH_ROWS: usize = 1024;
 /// more are merged in groups first.
 const MAX_FAN_IN: usize = 64;
 
+/// Rows per row group of a spill file.
+const SPILL_ROW_GROUP_ROWS: usize = 64 * 1024;
+
 /// The most rows a writer reserves room for up front (a layout may allow more).
 const MAX_RESERVED_ROWS: usize = 1 << 20;
 
@@ -390,6 +393,16 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     for column in ["peak_value", "mean", "max_abs", "std"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
+    // Page statistics (the column index, held in memory until the footer is written) only for
+    // the columns queries prune by.
+    for column in ["object_id", "peak_value", "mean", "max_abs", "std", "local_peaks"] {
+        let path = if column == "local_peaks" {
+            ColumnPath::new(vec![column.into(), "list".into(), "item".into()])
+        } else {
+            ColumnPath::from(column)
+        };
+        builder = builder.set_column_statistics_enabled(path, EnabledStatistics::Chunk);
+    }
     builder.build()
 }
 
@@ -403,7 +416,10 @@ fn spill_properties() -> WriterProperties {
         .set_statistics_enabled(EnabledStatistics::None)
         .set_offset_index_disabled(true)
         .set_dictionary_enabled(false)
-        .set_data_page_size_limit(8 * 1024);
+        .set_data_page_size_limit(8 * 1024)
+        // A writer holds a row group's encoded pages until the row group is complete: small
+        // row groups keep that to a few MB, however long the run (merged runs are long).
+        .set_max_row_group_row_count(Some(SPILL_ROW_GROUP_ROWS));
     for column in ["class", "a", "b"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), true);
     }

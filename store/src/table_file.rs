@@ -5,7 +5,7 @@ use std::path::Path;
 
 use arrow::array::RecordBatchReader;
 use parquet::basic::{Compression, ZstdLevel};
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 
 use crate::{ParallelParquetWriter, StoreError};
@@ -48,7 +48,11 @@ pub fn write_trends_file(
     path: &Path,
     reader: &mut dyn RecordBatchReader,
 ) -> Result<u64, StoreError> {
-    let mut props = default_properties().into_builder();
+    // Statistics per column chunk only: a page index of every page of a billion-row file
+    // stays in memory until the footer is written (about 80 MB more at 1 M objects), and
+    // nothing reads the trends by page.
+    let mut props =
+        default_properties().into_builder().set_statistics_enabled(EnabledStatistics::Chunk);
     for column in ["object_id", "label", "split", "a", "b", "dfr"] {
         props = props.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }

@@ -328,7 +328,10 @@ type Delivery = Result<RecordBatch, ArrowError>;
 
 /// Batches in flight per consumer: enough to keep both busy while the miner works on the next
 /// chunk, few enough that memory stays a handful of batches.
-const IN_FLIGHT: usize = 4;
+const IN_FLIGHT: usize = 3;
+
+/// Batches between two returns of free memory to the system (about a second of mining).
+const TRIM_EVERY_BATCHES: usize = 64;
 
 /// Streams the trends into the run's folder (and `out`); returns the rows, the stored file, the
 /// class-level trends and the counts of eq. 6 (taken from the normalised panel on its way into
@@ -394,7 +397,10 @@ fn mine_into(
             std::thread::Builder::new().name("trend-summaries".into()).spawn_scoped(scope, work)?
         };
         let mut failed: Option<ArrowError> = None;
-        for item in reader {
+        for (n, item) in reader.enumerate() {
+            if n % TRIM_EVERY_BATCHES == TRIM_EVERY_BATCHES - 1 {
+                crate::memory::release_free_memory();
+            }
             match item {
                 Ok(batch) => {
                     // A consumer that hung up has failed; its error comes from its join.
