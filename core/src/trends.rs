@@ -285,6 +285,8 @@ pub struct TrendCollector<S> {
     present: Vec<usize>,
     in_object: Vec<bool>,
     objects: u64,
+    /// The summary being handed on (reused from trend to trend).
+    summary: TrendSummary,
     sink: S,
 }
 
@@ -303,6 +305,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             present: Vec::new(),
             in_object: Vec::new(),
             objects: 0,
+            summary: TrendSummary::default(),
             sink,
         }
     }
@@ -373,10 +376,11 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     fn end_object(&mut self) -> Result<(), S::Error> {
         let Some(object) = self.current.take() else { return Ok(()) };
         let builders = &mut self.builders[object.class];
+        let summary = &mut self.summary;
         for &pair in &self.present {
             self.in_object[pair] = false;
             let values = &self.values[pair];
-            let summary = TrendSummary::of(values, self.local_threshold);
+            summary.summarise(values, self.local_threshold);
             if builders.len() <= pair {
                 builders.resize_with(pair + 1, ClassTrendBuilder::new);
             }
@@ -387,7 +391,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
                 class: &self.class_names[object.class],
                 a,
                 b,
-                summary: &summary,
+                summary,
             })?;
         }
         self.present.clear();

@@ -56,6 +56,12 @@ pub fn write_trends_file(
     for column in ["object_id", "label", "split", "a", "b", "dfr"] {
         props = props.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
+    // Every row group holds every class and pair, so their statistics would prune nothing;
+    // computing them is a string comparison per value.
+    for column in ["label", "split", "a", "b"] {
+        props =
+            props.set_column_statistics_enabled(ColumnPath::from(column), EnabledStatistics::None);
+    }
     write_with(path, reader, props.build())
 }
 

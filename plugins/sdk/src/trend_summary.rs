@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 /// What analysts read off one trend.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct TrendSummary {
     /// The peak's t (1-based), `None` when every value is missing.
     pub peak_t: Option<usize>,
@@ -26,40 +26,43 @@ impl TrendSummary {
     /// Summarises a trend whose values are `values[t − 1]` (missing values are skipped);
     /// local peaks must reach `local_threshold` in magnitude.
     pub fn of(values: &[Option<f64>], local_threshold: f64) -> TrendSummary {
+        let mut summary = TrendSummary::default();
+        summary.summarise(values, local_threshold);
+        summary
+    }
+
+    /// [`TrendSummary::of`] into `self`, reusing its list of local peaks: for summarising
+    /// millions of trends one after another without an allocation each.
+    pub fn summarise(&mut self, values: &[Option<f64>], local_threshold: f64) {
         let mut peak: Option<(usize, f64)> = None;
         let (mut sum, mut sum_sq, mut n) = (0.0, 0.0, 0usize);
+        self.local_peaks.clear();
+        let magnitude = |i: usize| values.get(i).copied().flatten().map(f64::abs);
         for (i, v) in values.iter().enumerate() {
             let Some(v) = *v else { continue };
-            if peak.is_none_or(|(_, p)| v.abs() > p.abs()) {
+            let here = v.abs();
+            if peak.is_none_or(|(_, p)| here > p.abs()) {
                 peak = Some((i + 1, v));
             }
             sum += v;
             sum_sq += v * v;
             n += 1;
+            let left = if i == 0 { None } else { magnitude(i - 1) };
+            let right = magnitude(i + 1);
+            if here >= local_threshold
+                && left.is_none_or(|l| here > l)
+                && right.is_none_or(|r| here > r)
+                && (left.is_some() || right.is_some())
+            {
+                self.local_peaks.push(i + 1);
+            }
         }
         let mean = (n > 0).then(|| sum / n as f64);
-        let std = mean.map(|m| (sum_sq / n as f64 - m * m).max(0.0).sqrt());
-        let magnitude = |i: usize| values.get(i).copied().flatten().map(f64::abs);
-        let local_peaks = (0..values.len())
-            .filter(|&i| {
-                let Some(here) = magnitude(i) else { return false };
-                let left = if i == 0 { None } else { magnitude(i - 1) };
-                let right = magnitude(i + 1);
-                here >= local_threshold
-                    && left.is_none_or(|l| here > l)
-                    && right.is_none_or(|r| here > r)
-                    && (left.is_some() || right.is_some())
-            })
-            .map(|i| i + 1)
-            .collect();
-        TrendSummary {
-            peak_t: peak.map(|(t, _)| t),
-            peak_value: peak.map(|(_, v)| v),
-            mean,
-            max_abs: peak.map(|(_, v)| v.abs()),
-            std,
-            local_peaks,
-        }
+        self.peak_t = peak.map(|(t, _)| t);
+        self.peak_value = peak.map(|(_, v)| v);
+        self.mean = mean;
+        self.max_abs = peak.map(|(_, v)| v.abs());
+        self.std = mean.map(|m| (sum_sq / n as f64 - m * m).max(0.0).sqrt());
     }
 }
 
