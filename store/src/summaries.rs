@@ -33,7 +33,7 @@ use arrow::array::{
     ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
 };
 use arrow::compute::kernels::cmp::eq;
-use arrow::compute::{and, interleave, or};
+use arrow::compute::{and, interleave, or, take};
 use arrow::datatypes::{
     DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef, UInt32Type,
 };
@@ -132,18 +132,63 @@ pub struct WrittenSummaries {
     pub row_groups: usize,
 }
 
-/// The spill files' schema: the final columns, then the writer's pair and class ids, by which
-/// the merge orders rows without comparing their names.
+/// The spill files' schema: the final columns with the class and the pair as the writer's ids
+/// instead of their names, by which the merge orders rows without comparing names (and which
+/// cost a spill four bytes instead of a string each). [`NameColumns`] turns them back.
 fn spill_schema() -> SchemaRef {
-    let mut fields: Vec<Field> =
-        summaries_schema().fields().iter().map(|f| f.as_ref().clone()).collect();
+    let mut fields: Vec<Field> = summaries_schema()
+        .fields()
+        .iter()
+        .filter(|f| !matches!(f.name().as_str(), "class" | "a" | "b"))
+        .map(|f| f.as_ref().clone())
+        .collect();
     fields.push(Field::new("pair_id", DataType::UInt32, false));
     fields.push(Field::new("class_id", DataType::UInt32, false));
     Arc::new(Schema::new(fields))
 }
 
-/// Columns of [`spill_schema`] that are not in the final file.
-const SPILL_ONLY_COLUMNS: usize = 2;
+/// The names behind a writer's ids as Arrow arrays, to turn spill batches into final ones with
+/// one `take` per column.
+#[derive(Debug)]
+struct NameColumns {
+    class: StringArray,
+    a: StringArray,
+    b: StringArray,
+}
+
+impl NameColumns {
+    fn of(names: &Names) -> Self {
+        let pairs = (0..names.pairs.len()).map(|id| names.pairs.names(id));
+        NameColumns {
+            class: names.classes.iter().map(|c| Some(c.as_str())).collect(),
+            a: pairs.clone().map(|(a, _)| Some(a)).collect(),
+            b: pairs.map(|(_, b)| Some(b)).collect(),
+        }
+    }
+
+    /// A batch of [`spill_schema`] as one of [`summaries_schema`].
+    fn final_batch(&self, batch: RecordBatch) -> Result<RecordBatch, ArrowError> {
+        let column = |name: &str| {
+            batch.column_by_name(name).cloned().ok_or_else(|| {
+                ArrowError::SchemaError(format!("a spill batch has no column {name}"))
+            })
+        };
+        let pair_ids = column("pair_id")?;
+        let class_ids = column("class_id")?;
+        let named = |names: &StringArray, ids: &ArrayRef| take(names, ids.as_ref(), None);
+        let columns = summaries_schema()
+            .fields()
+            .iter()
+            .map(|f| match f.name().as_str() {
+                "class" => named(&self.class, &class_ids),
+                "a" => named(&self.a, &pair_ids),
+                "b" => named(&self.b, &pair_ids),
+                other => column(other),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        RecordBatch::try_new(summaries_schema(), columns)
+    }
+}
 
 /// The pairs and classes a writer has seen, by dense id, for the whole of its life (so that
 /// ids mean the same in every spilled run).
@@ -304,21 +349,14 @@ impl Buffer {
     }
 
     /// Rows `rows`, in that order, as a batch of [`spill_schema`].
-    fn batch(&self, rows: &[u32], names: &Names) -> Result<RecordBatch, ArrowError> {
+    fn batch(&self, rows: &[u32]) -> Result<RecordBatch, ArrowError> {
         let n = rows.len();
         let rows = || rows.iter().map(|&r| r as usize);
         let mut object_id = StringBuilder::with_capacity(n, n * 8);
-        let mut class = StringBuilder::with_capacity(n, n * 4);
-        let mut a = StringBuilder::with_capacity(n, n * 4);
-        let mut b = StringBuilder::with_capacity(n, n * 4);
         let mut local_peaks = ListBuilder::new(Int64Builder::new())
             .with_field(Arc::new(Field::new_list_field(DataType::Int64, false)));
         for r in rows() {
             object_id.append_value(self.object_id(self.object[r] as usize));
-            class.append_value(&names.classes[self.class[r] as usize]);
-            let (x, y) = names.pairs.names(self.pair[r] as usize);
-            a.append_value(x);
-            b.append_value(y);
             let start = if r == 0 { 0 } else { self.local_peak_ends[r - 1] as usize };
             let peaks = &self.local_peaks[start..self.local_peak_ends[r] as usize];
             for &p in peaks {
@@ -335,9 +373,6 @@ impl Buffer {
             spill_schema(),
             vec![
                 Arc::new(object_id.finish()),
-                Arc::new(class.finish()),
-                Arc::new(a.finish()),
-                Arc::new(b.finish()),
                 Arc::new(rows().map(|r| self.peak(r)).collect::<Int64Array>()),
                 numbers(&self.peak_value),
                 numbers(&self.mean),
@@ -358,14 +393,8 @@ impl Buffer {
     ) -> impl Iterator<Item = Result<RecordBatch, ArrowError>> + 'a {
         let order = self.order(&names.ranks());
         let chunks: Vec<Vec<u32>> = order.chunks(MERGE_BATCH_ROWS).map(<[u32]>::to_vec).collect();
-        chunks.into_iter().map(move |rows| self.batch(&rows, names))
+        chunks.into_iter().map(move |rows| self.batch(&rows))
     }
-}
-
-/// A batch of [`spill_schema`] without its spill-only columns.
-fn final_columns(batch: RecordBatch) -> Result<RecordBatch, ArrowError> {
-    let keep: Vec<usize> = (0..batch.num_columns() - SPILL_ONLY_COLUMNS).collect();
-    batch.project(&keep)
 }
 
 /// The final file's writer properties: zstd, statistics per row group and per page (the
@@ -390,7 +419,9 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
                 "a, b, peak_t (nulls last), class, object_id".to_string(),
             ),
         ]));
-    for column in ["peak_value", "mean", "max_abs", "std"] {
+    // Sorted by pair first, the object ids of a row group are nearly all distinct, so a
+    // dictionary of them would be tried and abandoned, like the floats'.
+    for column in ["object_id", "peak_value", "mean", "max_abs", "std"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
     // Page statistics (the column index, held in memory until the footer is written) only for
@@ -407,11 +438,10 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
 }
 
 /// Spill files hold one sorted run each and live only until the merge: written fast (no
-/// compression, no statistics), read once. The merge holds a page of every column of every run
-/// at once, so pages are small and only the few-valued columns have a dictionary (a dictionary
-/// page stays in memory while its column chunk is read).
+/// compression, no statistics, no dictionaries: the class and pair are ids already), read once.
+/// The merge holds a page of every column of every run at once, so pages are small.
 fn spill_properties() -> WriterProperties {
-    let mut builder = WriterProperties::builder()
+    WriterProperties::builder()
         .set_compression(Compression::UNCOMPRESSED)
         .set_statistics_enabled(EnabledStatistics::None)
         .set_offset_index_disabled(true)
@@ -419,11 +449,8 @@ fn spill_properties() -> WriterProperties {
         .set_data_page_size_limit(8 * 1024)
         // A writer holds a row group's encoded pages until the row group is complete: small
         // row groups keep that to a few MB, however long the run (merged runs are long).
-        .set_max_row_group_row_count(Some(SPILL_ROW_GROUP_ROWS));
-    for column in ["class", "a", "b"] {
-        builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), true);
-    }
-    builder.build()
+        .set_max_row_group_row_count(Some(SPILL_ROW_GROUP_ROWS))
+        .build()
 }
 
 /// Writes object-level summaries to `summaries.parquet`, sorted, with bounded memory (see the
@@ -484,11 +511,12 @@ impl SummaryWriter {
     /// The spill files are removed either way.
     pub fn finish(mut self) -> Result<WrittenSummaries, StoreError> {
         let path = self.path.clone();
+        let names = NameColumns::of(&self.names);
         if self.spills.is_empty() {
             let batches = self
                 .buffer
                 .sorted_batches(&self.names)
-                .map(|b| b.and_then(final_columns).map_err(|e| arrow_error(&path, e)));
+                .map(|b| b.and_then(|b| names.final_batch(b)).map_err(|e| arrow_error(&path, e)));
             let row_groups = write_final(&path, &self.layout, batches)?;
             return Ok(WrittenSummaries { rows: self.rows, spills: 0, row_groups });
         }
@@ -514,7 +542,7 @@ impl SummaryWriter {
             runs = longer;
         }
         let merged = Merge::open(&runs, &ranks)?
-            .map(|b| b.and_then(|b| final_columns(b).map_err(|e| arrow_error(&path, e))));
+            .map(|b| b.and_then(|b| names.final_batch(b).map_err(|e| arrow_error(&path, e))));
         // The merge and the final file's encoding (zstd, statistics) run on two threads.
         let layout = self.layout;
         let row_groups = std::thread::scope(|scope| {
@@ -1637,7 +1665,10 @@ mod tests {
             buffer.push(t.as_ref(), pair, class);
         }
         let in_order: Vec<u32> = (0..buffer.len() as u32).collect();
-        let batch = buffer.batch(&in_order, &names).and_then(final_columns).expect("batch");
+        let batch = buffer
+            .batch(&in_order)
+            .and_then(|b| NameColumns::of(&names).final_batch(b))
+            .expect("batch");
         let keep: Vec<usize> = (0..9).collect();
         let old = batch.project(&keep).expect("project");
         let schema = old.schema();

@@ -37,25 +37,27 @@ impl TrendSummary {
         let mut peak: Option<(usize, f64)> = None;
         let (mut sum, mut sum_sq, mut n) = (0.0, 0.0, 0usize);
         self.local_peaks.clear();
-        let magnitude = |i: usize| values.get(i).copied().flatten().map(f64::abs);
+        let mut left: Option<f64> = None; // |dFr| one step back
+        let mut here = values.first().copied().flatten().map(f64::abs);
         for (i, v) in values.iter().enumerate() {
-            let Some(v) = *v else { continue };
-            let here = v.abs();
-            if peak.is_none_or(|(_, p)| here > p.abs()) {
-                peak = Some((i + 1, v));
+            let right = values.get(i + 1).copied().flatten().map(f64::abs);
+            if let (Some(v), Some(magnitude)) = (*v, here) {
+                if peak.is_none_or(|(_, p)| magnitude > p.abs()) {
+                    peak = Some((i + 1, v));
+                }
+                sum += v;
+                sum_sq += v * v;
+                n += 1;
+                if magnitude >= local_threshold
+                    && left.is_none_or(|l| magnitude > l)
+                    && right.is_none_or(|r| magnitude > r)
+                    && (left.is_some() || right.is_some())
+                {
+                    self.local_peaks.push(i + 1);
+                }
             }
-            sum += v;
-            sum_sq += v * v;
-            n += 1;
-            let left = if i == 0 { None } else { magnitude(i - 1) };
-            let right = magnitude(i + 1);
-            if here >= local_threshold
-                && left.is_none_or(|l| here > l)
-                && right.is_none_or(|r| here > r)
-                && (left.is_some() || right.is_some())
-            {
-                self.local_peaks.push(i + 1);
-            }
+            left = here;
+            here = right;
         }
         let mean = (n > 0).then(|| sum / n as f64);
         self.peak_t = peak.map(|(t, _)| t);
@@ -88,6 +90,17 @@ mod tests {
         // A plateau is no peak; a missing neighbour is no comparison.
         let plateau = [Some(0.5), Some(0.5), None, Some(0.4)];
         assert_eq!(TrendSummary::of(&plateau, 0.0).local_peaks, Vec::<usize>::new());
+    }
+
+    #[test]
+    fn a_reused_summary_keeps_nothing_of_the_trend_before() {
+        let first = [Some(0.3), Some(0.1), Some(0.6), Some(0.2), Some(0.25), Some(0.05)];
+        let second = [None, Some(-0.2), Some(0.1)];
+        let mut reused = TrendSummary::of(&first, 0.0);
+        reused.summarise(&second, 0.0);
+        assert_eq!(reused, TrendSummary::of(&second, 0.0));
+        reused.summarise(&[None, None], 0.0);
+        assert_eq!(reused, TrendSummary::default());
     }
 
     #[test]
