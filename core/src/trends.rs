@@ -256,6 +256,48 @@ impl PairIndex {
     }
 }
 
+/// Dense ids (0, 1, …, in order of first appearance) for names such as classes, looked up by
+/// `&str` without allocating. Streams repeat a name over many rows, so the last name asked for
+/// is compared first.
+#[derive(Debug, Default)]
+pub struct NameIndex {
+    names: Vec<String>,
+    ids: HashMap<String, usize>,
+    last: Option<usize>,
+}
+
+impl NameIndex {
+    /// An empty index.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The id of `name`, registering it when new.
+    pub fn of(&mut self, name: &str) -> usize {
+        if let Some(last) = self.last
+            && self.names[last] == name
+        {
+            return last;
+        }
+        let id = match self.ids.get(name) {
+            Some(&id) => id,
+            None => {
+                let id = self.names.len();
+                self.names.push(name.to_string());
+                self.ids.insert(name.to_string(), id);
+                id
+            }
+        };
+        self.last = Some(id);
+        id
+    }
+
+    /// The names, by id.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+}
+
 /// The object whose trends are streaming past.
 #[derive(Debug)]
 struct CurrentObject {
@@ -274,8 +316,7 @@ struct CurrentObject {
 pub struct TrendCollector<S> {
     local_threshold: f64,
     pairs: PairIndex,
-    class_ids: HashMap<String, usize>,
-    class_names: Vec<String>,
+    classes: NameIndex,
     /// By class id, then pair id.
     builders: Vec<Vec<ClassTrendBuilder>>,
     current: Option<CurrentObject>,
@@ -297,8 +338,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         TrendCollector {
             local_threshold,
             pairs: PairIndex::new(),
-            class_ids: HashMap::new(),
-            class_names: Vec::new(),
+            classes: NameIndex::new(),
             builders: Vec::new(),
             current: None,
             values: Vec::new(),
@@ -362,13 +402,10 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     }
 
     fn class_id(&mut self, class: &str) -> usize {
-        if let Some(&id) = self.class_ids.get(class) {
-            return id;
+        let id = self.classes.of(class);
+        if self.builders.len() <= id {
+            self.builders.resize_with(id + 1, Vec::new);
         }
-        let id = self.class_names.len();
-        self.class_names.push(class.to_string());
-        self.class_ids.insert(class.to_string(), id);
-        self.builders.push(Vec::new());
         id
     }
 
@@ -388,7 +425,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             let (a, b) = &self.pairs.names[pair];
             self.sink.accept(ObjectTrendRef {
                 object_id: &object.id,
-                class: &self.class_names[object.class],
+                class: &self.classes.names()[object.class],
                 a,
                 b,
                 summary,
@@ -410,7 +447,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
                 }
                 let (a, b) = &self.pairs.names[pair];
                 classes.push(ClassPairTrend {
-                    class: self.class_names[class].clone(),
+                    class: self.classes.names()[class].clone(),
                     a: a.clone(),
                     b: b.clone(),
                     trend: builder.finish(),
@@ -487,6 +524,22 @@ mod tests {
         assert_eq!(objects[1].summary.peak_t, None, "o2 has no value");
         assert_eq!(classes.len(), 1);
         assert_eq!(classes[0].trend.objects, 2);
+    }
+
+    #[test]
+    fn names_get_ids_in_order_of_first_appearance_and_keep_them() {
+        let mut index = NameIndex::new();
+        let ids: Vec<usize> =
+            ["lift", "lift", "put", "lift", "drop", "put"].iter().map(|n| index.of(n)).collect();
+        assert_eq!(ids, [0, 0, 1, 0, 2, 1]);
+        assert_eq!(index.names(), ["lift", "put", "drop"]);
+        let mut pairs = PairIndex::new();
+        let ids: Vec<usize> = [("a", "b"), ("a", "c"), ("a", "b"), ("b", "c"), ("a", "c")]
+            .iter()
+            .map(|(x, y)| pairs.of(x, y))
+            .collect();
+        assert_eq!(ids, [0, 1, 0, 2, 1]);
+        assert_eq!(pairs.names(2), ("b", "c"));
     }
 
     /// A sink that refuses everything.

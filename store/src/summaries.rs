@@ -23,7 +23,7 @@
 //! [`TrendCollector`]: dfr_core::trends::TrendCollector
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -38,7 +38,7 @@ use arrow::datatypes::{
     DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef, UInt32Type,
 };
 use arrow::error::ArrowError;
-use dfr_core::trends::{ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
+use dfr_core::trends::{NameIndex, ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
@@ -160,7 +160,7 @@ impl NameColumns {
     fn of(names: &Names) -> Self {
         let pairs = (0..names.pairs.len()).map(|id| names.pairs.names(id));
         NameColumns {
-            class: names.classes.iter().map(|c| Some(c.as_str())).collect(),
+            class: names.classes.names().iter().map(|c| Some(c.as_str())).collect(),
             a: pairs.clone().map(|(a, _)| Some(a)).collect(),
             b: pairs.map(|(_, b)| Some(b)).collect(),
         }
@@ -195,30 +195,13 @@ impl NameColumns {
 #[derive(Debug, Default)]
 struct Names {
     pairs: PairIndex,
-    classes: Vec<String>,
-    class_ids: HashMap<String, u32>,
-    last_class: Option<u32>,
+    classes: NameIndex,
 }
 
 impl Names {
-    /// The id of `class` (consecutive summaries mostly share it: one object's pairs).
+    /// The id of `class`.
     fn class(&mut self, class: &str) -> u32 {
-        if let Some(last) = self.last_class
-            && self.classes[last as usize] == class
-        {
-            return last;
-        }
-        let id = match self.class_ids.get(class) {
-            Some(&id) => id,
-            None => {
-                let id = self.classes.len() as u32;
-                self.classes.push(class.to_string());
-                self.class_ids.insert(class.to_string(), id);
-                id
-            }
-        };
-        self.last_class = Some(id);
-        id
+        self.classes.of(class) as u32
     }
 
     /// Every id's place in the names' order: by (a, b) for pairs, by name for classes. The
@@ -227,7 +210,7 @@ impl Names {
     fn ranks(&self) -> Ranks {
         Ranks {
             pair: ranks_of((0..self.pairs.len()).map(|id| self.pairs.names(id)).collect()),
-            class: ranks_of(self.classes.iter().map(String::as_str).collect()),
+            class: ranks_of(self.classes.names().iter().map(String::as_str).collect()),
         }
     }
 }
@@ -392,8 +375,9 @@ impl Buffer {
         names: &'a Names,
     ) -> impl Iterator<Item = Result<RecordBatch, ArrowError>> + 'a {
         let order = self.order(&names.ranks());
-        let chunks: Vec<Vec<u32>> = order.chunks(MERGE_BATCH_ROWS).map(<[u32]>::to_vec).collect();
-        chunks.into_iter().map(move |rows| self.batch(&rows))
+        (0..order.len()).step_by(MERGE_BATCH_ROWS).map(move |start| {
+            self.batch(&order[start..(start + MERGE_BATCH_ROWS).min(order.len())])
+        })
     }
 }
 
