@@ -505,7 +505,7 @@ def item_c(ctx):
     if not mira_csv.exists():
         run_measured(ctx.dfr.cmd("simulate", "mira", "--out", mira_csv))
     datasets = {
-        "BasicMotions": ROOT.parent / "shared" / "datasets" / "BasicMotions.csv",
+        "BasicMotions": ROOT / "tests" / "data" / "BasicMotions.csv",
         "MIRA": mira_csv,
     }
     rows = []
@@ -618,7 +618,7 @@ def experiment_peer(args):
 
 
 def item_d(ctx):
-    dataset = ROOT.parent / "shared" / "datasets" / "BasicMotions.csv"
+    dataset = ROOT / "tests" / "data" / "BasicMotions.csv"
     ctx.dfr.measured("import", dataset)
     secs, _, out = ctx.dfr.measured("experiment", "BasicMotions", "--reps", 10, "--features",
                                     "raw,pca,dfr", "--epochs", ctx.epochs, "--json")

@@ -1,11 +1,11 @@
 //! Importing files of every format, and the catalog's view of them.
 
-use crate::util::{TestDir, dataset, shared_dataset};
+use crate::util::{TestDir, dataset, test_dataset};
 
 #[test]
 fn basic_motions_imports_with_its_shape() {
     let t = TestDir::new();
-    let out = t.dfr().args(["import"]).args([shared_dataset("BasicMotions.csv")]).ok();
+    let out = t.dfr().args(["import"]).args([test_dataset("BasicMotions.csv")]).ok();
     assert!(out.contains("imported dataset 'BasicMotions': 80 objects"), "{out}");
     let list = t.dfr().args(["datasets", "--json"]).json();
     let d = dataset(&list, "BasicMotions");
@@ -58,7 +58,7 @@ fn reimport_is_a_no_op_and_other_content_needs_replace() {
 #[test]
 fn stored_parquet_reimports_to_the_same_content() {
     let t = TestDir::new();
-    t.dfr().args(["import"]).args([shared_dataset("BasicMotions.csv")]).ok();
+    t.dfr().args(["import"]).args([test_dataset("BasicMotions.csv")]).ok();
     let show = t.dfr().args(["show", "BasicMotions", "--json"]).json();
     let file = t.workspace().join(show["file"].as_str().expect("file"));
     let out = t.dfr().args(["import", "--name", "bm2"]).arg(&file).ok();

@@ -3,11 +3,11 @@
 
 use std::collections::BTreeMap;
 
-use crate::util::{TestDir, plugin_build_dir, shared_dataset};
+use crate::util::{TestDir, plugin_build_dir, test_dataset};
 
 /// BasicMotions as objects: id → (label, readings[t][sensor]).
 fn basic_motions() -> BTreeMap<String, (String, Vec<Vec<f64>>)> {
-    let text = std::fs::read_to_string(shared_dataset("BasicMotions.csv")).expect("read");
+    let text = std::fs::read_to_string(test_dataset("BasicMotions.csv")).expect("read");
     let mut objects: BTreeMap<String, (String, Vec<Vec<f64>>)> = BTreeMap::new();
     for line in text.lines().skip(1) {
         let fields: Vec<&str> = line.split(',').collect();
@@ -67,7 +67,7 @@ fn expected(t_points: usize, eps: f64) -> BTreeMap<(String, usize, usize, usize)
 fn basic_motions_trends_match_the_definition() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let out = t.path().join("t.csv");
     let report = t
         .dfr()
@@ -104,7 +104,7 @@ fn basic_motions_trends_match_the_definition() {
 fn dry_run_counts_without_mining_or_writing() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let before = t.snapshot();
     let report =
         t.dfr().args(["mine", "BasicMotions", "--dry-run", "--timepoints", "20", "--json"]).json();
@@ -152,7 +152,7 @@ fn missing_readings_shrink_the_counts_and_give_empty_values() {
 fn mining_errors_are_clear_and_record_nothing() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let before = t.snapshot();
     let err = t.dfr().args(["mine", "nothing"]).fails();
     assert!(err.contains("no dataset named 'nothing'") && err.contains("BasicMotions"), "{err}");
@@ -171,7 +171,7 @@ fn mining_errors_are_clear_and_record_nothing() {
 fn class_level_peaks_at_t6_match_an_independent_computation() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let report = t.dfr().args(["mine", "BasicMotions", "--normalise", "whole", "--json"]).json();
     let run = report["run"].as_i64().expect("run").to_string();
     let got = t.dfr().args(["trends", &run, "--peak-at", "6", "--json"]).json();
@@ -255,7 +255,7 @@ fn class_level_peaks_at_t6_match_an_independent_computation() {
 fn sql_reads_the_catalog_and_cannot_write() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     t.dfr().args(["mine", "BasicMotions"]).ok();
     let rows = t
         .dfr()

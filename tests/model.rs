@@ -1,13 +1,13 @@
 //! `dfr train` and `dfr predict`: a whole pipeline of plugins (normalise → dfr → filter →
 //! pivot → mlp) fitted on a stratified split, saved, and used to classify new recordings.
 
-use crate::util::{TestDir, plugin_build_dir, shared_dataset};
+use crate::util::{TestDir, plugin_build_dir, test_dataset};
 
 #[test]
 fn a_dfr_pipeline_on_basic_motions_beats_chance_and_is_reproducible() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let model = t.path().join("bm.json");
     let train = |m: &std::path::Path| {
         t.dfr()
@@ -90,7 +90,7 @@ const SETS: [&str; 6] = ["raw", "pca", "dfr", "dfr+raw", "summary", "summary+raw
 fn experiment_reports_every_feature_set_with_every_key_of_the_contract_reproducibly() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let run = || {
         t.dfr()
             .args(["experiment", "BasicMotions", "--reps", "3", "--epochs", "40", "--json"])
@@ -176,7 +176,7 @@ fn experiment_reports_every_feature_set_with_every_key_of_the_contract_reproduci
 fn experiment_report_holds_tables_predictions_and_plots() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let dir = t.path().join("study");
     let out = t
         .dfr()
@@ -233,7 +233,7 @@ fn experiment_report_holds_tables_predictions_and_plots() {
 fn a_hidden_sweep_picks_by_an_inner_validation_split() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let report = t
         .dfr()
         .args(["experiment", "BasicMotions", "--reps", "2", "--epochs", "20", "--features", "raw"])
@@ -263,7 +263,7 @@ fn a_hidden_sweep_picks_by_an_inner_validation_split() {
 fn several_datasets_are_ranked_with_friedman_and_nemenyi() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     t.dfr().args(["simulate", "mira", "--reps", "4"]).ok();
     let report = t
         .dfr()
@@ -288,7 +288,7 @@ fn several_datasets_are_ranked_with_friedman_and_nemenyi() {
 fn a_joined_feature_set_saves_and_restores_as_a_model() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let model = t.path().join("joined.json");
     let report = t
         .dfr()
@@ -300,7 +300,7 @@ fn a_joined_feature_set_saves_and_restores_as_a_model() {
         .dfr()
         .args(["predict"])
         .arg(&model)
-        .arg(shared_dataset("BasicMotions.csv"))
+        .arg(test_dataset("BasicMotions.csv"))
         .args(["--json"])
         .json();
     let rows = out.as_array().expect("rows");

@@ -4,7 +4,7 @@
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
-use crate::util::{TestDir, built_library, plugin_build_dir, shared_dataset};
+use crate::util::{TestDir, built_library, plugin_build_dir, test_dataset};
 
 fn by_name<'a>(list: &'a Value, name: &str) -> Option<&'a Value> {
     list.as_array()?.iter().find(|p| p["name"] == name)
@@ -61,7 +61,7 @@ fn example_plugin_installs_in_a_folder_and_runs_on_a_dataset() {
     assert!(p["path"].as_str().is_some_and(|s| s.contains("myplugins")));
     assert_eq!(p["shadows"].as_array().map(Vec::len), Some(1), "it shadows the build's copy");
 
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let out = t.path().join("lag.csv");
     let stdout = t
         .dfr()
@@ -78,7 +78,7 @@ fn example_plugin_installs_in_a_folder_and_runs_on_a_dataset() {
     assert_eq!(text.lines().count(), 117_601);
 
     // One value by hand from the input: object 0, pair (dim_0, dim_1), t = 1, lag 2.
-    let csv = std::fs::read_to_string(shared_dataset("BasicMotions.csv")).expect("input");
+    let csv = std::fs::read_to_string(test_dataset("BasicMotions.csv")).expect("input");
     let rows: Vec<Vec<f64>> = csv
         .lines()
         .skip(1)
@@ -98,7 +98,7 @@ fn example_plugin_installs_in_a_folder_and_runs_on_a_dataset() {
 fn parameters_are_checked_before_the_plugin_runs() {
     let t = TestDir::new();
     plugin_build_dir();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let err = t.dfr().args(["plugins", "run", "dfr", "BasicMotions", "--set", "nope=1"]).fails();
     assert!(err.contains("no parameter 'nope'") && err.contains("epsilon"), "{err}");
     let err =
@@ -131,7 +131,7 @@ fn a_plugin_of_another_abi_version_is_refused_naming_both_versions() {
 fn a_panicking_plugin_is_reported_and_writes_nothing() {
     let t = TestDir::new();
     let dir = t.install_plugin("dfr_testplugin_panics", "panicky", "bad");
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     for place in ["apply", "stream"] {
         let out = t.path().join(format!("{place}.csv"));
         let err = t
@@ -158,7 +158,7 @@ fn a_panicking_plugin_is_reported_and_writes_nothing() {
 fn a_plugin_returning_the_wrong_schema_is_refused() {
     let t = TestDir::new();
     let dir = t.install_plugin("dfr_testplugin_wrongschema", "liar", "bad");
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     let err = t
         .dfr()
         .arg("--plugin-dir")

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::util::{TestDir, plugin_build_dir, shared_dataset};
+use crate::util::{TestDir, plugin_build_dir, test_dataset};
 
 /// The catalog's `PRAGMA integrity_check`, through `dfr sql`.
 fn integrity(t: &TestDir) -> Value {
@@ -49,7 +49,7 @@ fn killed(out: &std::process::Output) -> bool {
 #[test]
 fn an_import_killed_at_any_step_leaves_no_half_dataset_and_can_be_redone() {
     let t = TestDir::new();
-    let data = shared_dataset("BasicMotions.csv");
+    let data = test_dataset("BasicMotions.csv");
     t.dfr().args(["simulate", "mira", "--reps", "2"]).ok();
     for point in ["import:written", "import:renamed"] {
         let out = t.dfr().args(["import"]).arg(&data).env("DFR_FAULT", point).output();
@@ -146,7 +146,7 @@ fn an_import_killed_at_random_moments_never_shows_half_a_dataset() {
 fn a_run_killed_mid_way_is_marked_failed_and_the_same_command_succeeds() {
     plugin_build_dir();
     let t = TestDir::new();
-    t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).ok();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     for (point, id) in [("mine:started", 1), ("run:finishing", 3)] {
         let out = t.dfr().args(["mine", "BasicMotions", "--json"]).env("DFR_FAULT", point).output();
         assert!(killed(&out), "{point}: {:?}", out.status);
@@ -204,7 +204,7 @@ fn several_processes_import_and_mine_one_workspace_at_once() {
         let mut children: Vec<_> = (0..processes)
             .map(|i| t.dfr().args(["mine", &format!("m{i}"), "--json"]).spawn())
             .collect();
-        children.push(t.dfr().args(["import"]).arg(shared_dataset("BasicMotions.csv")).spawn());
+        children.push(t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).spawn());
         let mut runs = Vec::new();
         for (i, child) in children.into_iter().enumerate() {
             let out = child.wait_with_output().expect("wait");

@@ -167,10 +167,10 @@ impl TestCommand {
     }
 }
 
-/// A public dataset from `../shared/datasets/` beside the checkout.
-pub fn shared_dataset(name: &str) -> PathBuf {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets").join(name);
-    assert!(path.is_file(), "the shared dataset {} is missing", path.display());
+/// A public dataset shipped in `tests/data/` (its README says where each came from).
+pub fn test_dataset(name: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data").join(name);
+    assert!(path.is_file(), "the test dataset {} is missing", path.display());
     path
 }
 
