@@ -845,19 +845,36 @@ fn scenario(d: &mut Dice, action: usize) -> Scenario {
             (w, r)
         }
         "lift" => {
+            // The paper's lift (its Fig. 3): the open fingers stand around an object, on the
+            // table (70 %, docked) or on the floor; the robot settles, then grips the object
+            // and raises it in one motion, so the gripper and the lift change together a
+            // little past the middle of the recording, and holds it up.
             let docked = d.chance(0.7);
             let distance = if docked { d.uniform(0.06, 0.13) } else { d.uniform(0.5, 1.2) };
-            let w = draw_world(d, distance);
-            let lift = if docked { w.table_top } else { d.uniform(0.02, 0.08) };
-            let r = draw_robot(d, &w, lift, Grip::Holding);
-            phases.extend(glance(d, &r));
-            let speed = d.vary(0.10, 0.25);
-            let top = d.uniform(0.15, 0.32);
-            if d.chance(0.25) {
-                let halfway = lift + (top - lift) * d.uniform(0.35, 0.65);
-                phases.extend([Phase::Lift { height: halfway, speed }, Phase::Wait(d.int(1, 4))]);
+            let mut w = draw_world(d, distance);
+            if !docked {
+                // On the floor, with the lift at its lower limit: tall enough to reach the beam.
+                w.object_height = w.object_height.max(0.05);
             }
-            phases.push(Phase::Lift { height: top, speed });
+            let support = if docked { w.table_top } else { FLOOR_M };
+            let lift = if docked { w.table_top } else { 0.0 };
+            let mut r = draw_robot(d, &w, lift, Grip::OpenEmpty);
+            r.payload = Payload::Below { top: support + w.object_height };
+            phases.extend(glance(d, &r));
+            // Settling: 40 % nudge forward a few centimetres so the fingers embrace the object.
+            if d.chance(0.4) {
+                let v = d.vary(0.03, 0.25);
+                phases
+                    .extend([Phase::Drive { left: v, right: v, steps: d.int(2, 4) }, Phase::Stop]);
+            }
+            phases.push(Phase::Wait(d.int(4, 10)));
+            let speed = d.vary(0.16, 0.25);
+            let top = (lift + d.uniform(0.06, 0.14)).min(LIFT_MAX_M - 0.01);
+            phases.extend([
+                Phase::Grip { close: true },
+                Phase::Lift { height: top, speed },
+                Phase::Wait(d.int(0, 3)),
+            ]);
             (w, r)
         }
         "drop" => {
@@ -1283,7 +1300,13 @@ mod tests {
         for o in of(&objects, "lift") {
             let lift = cont(o, "lift_m");
             assert!(last3(lift) > first3(lift) + 0.05, "{}: did not raise", o.id);
-            assert!(disc(o, "gripper").iter().all(|s| *s == 1), "{}: gripper opened", o.id);
+            let gripper = disc(o, "gripper");
+            assert_eq!(gripper.first(), Some(&0), "{}: starts open", o.id);
+            assert_eq!(gripper.last(), Some(&1), "{}: ends closed", o.id);
+            // The fingers close on the object before the lift leaves its starting height.
+            let closed = gripper.iter().position(|s| *s == 1).expect("closes");
+            let rising = lift.iter().position(|&h| h > first3(lift) + 0.02).expect("rises");
+            assert!(closed <= rising, "{}: raised before gripping", o.id);
             assert_eq!(mode3(&disc(o, "ir_beam"), true), 1, "{}: lost the object", o.id);
         }
         for o in of(&objects, "drop") {
@@ -1362,6 +1385,90 @@ mod tests {
             }
         }
         correct as f64 / objects.len() as f64
+    }
+
+    /// The class-mean dFr trend (t = 1 … T−1) of the pair (`a`, `b`) for each class, computed
+    /// independently of the miner: picked time points, discrete states encoded as
+    /// `(i + 0.5) / k`, continuous sensors min-max scaled over every object (the `whole`
+    /// mode), ε = 0.01.
+    fn class_mean_trends(objects: &[RecordedObject], a: &str, b: &str) -> Vec<(String, Vec<f64>)> {
+        const T: usize = 10;
+        const EPS: f64 = 0.01;
+        let meta = sensors();
+        let column = |o: &RecordedObject, name: &str| -> Vec<f64> {
+            let k = index_of(name);
+            let idx = pick_indices(o.len(), T);
+            match &o.series[k] {
+                Series::Continuous(v) => idx.iter().map(|&i| v[i]).collect(),
+                Series::Discrete(v) => {
+                    let states = meta[k].kind.states().map_or(1, <[String]>::len) as f64;
+                    idx.iter().map(|&i| (f64::from(v[i].unwrap_or(0)) + 0.5) / states).collect()
+                }
+            }
+        };
+        let scaled = |name: &str| -> Vec<Vec<f64>> {
+            let cols: Vec<Vec<f64>> = objects.iter().map(|o| column(o, name)).collect();
+            if matches!(objects[0].series[index_of(name)], Series::Discrete(_)) {
+                return cols;
+            }
+            let (lo, hi) = cols
+                .iter()
+                .flatten()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+            cols.into_iter()
+                .map(|c| {
+                    c.into_iter()
+                        .map(|x| if hi > lo { (x - lo) / (hi - lo) } else { 0.0 })
+                        .collect()
+                })
+                .collect()
+        };
+        let (xa, xb) = (scaled(a), scaled(b));
+        let mut out: Vec<(String, Vec<f64>)> = Vec::new();
+        for action in ACTIONS {
+            let mut sum = vec![0.0; T - 1];
+            let mut n = 0.0;
+            for (i, _) in objects.iter().enumerate().filter(|(_, o)| o.label == action) {
+                let r: Vec<f64> = (0..T)
+                    .map(|t| {
+                        let (x, y) = (xa[i][t], xb[i][t]);
+                        (x.min(y) + EPS) / (x.max(y) + EPS)
+                    })
+                    .collect();
+                for t in 0..T - 1 {
+                    sum[t] += (r[t] / r[t + 1]).ln();
+                }
+                n += 1.0;
+            }
+            out.push((action.to_string(), sum.iter().map(|s| s / n).collect()));
+        }
+        out
+    }
+
+    /// The 1-based t of a trend's peak, `argmax_t |dFr_t|` (first on ties).
+    fn peak_t(trend: &[f64]) -> usize {
+        let mut best = 0;
+        for (t, v) in trend.iter().enumerate() {
+            if v.abs() > trend[best].abs() {
+                best = t;
+            }
+        }
+        best + 1
+    }
+
+    /// The paper's Fig. 3 arises from the simulated motion: lift grips the object and raises
+    /// it past the middle of the recording, so the class-mean (lift_m, gripper) trend peaks at
+    /// t = 6; put (lowering, opening, raising empty) peaks elsewhere.
+    #[test]
+    fn lift_grips_and_raises_mid_action() {
+        for seed in [0, 1, 2] {
+            let objects = all(seed, 20);
+            let trends = class_mean_trends(&objects, "lift_m", "gripper");
+            let trend = |class: &str| &trends.iter().find(|(c, _)| c == class).expect("class").1;
+            let (lift, put) = (trend("lift"), trend("put"));
+            assert_eq!(peak_t(lift), 6, "seed {seed}: lift's (lift_m, gripper) trend {lift:?}");
+            assert_ne!(peak_t(put), 6, "seed {seed}: put's (lift_m, gripper) trend {put:?}");
+        }
     }
 
     #[test]
