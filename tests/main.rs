@@ -9,6 +9,7 @@ mod isolation;
 mod mine;
 mod model;
 mod plugin_host;
+mod predict;
 mod reliability;
 mod run;
 mod simulate;

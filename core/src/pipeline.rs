@@ -15,6 +15,7 @@ use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
+use crate::panel::SensorMeta;
 use crate::plugin_host::{Discovery, HostError, IsolatedStage, PluginLibrary, StageInstance};
 use crate::protocol::{ConcatFeatures, Pivot, PivotKind};
 
@@ -417,12 +418,13 @@ impl FittedChain {
         Ok(chain)
     }
 
-    /// The fitted chain as a model to save.
-    pub fn to_model(&self, dataset: &str, description: Value) -> SavedModel {
+    /// The fitted chain as a model to save, with the schema of the data it was fitted on.
+    pub fn to_model(&self, dataset: &str, description: Value, schema: ModelSchema) -> SavedModel {
         SavedModel {
             format: MODEL_FORMAT.to_string(),
             dataset: dataset.to_string(),
             description,
+            schema: Some(schema),
             steps: self.saved_steps(),
         }
     }
@@ -534,8 +536,39 @@ pub struct SavedModel {
     pub dataset: String,
     /// What the model is (feature set, seed, metrics on its test split).
     pub description: Value,
+    /// The sensors it was fitted on. `None` in a model saved before dfr recorded them: such a
+    /// model cannot tell whether new recordings encode their sensors as it learnt them, and
+    /// [`SavedModel::schema`] refuses it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub schema: Option<ModelSchema>,
     /// The steps, in order.
     pub steps: Vec<SavedStep>,
+}
+
+impl SavedModel {
+    /// The schema of the data the model was fitted on; refused for a model saved without one
+    /// (by a dfr before the schema was recorded), since recordings could then be encoded
+    /// otherwise than the model learnt (a discrete sensor's states numbered in another order)
+    /// and classified wrong without a word.
+    pub fn schema(&self) -> Result<&ModelSchema, PipelineError> {
+        self.schema.as_ref().ok_or_else(|| {
+            PipelineError::Source(format!(
+                "the model (trained on '{}') was saved without the schema of its sensors, by an \
+                 older dfr; train it again with `dfr train {} --model FILE` to use it",
+                self.dataset, self.dataset
+            ))
+        })
+    }
+}
+
+/// What a model's input must be: the training data's sensors and the time points per object.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct ModelSchema {
+    /// The sensors in column order: name, kind, and a discrete sensor's states in their
+    /// declared order (the order its encoding uses).
+    pub sensors: Vec<SensorMeta>,
+    /// T, the points each object is resampled to (0: every reading kept).
+    pub timepoints: i64,
 }
 
 /// One saved step.
@@ -565,4 +598,34 @@ pub enum SavedStep {
         /// Each branch's steps.
         concat: Vec<Vec<SavedStep>>,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_model_keeps_its_schema_and_an_older_one_without_it_is_refused_by_name() {
+        let schema = ModelSchema {
+            sensors: vec![
+                SensorMeta::continuous("lift_m"),
+                SensorMeta::discrete("gripper", ["open", "closed"]),
+            ],
+            timepoints: 10,
+        };
+        let model = FittedChain::default().to_model("mira", json!({}), schema.clone());
+        let text = serde_json::to_string(&model).expect("serialises");
+        assert!(
+            text.contains(r#"{"name":"gripper","kind":"discrete","states":["open","closed"]}"#),
+            "{text}"
+        );
+        let back: SavedModel = serde_json::from_str(&text).expect("reads back");
+        assert_eq!(back.schema().expect("has one"), &schema);
+
+        let older = r#"{"format": "dfr-model-1", "dataset": "mira", "description": {},
+                        "steps": [{"pivot": "panel"}]}"#;
+        let older: SavedModel = serde_json::from_str(older).expect("an older model still reads");
+        let e = older.schema().expect_err("no schema").to_string();
+        assert!(e.contains("without the schema") && e.contains("dfr train mira"), "{e}");
+    }
 }

@@ -74,6 +74,8 @@ pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
     let options = ImportOptions {
         id_column: args.id_column,
         label_column: args.label_column,
+        // A dataset is for classifying: every object needs its class.
+        label_optional: false,
         time_column: args.time_column,
         split_column: args.split_column,
         discrete: args.discrete,

@@ -11,11 +11,14 @@ use clap::{Args, ValueEnum};
 use dfr_core::PanelSource;
 use dfr_core::atomic::AtomicFile;
 use dfr_core::evaluation::{Evaluation, Scored, evaluate};
-use dfr_core::panel::{PanelBatchBuilder, panel_schema};
-use dfr_core::pipeline::{FittedChain, MODEL_FORMAT, SavedModel, StageSpec, Step, concat, plan};
+use dfr_core::panel::{PanelBatchBuilder, panel_schema, sensors_from_schema};
+use dfr_core::pipeline::{
+    FittedChain, MODEL_FORMAT, ModelSchema, SavedModel, StageSpec, Step, concat, plan,
+};
 use dfr_core::plugin_host::Discovery;
 use dfr_core::protocol::{WithSplit, stratified_split};
-use dfr_core::sources::{self, ImportOptions};
+use dfr_core::sources::conform::Conformed;
+use dfr_core::sources::{self, DiscreteDeclaration, ImportOptions};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::open_panel_file;
 use serde_json::{Map, Value, json};
@@ -138,11 +141,29 @@ impl TrainingOptions {
 pub struct PredictArgs {
     /// A model saved by `dfr train`.
     model: PathBuf,
-    /// The recordings to classify (any format `dfr import` reads).
+    /// The recordings to classify (any format `dfr import` reads; the label column is optional,
+    /// and an empty label means unknown). Their sensors are matched to the model's by name, and
+    /// a discrete sensor's states by name to the model's state order.
     file: PathBuf,
     /// The file's format (default: from its extension).
     #[arg(long, value_enum)]
     format: Option<super::import::FormatArg>,
+    /// Read a sensor's values as states (numbers too, e.g. a 0/1 gripper), as `dfr import
+    /// --discrete` does: NAME or NAME:s1,s2,…
+    #[arg(long, value_name = "NAME[:STATES]", value_parser = DiscreteDeclaration::parse)]
+    discrete: Vec<DiscreteDeclaration>,
+    /// The column holding object ids (long CSV and Parquet).
+    #[arg(long, default_value = "object_id")]
+    id_column: String,
+    /// The column holding class labels, read when present.
+    #[arg(long, default_value = "label")]
+    label_column: String,
+    /// The column holding reading times.
+    #[arg(long, default_value = "t")]
+    time_column: String,
+    /// The column holding the split (train/test), read when present.
+    #[arg(long, default_value = "split")]
+    split_column: String,
     /// Print a JSON array instead of a table.
     #[arg(long)]
     json: bool,
@@ -331,6 +352,9 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
     let objects = ws.objects(&args.dataset).await;
     ws.close().await;
     let (file, objects) = (file?, objects?);
+    // The sensors exactly as the chain reads them, to be saved with the model.
+    let sensors = sensors_from_schema(&open_panel_file(&file)?.schema())
+        .map_err(|m| anyhow::anyhow!("{}: {m}", file.display()))?;
     let split = Arc::new(
         stratified_split(&objects, args.test_share, args.seed)
             .with_context(|| format!("dataset '{}'", args.dataset))?,
@@ -344,7 +368,8 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
         "features": args.features.name(), "seed": args.seed, "test_share": args.test_share,
         "timepoints": args.training.timepoints, "classes": classes, "test": eval, "seconds": seconds,
     });
-    let model = chain.to_model(&args.dataset, description.clone());
+    let schema = ModelSchema { sensors, timepoints: args.training.timepoints };
+    let model = chain.to_model(&args.dataset, description.clone(), schema);
     write_model(&args.model, &model)?;
     if args.json {
         let mut report = description;
@@ -416,29 +441,51 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
             model.format
         );
     }
+    let sensors = model.schema().with_context(|| args.model.display().to_string())?.sensors.clone();
     let plugins = ctx.discover_plugins();
     let mut chain = FittedChain::restore(&model, &plugins)
         .with_context(|| format!("cannot restore model {}", args.model.display()))?;
     let format = args.format.map(sources::Format::from);
-    // Validate the whole file first; then stream it once through the model.
-    let check = sources::open(&args.file, format, &ImportOptions::default())?;
+    let options = ImportOptions {
+        id_column: args.id_column,
+        label_column: args.label_column,
+        time_column: args.time_column,
+        split_column: args.split_column,
+        // New recordings: their class is what is asked.
+        label_optional: true,
+        discrete: args.discrete,
+    };
+    let file = args.file.clone();
+    let open = move || -> Result<Conformed, dfr_core::SourceError> {
+        Conformed::new(sources::open(&file, format, &options)?, &sensors, &file)
+    };
+    // Check the whole file against the model's sensors first, so that a reading the model
+    // cannot take is refused before anything is printed; then stream it once through the model.
+    let mut check = open()?;
+    while check.next_object()?.is_some() {}
     let sensors = check.sensors().to_vec();
     drop(check);
-    let file = args.file.clone();
     let source = move || -> Result<BatchReader, String> {
-        let source =
-            sources::open(&file, format, &ImportOptions::default()).map_err(|e| e.to_string())?;
+        let source = open().map_err(|e| e.to_string())?;
         let builder = PanelBatchBuilder::new(&sensors);
-        Ok(Box::new(SourceBatches { source, builder, schema: panel_schema(&sensors) }))
+        Ok(Box::new(SourceBatches {
+            source: Box::new(source),
+            builder,
+            schema: panel_schema(&sensors),
+        }))
     };
     let (scored, classes) = read_predictions(chain.stream(&source)?, None)?;
+    // An empty label is an unknown one.
+    fn label(s: &Scored) -> Option<&str> {
+        (!s.label.trim().is_empty()).then_some(s.label.as_str())
+    }
     if args.json {
         let rows: Vec<Value> = scored
             .iter()
             .map(|(id, _, s)| {
                 let scores: Map<String, Value> =
                     classes.iter().cloned().zip(s.outputs.iter().map(|&x| json!(x))).collect();
-                json!({"object_id": id, "label": s.label, "predicted": s.predicted, "scores": scores})
+                json!({"object_id": id, "label": label(s), "predicted": s.predicted, "scores": scores})
             })
             .collect();
         return output::json(&rows);
@@ -446,8 +493,20 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
     let mut table = output::table(["object_id", "label", "predicted", "score"]);
     for (id, _, s) in &scored {
         let best = s.outputs.iter().cloned().fold(f64::NAN, f64::max);
-        table.add_row(vec![id.clone(), s.label.clone(), s.predicted.clone(), format!("{best:.3}")]);
+        let shown = label(s).unwrap_or("").to_string();
+        table.add_row(vec![id.clone(), shown, s.predicted.clone(), format!("{best:.3}")]);
     }
     println!("{table}");
+    let labelled: Vec<&Scored> =
+        scored.iter().map(|(_, _, s)| s).filter(|s| label(s).is_some()).collect();
+    if !labelled.is_empty() {
+        let correct = labelled.iter().filter(|s| s.label == s.predicted).count();
+        println!(
+            "accuracy over the {} labelled of {} objects: {:.1} %",
+            labelled.len(),
+            scored.len(),
+            100.0 * correct as f64 / labelled.len() as f64
+        );
+    }
     Ok(())
 }

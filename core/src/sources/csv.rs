@@ -209,7 +209,7 @@ fn long_row<'r>(
     Ok(LongRow {
         pos,
         id: &record[columns.keys.id],
-        label: &record[columns.keys.label],
+        label: columns.keys.label.map_or("", |i| &record[i]),
         split: columns.keys.split.map(|i| &record[i]),
         t,
     })
@@ -384,6 +384,22 @@ mod tests {
     fn missing_label_is_refused() {
         let e = open_err("object_id,label,t,v\na,x,0,1\nb,,0,2\n", &ImportOptions::default());
         assert!(e.contains("in.csv:3") && e.contains("empty label"), "{e}");
+    }
+
+    #[test]
+    fn optional_labels_may_be_absent_or_empty_but_not_change_within_an_object() {
+        let optional = ImportOptions { label_optional: true, ..ImportOptions::default() };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = write(&dir, "object_id,t,v\na,0,1\nb,0,2\n");
+        let objects = all(&mut CsvSource::open(&path, &optional).expect("no label column"));
+        assert_eq!(objects.iter().map(|o| o.label.as_str()).collect::<Vec<_>>(), ["", ""]);
+        let path = write(&dir, "object_id,label,t,v\na,x,0,1\nb,,0,2\n");
+        let objects = all(&mut CsvSource::open(&path, &optional).expect("an empty label"));
+        assert_eq!(objects.iter().map(|o| o.label.as_str()).collect::<Vec<_>>(), ["x", ""]);
+        let e = open_err("object_id,label,t,v\na,x,0,1\na,,1,2\n", &optional);
+        assert!(e.contains("in.csv:3") && e.contains("label ''"), "{e}");
+        let e = open_err("object_id,t,v\na,0,1\n", &ImportOptions::default());
+        assert!(e.contains("no column 'label'"), "labels stay required by default: {e}");
     }
 
     #[test]

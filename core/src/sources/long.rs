@@ -20,7 +20,8 @@ pub(crate) const MAX_STATES: usize = 10_000;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct KeyColumns {
     pub id: usize,
-    pub label: usize,
+    /// `None` only when labels are optional and the file has no label column.
+    pub label: Option<usize>,
     pub time: usize,
     pub split: Option<usize>,
     pub sensors: Vec<usize>,
@@ -47,10 +48,14 @@ impl KeyColumns {
             })
         };
         let id = find(&options.id_column, "--id-column")?;
-        let label = find(&options.label_column, "--label-column")?;
+        let label = if options.label_optional {
+            names.iter().position(|n| *n == options.label_column)
+        } else {
+            Some(find(&options.label_column, "--label-column")?)
+        };
         let time = find(&options.time_column, "--time-column")?;
         let split = names.iter().position(|n| *n == options.split_column);
-        let keys = [Some(id), Some(label), Some(time), split];
+        let keys = [Some(id), label, Some(time), split];
         let sensors: Vec<usize> = (0..names.len()).filter(|i| !keys.contains(&Some(*i))).collect();
         if sensors.is_empty() {
             return Err(SourceError::invalid(
@@ -131,6 +136,7 @@ struct CurrentObject {
 #[derive(Debug)]
 pub(crate) struct LongScan {
     path: PathBuf,
+    label_optional: bool,
     names: Vec<String>,
     declared: Vec<Option<Option<Vec<String>>>>,
     columns: Vec<ColumnScan>,
@@ -153,6 +159,7 @@ impl LongScan {
         let columns = names.iter().map(|_| ColumnScan::default()).collect();
         Ok(LongScan {
             path: path.to_path_buf(),
+            label_optional: options.label_optional,
             names,
             declared,
             columns,
@@ -176,7 +183,7 @@ impl LongScan {
         if row.id.trim().is_empty() {
             return Err(self.err(pos, "the object id is empty"));
         }
-        if row.label.trim().is_empty() {
+        if row.label.trim().is_empty() && !self.label_optional {
             return Err(self.err(pos, format!("object '{}' has an empty label", row.id)));
         }
         let split = match row.split.map(str::trim) {

@@ -11,6 +11,7 @@ use crate::error::{Location, SourceError};
 use crate::panel::{RecordedObject, SensorMeta};
 
 pub mod arff;
+pub mod conform;
 pub mod csv;
 mod long;
 pub mod parquet;
@@ -111,6 +112,11 @@ pub struct ImportOptions {
     pub id_column: String,
     /// The column holding class labels.
     pub label_column: String,
+    /// Whether objects may come without a label: `false` for a dataset (`dfr import`: dfr
+    /// classifies, so every object needs its class), `true` for new recordings to classify
+    /// (`dfr predict`), where an absent label column or an empty label means "unknown" and the
+    /// object's label is the empty string. Only the long layouts (CSV, Parquet) read it.
+    pub label_optional: bool,
     /// The column holding reading times (long layouts).
     pub time_column: String,
     /// The column holding `train`/`test`, read when present.
@@ -124,6 +130,7 @@ impl Default for ImportOptions {
         ImportOptions {
             id_column: crate::panel::OBJECT_ID.to_string(),
             label_column: crate::panel::LABEL.to_string(),
+            label_optional: false,
             time_column: crate::panel::T.to_string(),
             split_column: crate::panel::SPLIT.to_string(),
             discrete: Vec::new(),

@@ -50,7 +50,8 @@ impl std::fmt::Debug for ParquetSource {
 #[derive(Debug)]
 struct Decoded {
     id: ArrayRef,
-    label: ArrayRef,
+    /// `None` when labels are optional and the file has no label column.
+    label: Option<ArrayRef>,
     split: Option<ArrayRef>,
     time: ArrayRef,
     sensors: Vec<ArrayRef>,
@@ -350,7 +351,7 @@ fn decode(path: &Path, batch: &RecordBatch, columns: &KeyColumns) -> Result<Deco
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Decoded {
         id: to(columns.id, &DataType::Utf8)?,
-        label: to(columns.label, &DataType::Utf8)?,
+        label: columns.label.map(|i| to(i, &DataType::Utf8)).transpose()?,
         split: columns.split.map(|i| to(i, &DataType::Utf8)).transpose()?,
         time: to(columns.time, &DataType::Float64)?,
         sensors,
@@ -367,7 +368,7 @@ impl Decoded {
         LongRow {
             pos,
             id: text(&self.id, r),
-            label: text(&self.label, r),
+            label: self.label.as_ref().map_or("", |a| text(a, r)),
             split: self.split.as_ref().map(|a| text(a, r)),
             t: (!time.is_null(r)).then(|| time.value(r)),
         }
