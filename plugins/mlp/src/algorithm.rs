@@ -167,6 +167,8 @@ impl Mlp {
         let mut ws = Workspace::new(&sizes, batch, params.optimizer());
         let mut order: Vec<usize> = (0..n).collect();
         let mut report = TrainingReport { loss: Vec::with_capacity(params.epochs()), updates: 0 };
+        let mut best = f64::INFINITY;
+        let mut stale = 0;
         for _ in 0..params.epochs() {
             order.shuffle(&mut rng);
             let mut total = 0.0;
@@ -174,7 +176,17 @@ impl Mlp {
                 total += net.step(params, &mut ws, x, targets, chunk);
                 report.updates += 1;
             }
-            report.loss.push(total / n as f64);
+            let loss = total / n as f64;
+            report.loss.push(loss);
+            if params.tol() > 0.0 {
+                // scikit-learn's rule: an epoch counts as no change unless it beats the best
+                // loss so far by more than tol.
+                stale = if loss > best - params.tol() { stale + 1 } else { 0 };
+                best = best.min(loss);
+                if stale >= params.n_iter_no_change() {
+                    break;
+                }
+            }
         }
         if !net.layers.iter().all(|l| l.weights.iter().chain(&l.biases).all(|w| w.is_finite())) {
             return Err(MlpError::InvalidParameter {
@@ -785,6 +797,28 @@ mod tests {
             .expect("valid");
         let (net, report) = Mlp::fit(&params, x.view(), &t, 2).expect("fits");
         assert_eq!(accuracy(&net, &x, &t, 2), 1.0, "loss {}", report.final_loss());
+    }
+
+    #[test]
+    fn early_stopping_ends_training_once_the_loss_stalls() {
+        let (x, t) = blobs();
+        let base = MlpParams::new().learning_rate(0.5).epochs(2000).seed(3);
+        let (full_net, full) =
+            Mlp::fit(&base.clone().check().expect("valid"), x.view(), &t, 3).expect("fits");
+        assert_eq!(full.loss.len(), 2000, "tol 0 trains every epoch");
+        let params = base.tol(1e-4).n_iter_no_change(10).check().expect("valid");
+        let (net, report) = Mlp::fit(&params, x.view(), &t, 3).expect("fits");
+        let epochs = report.loss.len();
+        assert!(epochs < 2000, "stopped early");
+        // The rule: each of the last 10 epochs failed to beat the best loss before it by
+        // more than tol.
+        for i in epochs - 10..epochs {
+            let best = report.loss[..i].iter().cloned().fold(f64::INFINITY, f64::min);
+            assert!(report.loss[i] > best - 1e-4, "epoch {i} improved");
+        }
+        assert_eq!(accuracy(&net, &x, &t, 3), accuracy(&full_net, &x, &t, 3));
+        // The same seed takes the same path: the stopped run is a prefix of the full one.
+        assert_eq!(report.loss[..], full.loss[..epochs]);
     }
 
     #[test]

@@ -265,6 +265,8 @@ pub struct MlpParams {
     epochs: usize,
     batch_size: usize,
     seed: u64,
+    tol: f64,
+    n_iter_no_change: usize,
 }
 
 impl Default for MlpParams {
@@ -278,6 +280,8 @@ impl Default for MlpParams {
             epochs: 500,
             batch_size: 1,
             seed: 0,
+            tol: 0.0,
+            n_iter_no_change: 10,
         }
     }
 }
@@ -336,6 +340,21 @@ impl MlpParams {
         self
     }
 
+    /// Early stopping as scikit-learn's `MLPClassifier`: training ends once the epoch's mean
+    /// loss has failed to fall below the best so far by more than `tol` for
+    /// [`n_iter_no_change`](Self::n_iter_no_change) epochs in a row. `0` (the default, Weka's
+    /// and the paper's behaviour) trains every epoch.
+    pub fn tol(mut self, tol: f64) -> Self {
+        self.tol = tol;
+        self
+    }
+
+    /// Epochs without an improvement of more than `tol` before training stops (≥ 1).
+    pub fn n_iter_no_change(mut self, n: usize) -> Self {
+        self.n_iter_no_change = n;
+        self
+    }
+
     /// Validates the parameters.
     pub fn check(&self) -> Result<MlpValidParams, MlpError> {
         let bad = |name: &'static str, reason: String| MlpError::InvalidParameter { name, reason };
@@ -352,6 +371,12 @@ impl MlpParams {
         if self.batch_size == 0 {
             return Err(bad("batch_size", "must be at least 1".into()));
         }
+        if !(self.tol.is_finite() && self.tol >= 0.0) {
+            return Err(bad("tol", format!("{} must be 0 (off) or above", self.tol)));
+        }
+        if self.n_iter_no_change == 0 {
+            return Err(bad("n_iter_no_change", "must be at least 1".into()));
+        }
         Ok(MlpValidParams {
             hidden,
             activation: self.activation,
@@ -361,6 +386,8 @@ impl MlpParams {
             epochs: self.epochs,
             batch_size: self.batch_size,
             seed: self.seed,
+            tol: self.tol,
+            n_iter_no_change: self.n_iter_no_change,
         })
     }
 }
@@ -376,6 +403,8 @@ pub struct MlpValidParams {
     epochs: usize,
     batch_size: usize,
     seed: u64,
+    tol: f64,
+    n_iter_no_change: usize,
 }
 
 impl MlpValidParams {
@@ -417,6 +446,16 @@ impl MlpValidParams {
     /// The seed.
     pub fn seed(&self) -> u64 {
         self.seed
+    }
+
+    /// The early-stopping tolerance (0: off).
+    pub fn tol(&self) -> f64 {
+        self.tol
+    }
+
+    /// Epochs without improvement before training stops (when `tol` > 0).
+    pub fn n_iter_no_change(&self) -> usize {
+        self.n_iter_no_change
     }
 }
 

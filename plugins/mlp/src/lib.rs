@@ -57,7 +57,7 @@ pub const STATE_FORMAT: u32 = 1;
 ///     {"weights": [...], "biases": [...]}
 ///   ],
 ///   "training": {"optimizer": "sgd", "learning_rate": 0.3, "momentum": 0.2, "epochs": 500,
-///                "batch_size": 1, "seed": 0, "train_objects": 2, "final_loss": 0.12}
+///                "epochs_run": 500, "tol": 0.0, "batch_size": 1, "seed": 0, "train_objects": 2, "final_loss": 0.12}
 /// }
 /// ```
 ///
@@ -109,8 +109,14 @@ pub struct TrainingInfo {
     pub learning_rate: f64,
     /// μ.
     pub momentum: f64,
-    /// Passes over the training set.
+    /// Passes over the training set asked for.
     pub epochs: usize,
+    /// Passes made (fewer than `epochs` when early stopping ended training).
+    #[serde(default)]
+    pub epochs_run: Option<usize>,
+    /// The early-stopping tolerance (0: off).
+    #[serde(default)]
+    pub tol: f64,
     /// Objects per update.
     pub batch_size: usize,
     /// The seed.
@@ -329,6 +335,22 @@ impl Stage for MlpStage {
                 )
                 .range(Some(1.0), None),
                 ParamSpec::new(
+                    "tol",
+                    ParamType::Float,
+                    json!(0.0),
+                    "early stopping as scikit-learn: stop once the epoch's mean loss has not \
+                     improved on the best by more than tol for n_iter_no_change epochs \
+                     (0: off, every epoch runs, as Weka and the paper)",
+                )
+                .range(Some(0.0), None),
+                ParamSpec::new(
+                    "n_iter_no_change",
+                    ParamType::Int,
+                    json!(10),
+                    "epochs without improvement before early stopping (when tol > 0)",
+                )
+                .range(Some(1.0), None),
+                ParamSpec::new(
                     "batch_size",
                     ParamType::Int,
                     json!(1),
@@ -355,6 +377,8 @@ impl Stage for MlpStage {
             .momentum(float(&params, "momentum")?)
             .epochs(count(&params, "epochs")?)
             .batch_size(count(&params, "batch_size")?)
+            .tol(float(&params, "tol")?)
+            .n_iter_no_change(count(&params, "n_iter_no_change")?)
             .seed(count(&params, "seed")? as u64);
         Ok(MlpStage::with_params(p.check()?))
     }
@@ -402,6 +426,8 @@ impl Stage for MlpStage {
             learning_rate: p.learning_rate(),
             momentum: p.momentum(),
             epochs: p.epochs(),
+            epochs_run: Some(report.loss.len()),
+            tol: p.tol(),
             batch_size: p.batch_size(),
             seed: p.seed(),
             train_objects: labels.len(),
