@@ -177,7 +177,7 @@ fn recordings_the_model_cannot_take_are_refused_naming_the_sensor() {
     // Read as states, they are still not the model's: refused by name, not taken as open/closed.
     let err =
         t.dfr().arg("predict").arg(&model).arg(&numbers).args(["--discrete", "gripper"]).fails();
-    assert!(err.contains("sensor 'gripper' holds '0'"), "{err}");
+    assert!(err.contains("sensor 'gripper' holds '1', which is not one of the states"), "{err}");
 
     // A model saved before the schema was recorded is refused, not guessed at.
     let mut saved: Value =

@@ -50,6 +50,7 @@ impl ArffSource {
         let attributes = read_header(&mut lines)?;
         let data_start = lines.position();
         let mut schema = ArffSchema::new(path, attributes, data_start.0)?;
+        schema.label_optional = options.label_optional;
         let mut per_label: BTreeMap<String, usize> = BTreeMap::new();
         let mut objects = 0;
         while let Some((n, tokens)) = read_row(&mut lines, path, schema.multiline())? {
@@ -186,6 +187,9 @@ struct ArffSchema {
     layout: Layout,
     /// Relational layout: the number of dimensions and the line of the row that fixed it.
     dims: Option<(usize, u64)>,
+    /// Whether a missing class value (`?`) is an unknown label (new recordings to classify)
+    /// rather than an error.
+    label_optional: bool,
 }
 
 /// Reads the header up to and including `@data`: the top-level attributes, with relational
@@ -415,7 +419,7 @@ impl ArffSchema {
                 Layout::Flat
             }
         };
-        Ok(ArffSchema { attributes, class, layout, dims: None })
+        Ok(ArffSchema { attributes, class, layout, dims: None, label_optional: false })
     }
 
     /// Whether a row's quoted value may go on over more lines (a relational value may hold real
@@ -446,13 +450,13 @@ impl ArffSchema {
             Kind::Nominal(values) => values.as_slice(),
             _ => &[],
         };
-        if !label.quoted && label.text == "?" {
+        let unknown = !label.quoted && label.text == "?";
+        if unknown && !self.label_optional {
             return Err(err(format!(
                 "the class value ('{}') is missing; every object needs a class label",
                 class.name
             )));
-        }
-        if !declared.contains(&label.text) {
+        } else if !unknown && !declared.contains(&label.text) {
             return Err(err(format!(
                 "class value '{}' is not among the values attribute '{}' declares ({{{}}})",
                 preview(&label.text),
@@ -530,7 +534,8 @@ impl ArffSchema {
         for s in &mut series {
             s.truncate(len);
         }
-        Ok((label.text.clone(), series))
+        // A missing class value, accepted when labels are optional, is an unknown label.
+        Ok((if unknown { String::new() } else { label.text.clone() }, series))
     }
 }
 
@@ -779,6 +784,17 @@ mod tests {
                 object("1", "2", None, &[0.0], &[&[4.0]]),
             ],
         );
+    }
+
+    #[test]
+    fn a_missing_class_is_an_unknown_label_only_when_labels_are_optional() {
+        let text = format!("{FLAT}1,2,?\n3,4,b\n");
+        let (_dir, path) = write("new.arff", &text);
+        let options = ImportOptions { label_optional: true, ..ImportOptions::default() };
+        let objects = read_all(&mut ArffSource::open(&path, &options).expect("opens"));
+        let labels: Vec<&str> = objects.iter().map(|o| o.label.as_str()).collect();
+        assert_eq!(labels, ["", "b"]);
+        fails_at(&text, 6, "the class value ('class') is missing");
     }
 
     #[test]

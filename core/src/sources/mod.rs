@@ -115,7 +115,9 @@ pub struct ImportOptions {
     /// Whether objects may come without a label: `false` for a dataset (`dfr import`: dfr
     /// classifies, so every object needs its class), `true` for new recordings to classify
     /// (`dfr predict`), where an absent label column or an empty label means "unknown" and the
-    /// object's label is the empty string. Only the long layouts (CSV, Parquet) read it.
+    /// object's label is the empty string: in the long layouts (CSV, Parquet) the label column
+    /// may be absent or a label empty, a `.ts` file may say `@classLabel false`, an ARFF row's
+    /// class may be `?`.
     pub label_optional: bool,
     /// The column holding reading times (long layouts).
     pub time_column: String,

@@ -50,7 +50,7 @@ impl TsSource {
     /// fails here, before anything is written.
     pub fn open(path: &Path, options: &ImportOptions) -> Result<Self, SourceError> {
         let mut lines = LineReader::open(path)?;
-        let mut layout = read_header(&mut lines)?;
+        let mut layout = read_header(&mut lines, options.label_optional)?;
         let data_start = lines.position();
         let mut per_label: BTreeMap<String, usize> = BTreeMap::new();
         let mut objects = 0;
@@ -142,8 +142,10 @@ impl PanelSource for TsSource {
 struct TsLayout {
     /// Readings are `(time,value)` pairs.
     timestamps: bool,
-    /// The declared class labels.
-    labels: Vec<String>,
+    /// The declared class labels; `None` for `@classLabel false` (accepted only when labels
+    /// are optional: the data lines then end with their last dimension, and every label is
+    /// unknown, the empty string).
+    labels: Option<Vec<String>>,
     /// The number of dimensions and why (for errors): `@dimensions`, or the first data line.
     dims: Option<(usize, String)>,
     /// `@equalLength true`: every dimension of every object has the same number of readings.
@@ -160,15 +162,15 @@ struct TsObject {
     series: Vec<Series>,
 }
 
-/// Reads the header up to and including `@data`.
-fn read_header(lines: &mut LineReader) -> Result<TsLayout, SourceError> {
+/// Reads the header up to and including `@data`; `label_optional` accepts `@classLabel false`.
+fn read_header(lines: &mut LineReader, label_optional: bool) -> Result<TsLayout, SourceError> {
     let path = lines.path().to_path_buf();
     let mut timestamps = false;
     let mut univariate = None;
     let mut dimensions: Option<(usize, u64)> = None;
     let mut equal_length = false;
     let mut series_length: Option<(usize, u64)> = None;
-    let mut labels: Option<Vec<String>> = None;
+    let mut labels: Option<Option<Vec<String>>> = None;
     loop {
         let Some((n, text)) = lines.next_line()? else {
             let last = lines.position().0.max(1);
@@ -211,6 +213,10 @@ fn read_header(lines: &mut LineReader) -> Result<TsLayout, SourceError> {
                     flag(values.get(..1).unwrap_or(&[]), "@classLabel").map_err(|_| {
                         err("expected @classLabel true L1 L2 … or @classLabel false".into())
                     })?;
+                if !has_labels && label_optional {
+                    labels = Some(None);
+                    continue;
+                }
                 if !has_labels {
                     return Err(err("@classLabel false: dfr classifies, so every object needs a \
                                     class label (expected @classLabel true L1 L2 …)"
@@ -221,7 +227,7 @@ fn read_header(lines: &mut LineReader) -> Result<TsLayout, SourceError> {
                                     @classLabel true L1 L2 …)"
                         .into()));
                 }
-                labels = Some(values[1..].iter().map(|s| s.to_string()).collect());
+                labels = Some(Some(values[1..].iter().map(|s| s.to_string()).collect()));
             }
             "targetlabel" => {
                 if flag(values.get(..1).unwrap_or(&[]), "@targetLabel").map_err(err)? {
@@ -310,25 +316,32 @@ impl TsLayout {
     fn parse(&mut self, path: &Path, n: u64, text: &str) -> Result<TsObject, SourceError> {
         let err = |message: String| SourceError::invalid(Location::line(path, n), message);
         let mut fields = split_fields(text, self.timestamps);
-        let label = match fields.pop() {
-            Some(label) if !fields.is_empty() => label.trim(),
-            _ => {
-                return Err(err("expected the dimensions and then the class label, separated \
-                                by ':', found no ':'"
-                    .into()));
+        let label = match &self.labels {
+            // `@classLabel false`: every field is a dimension, and the label is unknown.
+            None => "",
+            Some(labels) => {
+                let label = match fields.pop() {
+                    Some(label) if !fields.is_empty() => label.trim(),
+                    _ => {
+                        return Err(err("expected the dimensions and then the class label, \
+                                        separated by ':', found no ':'"
+                            .into()));
+                    }
+                };
+                if label.is_empty() {
+                    return Err(err("the class label (after the last ':') is empty".into()));
+                }
+                if !labels.iter().any(|l| l == label) {
+                    return Err(err(format!(
+                        "class value '{}' is not among the labels @classLabel declares ({}); a \
+                         data line is the dimensions and then the class label, separated by ':'",
+                        preview(label),
+                        labels.join(" ")
+                    )));
+                }
+                label
             }
         };
-        if label.is_empty() {
-            return Err(err("the class label (after the last ':') is empty".into()));
-        }
-        if !self.labels.iter().any(|l| l == label) {
-            return Err(err(format!(
-                "class value '{}' is not among the labels @classLabel declares ({}); a data line \
-                 is the dimensions and then the class label, separated by ':'",
-                preview(label),
-                self.labels.join(" ")
-            )));
-        }
         match &self.dims {
             Some((dims, why)) if *dims != fields.len() => {
                 return Err(err(format!(
@@ -826,6 +839,17 @@ pub(super) mod tests {
         fails_at("@classLabel false\n@data\n1,2\n", 1, "@classLabel false");
         fails_at("@targetLabel true\n@data\n1,2:0.5\n", 1, "regression");
         fails_at("@problemName x\n@data\n1,2:a\n", 2, "no @classLabel line");
+    }
+
+    #[test]
+    fn reads_an_unlabelled_file_when_labels_are_optional() {
+        let (_dir, path) = write("new.ts", "@classLabel false\n@data\n1,2:3,4\n5,6:7,8\n");
+        let options = ImportOptions { label_optional: true, ..ImportOptions::default() };
+        let objects = read_all(&mut TsSource::open(&path, &options).expect("opens"));
+        assert_eq!(objects.len(), 2);
+        assert!(objects.iter().all(|o| o.label.is_empty()), "the labels are unknown");
+        assert_eq!(objects[1].series.len(), 2, "every field is a dimension");
+        assert_eq!(objects[1].series[1], Series::Continuous(vec![7.0, 8.0]));
     }
 
     #[test]
