@@ -2,6 +2,7 @@
 //! ratios (DESIGN.md section 7 is its contract).
 
 mod commands;
+mod logging;
 mod memory;
 mod output;
 mod progress;
@@ -9,7 +10,7 @@ mod progress;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory as _, Parser, Subcommand};
 
 /// dfr — differential-ratio data mining of robot sensor time series.
 #[derive(Debug, Parser)]
@@ -67,6 +68,11 @@ enum Command {
     /// Check a workspace: catalog integrity, dataset files against their recorded checksums,
     /// runs' outputs, interrupted runs, orphans and leftovers (`--fix` repairs what it can).
     Doctor(commands::doctor::DoctorArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions(commands::completions::CompletionsArgs),
+    /// Print the man page (roff) on stdout: `dfr man > dfr.1`.
+    #[command(hide = true)]
+    Man,
     /// Serve one call of an isolated plugin (started by dfr itself; reads the call and Arrow
     /// IPC on stdin, writes Arrow IPC on stdout).
     #[command(hide = true)]
@@ -74,9 +80,16 @@ enum Command {
 }
 
 /// Ends `dfr … | head` quietly when the reader closes the pipe, as other Unix tools do:
-/// `println!` panics on the failed write, and this hook turns that one panic into a silent
-/// exit. SIGPIPE itself stays ignored (Rust's default) so that a plugin worker that dies never
-/// kills the host writing to it.
+/// `println!` (or `eprintln!`, with `2>&1`) panics on the failed write, and this hook turns
+/// that panic into a silent exit, in whichever thread it happens. SIGPIPE itself stays ignored
+/// (Rust's default) so that a plugin worker that dies never kills the host writing to it.
+///
+/// The exit is `_exit`, as the default action of SIGPIPE would have been: the panic is raised
+/// deep inside the command (within the async runtime, catalog connections open), and
+/// `exit` would first run the thread's thread-local destructors and the exit handlers there,
+/// which may wait on what that very thread holds. Nothing is lost by skipping them: the
+/// output has nowhere to go, files are only ever committed by an atomic rename, and the
+/// catalog rolls back an unfinished transaction on its next open.
 fn quiet_broken_pipe() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
@@ -86,8 +99,12 @@ fn quiet_broken_pipe() {
             .map(String::as_str)
             .or_else(|| info.payload().downcast_ref::<&str>().copied())
             .unwrap_or("");
-        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
-            std::process::exit(0);
+        let closed = ["failed printing to stdout", "failed printing to stderr"]
+            .iter()
+            .any(|m| message.starts_with(m));
+        if closed && message.contains("Broken pipe") {
+            // SAFETY: `_exit` ends the process at once; it has no preconditions.
+            unsafe { libc::_exit(0) };
         }
         default(info);
     }));
@@ -103,18 +120,18 @@ fn main() -> ExitCode {
         });
     }
     let cli = Cli::parse();
-    init_logging(cli.verbose);
+    logging::init(cli.verbose);
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
+            logging::error(format_args!("cannot start the async runtime: {e}"));
             return ExitCode::FAILURE;
         }
     };
     match runtime.block_on(run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
+            logging::error(format_args!("{}", error_chain(&e)));
             ExitCode::FAILURE
         }
     }
@@ -138,6 +155,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
         Command::Doctor(args) => commands::doctor::run(&ctx, args).await,
+        Command::Completions(args) => commands::completions::completions(Cli::command(), &args),
+        Command::Man => commands::completions::man(Cli::command()),
         Command::PluginWorker => {
             Ok(dfr_core::plugin_host::isolated::serve(std::io::stdin(), std::io::stdout().lock())?)
         }
@@ -157,15 +176,4 @@ fn error_chain(e: &anyhow::Error) -> String {
         }
     }
     text
-}
-
-fn init_logging(verbose: u8) {
-    let default = match verbose {
-        0 => "warn",
-        1 => "info",
-        _ => "debug",
-    };
-    let filter = tracing_subscriber::EnvFilter::try_from_env("DFR_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
 }

@@ -1,12 +1,44 @@
-//! Progress bars for long work, drawn on stderr only when it is a terminal.
+//! Progress bars for long work, drawn on stderr only when it is a terminal, and the way log
+//! lines get past them: a log line written while a bar is on screen would be drawn over by
+//! the bar's next frame (or split it in two), so log lines are written through [`suspend`],
+//! which clears the live bar, writes, and draws the bar again below.
 
+use std::sync::Mutex;
 use std::time::Duration;
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle, WeakProgressBar};
+
+/// The bars made here that may still be on screen, newest last (weak: a bar that is dropped
+/// drops out).
+static LIVE: Mutex<Vec<WeakProgressBar>> = Mutex::new(Vec::new());
+
+/// A bar drawing on stderr (hidden unless stderr is a terminal), known to [`suspend`].
+fn on_stderr(total: Option<u64>) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(total, ProgressDrawTarget::stderr());
+    if let Ok(mut live) = LIVE.lock() {
+        live.retain(|b| b.upgrade().is_some_and(|b| !b.is_finished()));
+        live.push(bar.downgrade());
+    }
+    bar
+}
+
+/// Runs `write` with the newest unfinished bar cleared from the screen (and drawn again after
+/// it), or just runs it when no bar is live. The bar is looked up and the registry's lock
+/// released before the bar's own lock is taken, so a bar drawing in another thread never
+/// waits on a log line or the other way round.
+pub fn suspend<R>(write: impl FnOnce() -> R) -> R {
+    let bar = LIVE.lock().ok().and_then(|live| {
+        live.iter().rev().filter_map(WeakProgressBar::upgrade).find(|b| !b.is_finished())
+    });
+    match bar {
+        Some(bar) if !bar.is_hidden() => bar.suspend(write),
+        _ => write(),
+    }
+}
 
 /// A spinner with a message, for work whose size is unknown.
 pub fn spinner(message: impl Into<String>) -> ProgressBar {
-    let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    let bar = on_stderr(None);
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -16,9 +48,10 @@ pub fn spinner(message: impl Into<String>) -> ProgressBar {
     bar
 }
 
-/// A bar counting `total` units of work (fits, repetitions) done in any order.
+/// A bar counting `total` units of work (fits, repetitions) done in any order, each taking
+/// seconds: it ticks between them so that the elapsed time and the ETA stay current.
 pub fn counter(message: impl Into<String>, total: usize, unit: &str) -> ProgressBar {
-    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    let bar = on_stderr(Some(total as u64));
     let template =
         format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{elapsed}}, {{eta}} left)");
     bar.set_style(
@@ -27,12 +60,13 @@ pub fn counter(message: impl Into<String>, total: usize, unit: &str) -> Progress
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(message.into());
+    bar.enable_steady_tick(Duration::from_millis(500));
     bar
 }
 
 /// A bar counting objects, for work whose size is known (or a counter when it is not).
 pub fn objects(message: impl Into<String>, total: Option<usize>) -> ProgressBar {
-    let bar = ProgressBar::with_draw_target(total.map(|t| t as u64), ProgressDrawTarget::stderr());
+    let bar = on_stderr(total.map(|t| t as u64));
     let template = if total.is_some() {
         "{msg} [{bar:40}] {pos}/{len} objects ({per_sec}, {eta} left)"
     } else {

@@ -272,6 +272,7 @@ fn study(
         args.features.iter().flat_map(|&f| (0..args.reps).map(move |r| (f, r))).collect();
     let started = std::time::Instant::now();
     let bar = crate::progress::counter(format!("{name}: fitting"), jobs.len(), "fits");
+    let finished = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<anyhow::Result<Repetition>> = jobs
         .par_iter()
         .map(|&(features, seed)| {
@@ -287,8 +288,17 @@ fn study(
                 choose_hidden(plugins, file, objects, split, &candidates, &spec, args.test_share)
                     .with_context(context)?;
             let spec = FitSpec { hidden: hidden.clone(), ..spec };
-            let fitted =
-                fit_and_score(plugins, file, split.clone(), &spec).with_context(context)?;
+            let fitted = fit_and_score(plugins, file, split.clone(), &spec).with_context(context);
+            bar.inc(1);
+            let done = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            let fitted = fitted?;
+            tracing::info!(
+                "{name}: fitted {} seed {seed} ({done} of {}): accuracy {:.1} % in {:.2} s",
+                features.name(),
+                jobs.len(),
+                100.0 * fitted.eval.accuracy,
+                fitted.seconds
+            );
             Ok(Repetition {
                 features,
                 seed,

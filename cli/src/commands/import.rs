@@ -81,13 +81,22 @@ pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
         discrete: args.discrete,
     };
     let format = args.format.map(Format::from).or_else(|| Format::from_path(&args.file));
+    let format_name = format.map_or("csv", Format::name);
+    tracing::info!("reading {} ({format_name})", args.file.display());
+    let started = std::time::Instant::now();
     let spinner = progress::spinner(format!("checking {}", args.file.display()));
     let opened = sources::open(&args.file, format, &options);
     spinner.finish_and_clear();
     let mut source = opened?;
-    let format = format.map_or("csv", Format::name);
+    tracing::info!(
+        "validated {}: {} objects, {} sensors in {:.2} s",
+        args.file.display(),
+        source.object_count().map_or("?".to_string(), |n| n.to_string()),
+        source.sensors().len(),
+        started.elapsed().as_secs_f64()
+    );
     let ws = ctx.workspace_for_writing().await?;
-    let outcome = import_into(&ws, source.as_mut(), &name, format, args.replace).await;
+    let outcome = import_into(&ws, source.as_mut(), &name, format_name, args.replace).await;
     ws.close().await;
     report(&outcome?);
     Ok(())
@@ -101,10 +110,22 @@ pub async fn import_into(
     format: &str,
     replace: bool,
 ) -> anyhow::Result<ImportOutcome> {
+    let started = std::time::Instant::now();
     let bar = progress::objects(format!("importing {name}"), source.object_count());
     let outcome = ws.import(source, name, format, replace, &mut |n| bar.set_position(n)).await;
     bar.finish_and_clear();
-    Ok(outcome?)
+    let outcome = outcome?;
+    let (ImportOutcome::Imported(d) | ImportOutcome::Replaced(d) | ImportOutcome::Unchanged(d)) =
+        &outcome;
+    tracing::info!(
+        "stored dataset '{}': {} objects, {} readings in {} ({:.2} s)",
+        d.name,
+        d.objects,
+        d.readings,
+        d.file,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(outcome)
 }
 
 /// Tells the user what the import did.

@@ -226,6 +226,14 @@ async fn mine(
         }
     })?;
     let timepoints_json = if timepoints == 0 { json!("all") } else { json!(timepoints) };
+    for r in chain.records().iter().filter(|r| r.fit_seconds > 0.0) {
+        tracing::info!(
+            "fitted the {} stage on '{}' in {:.2} s",
+            r.name,
+            args.dataset,
+            r.fit_seconds
+        );
+    }
 
     if args.dry_run {
         let counts = count(chain.stream_through(1, &source)?, pairs)?;
@@ -266,6 +274,10 @@ async fn mine(
         })
         .await?;
     let objects = summary.objects.max(0) as u64;
+    tracing::info!(
+        "run {run_id}: mining {objects} objects × {pairs} pairs × {timepoints_json} time points of '{}'",
+        args.dataset
+    );
     let outcome = mine_into(ws, &mut chain, &source, run_id, args.out.as_deref(), objects, pairs);
     let (rows, trends_file, class_trends, counts) = match outcome {
         Ok(done) => done,
@@ -369,6 +381,7 @@ fn mine_into(
     // Object summaries go to the sorted writer as each object completes (bounded memory: it
     // spills sorted runs beside the file and merges them at the end).
     let summaries = SummaryWriter::create(&dir.join("summaries.parquet"))?;
+    let started = Instant::now();
     let outcome = std::thread::scope(|scope| {
         let (to_writer, for_writer) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
         let (to_collector, for_collector) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
@@ -378,13 +391,14 @@ fn mine_into(
                 scope,
                 move || {
                     let mut batches = RecordBatchIterator::new(for_writer, schema);
-                    write_trends_file(stored, &mut batches)
+                    let rows = write_trends_file(stored, &mut batches)?;
+                    Ok::<_, dfr_store::StoreError>((rows, started.elapsed().as_secs_f64()))
                 },
             )?
         };
         let collector = {
             let bar = bar.clone();
-            let work = move || -> anyhow::Result<Vec<ClassPairTrend>> {
+            let work = move || -> anyhow::Result<(Vec<ClassPairTrend>, f64)> {
                 let mut collector = TrendCollector::new(0.0, summaries);
                 for delivery in for_collector {
                     collector.observe(&delivery?)?;
@@ -392,7 +406,7 @@ fn mine_into(
                 }
                 let (summaries, classes) = collector.finish()?;
                 summaries.finish()?;
-                Ok(classes)
+                Ok((classes, started.elapsed().as_secs_f64()))
             };
             std::thread::Builder::new().name("trend-summaries".into()).spawn_scoped(scope, work)?
         };
@@ -445,7 +459,19 @@ fn mine_into(
         Ok(written)
     });
     bar.finish_and_clear();
-    let (rows, classes) = outcome?;
+    let ((rows, written_seconds), (classes, summarised_seconds)) = outcome?;
+    tracing::info!(
+        "wrote {} ({rows} rows, {}) in {written_seconds:.2} s",
+        stored.display(),
+        file_size(&stored)
+    );
+    let summaries_file = dir.join("summaries.parquet");
+    tracing::info!(
+        "wrote {} ({}) and {} class-level trends in {summarised_seconds:.2} s",
+        summaries_file.display(),
+        file_size(&summaries_file),
+        classes.len()
+    );
     if let Some(out) = out {
         // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
         let mut back = open_panel_file(&stored)?;
@@ -467,6 +493,15 @@ fn mine_into(
         .map(Counter::finish)
         .ok_or_else(|| anyhow::anyhow!("the panel's counts are still in use"))?;
     Ok((rows, relative, classes, counts))
+}
+
+/// A file's size for a log line, in kB or MB (or `?` when it cannot be read).
+fn file_size(path: &Path) -> String {
+    match std::fs::metadata(path).map(|m| m.len() as f64) {
+        Ok(bytes) if bytes < 1e6 => format!("{:.1} kB", bytes / 1e3),
+        Ok(bytes) => format!("{:.1} MB", bytes / 1e6),
+        Err(_) => "?".to_string(),
+    }
 }
 
 /// Seconds per dFr value of the miner plugin on this machine, measured on a generated panel

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use dfr_store::Workspace;
 
+pub mod completions;
 pub mod datasets;
 pub mod demo;
 pub mod doctor;

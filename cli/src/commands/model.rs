@@ -361,9 +361,22 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
     );
     let plugins = ctx.discover_plugins();
     let spec = args.training.spec(args.features, args.hidden.clone(), args.seed);
+    tracing::info!(
+        "training {} and an MLP on '{}' (seed {}, {:.0} % held out)",
+        args.features.name(),
+        args.dataset,
+        args.seed,
+        100.0 * args.test_share
+    );
     let fitted = fit_and_score(&plugins, &file, split, &spec)?;
     let (chain, eval, classes, seconds) =
         (fitted.chain, fitted.eval, fitted.classes, fitted.seconds);
+    tracing::info!(
+        "fitted {} stages in {seconds:.2} s; {} test objects scored, accuracy {:.1} %",
+        chain.records().len(),
+        eval.objects,
+        100.0 * eval.accuracy
+    );
     let description = json!({
         "features": args.features.name(), "seed": args.seed, "test_share": args.test_share,
         "timepoints": args.training.timepoints, "classes": classes, "test": eval, "seconds": seconds,
@@ -371,6 +384,7 @@ pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
     let schema = ModelSchema { sensors, timepoints: args.training.timepoints };
     let model = chain.to_model(&args.dataset, description.clone(), schema);
     write_model(&args.model, &model)?;
+    tracing::info!("saved the model to {}", args.model.display());
     if args.json {
         let mut report = description;
         report["model"] = json!(args.model.display().to_string());
@@ -445,6 +459,11 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
     let plugins = ctx.discover_plugins();
     let mut chain = FittedChain::restore(&model, &plugins)
         .with_context(|| format!("cannot restore model {}", args.model.display()))?;
+    tracing::info!(
+        "restored the model {} ({} stages)",
+        args.model.display(),
+        chain.records().len()
+    );
     let format = args.format.map(sources::Format::from);
     let options = ImportOptions {
         id_column: args.id_column,
@@ -461,10 +480,21 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
     };
     // Check the whole file against the model's sensors first, so that a reading the model
     // cannot take is refused before anything is printed; then stream it once through the model.
+    let started = std::time::Instant::now();
     let mut check = open()?;
-    while check.next_object()?.is_some() {}
+    let mut objects = 0usize;
+    while check.next_object()?.is_some() {
+        objects += 1;
+    }
     let sensors = check.sensors().to_vec();
     drop(check);
+    tracing::info!(
+        "validated {}: {objects} objects, {} sensors in {:.2} s",
+        args.file.display(),
+        sensors.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let started = std::time::Instant::now();
     let source = move || -> Result<BatchReader, String> {
         let source = open().map_err(|e| e.to_string())?;
         let builder = PanelBatchBuilder::new(&sensors);
@@ -475,6 +505,11 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
         }))
     };
     let (scored, classes) = read_predictions(chain.stream(&source)?, None)?;
+    tracing::info!(
+        "classified {} objects in {:.2} s",
+        scored.len(),
+        started.elapsed().as_secs_f64()
+    );
     // An empty label is an unknown one.
     fn label(s: &Scored) -> Option<&str> {
         (!s.label.trim().is_empty()).then_some(s.label.as_str())

@@ -232,6 +232,11 @@ fn execute(
     bar.finish_and_clear();
     let rows = rows?;
     let stream_seconds = streamed.elapsed().as_secs_f64();
+    tracing::info!(
+        "streamed {} objects ({rows} rows) through {total} stages into {} in {stream_seconds:.2} s",
+        reader.objects,
+        stored.display()
+    );
     if let Some(out) = out {
         // The stored file again, rather than a second pass through every stage.
         write_table_file(out, &mut open_panel_file(&stored)?)?;
@@ -422,6 +427,7 @@ impl ChainObserver for StageBars {
     }
 
     fn stage_finished(&mut self, index: usize, name: &str, seconds: f64) {
+        tracing::info!("stage {}/{} {name}: ready in {seconds:.2} s", index + 1, self.total);
         if let Some(bar) = self.current.take() {
             bar.set_style(
                 ProgressStyle::with_template("  {msg}")
