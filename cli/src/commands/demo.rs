@@ -14,12 +14,17 @@ use crate::output;
 /// Options of `dfr demo`.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Repetitions of the study (seeds 0 … R−1).
-    #[arg(long, default_value_t = 10)]
+    /// Repetitions of the study (seeds 0 … R−1). The demo runs 3 so that it finishes in about
+    /// a minute; `--reps 10 --tol 0` (or `dfr experiment mira`) is the paper's full protocol.
+    #[arg(long, default_value_t = 3)]
     reps: u64,
-    /// MLP training epochs.
+    /// MLP training epochs (at most, with early stopping).
     #[arg(long, default_value_t = 500)]
     epochs: i64,
+    /// Early stopping of the MLPs: training ends once the mean loss has not improved by more
+    /// than this for 10 epochs; 0 trains every epoch, as the paper.
+    #[arg(long, default_value_t = 1e-5)]
+    tol: f64,
     /// Feature sets of the study, comma-separated.
     #[arg(long, default_value = "raw,pca,dfr,dfr+raw,summary,summary+raw")]
     features: String,
@@ -84,9 +89,9 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
 
     step(3, "asking what was mined");
     println!(
-        "$ dfr trends {id} --peak-at 6 --class lift --top 5   (which pairs peak at t = 6 during lift?)"
+        "$ dfr trends {id} --peak-at 6 --class lift   (which pairs peak at t = 6 during lift?)"
     );
-    trends::run(ctx, parsed(&[&id, "--peak-at", "6", "--class", "lift", "--top", "5"])?).await?;
+    trends::run(ctx, parsed(&[&id, "--peak-at", "6", "--class", "lift"])?).await?;
     println!("\n$ dfr trends {id} --class put --top 5   (the strongest trends of put)");
     trends::run(ctx, parsed(&[&id, "--class", "put", "--top", "5"])?).await?;
     let query = format!(
@@ -98,7 +103,7 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
 
     step(4, "drawing the trends of lift and put, peaks labelled (the paper's Fig. 3 and Fig. 5)");
     for class in ["lift", "put"] {
-        let file = out(&format!("{class}.svg"));
+        let file = out(&format!("{class}.png"));
         plot::run(ctx, parsed(&[&id, "--class", class, "--top", "5", "--out", &file])?).await?;
     }
     let first = {
@@ -118,19 +123,28 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     };
     if let Some(t) = first {
         let pair = format!("{},{}", t.a, t.b);
-        let file = out("lift-objects.svg");
+        let file = out("lift-objects.png");
         plot::run(ctx, parsed(&[&id, "--pair", &pair, "--class", "lift", "--out", &file])?).await?;
     }
 
     step(
         5,
         &format!(
-            "the comparative study: {} stratified 75 % / 25 % splits, an MLP per feature set",
-            args.reps
+            "the comparative study: {} stratified 75 % / 25 % splits, an MLP per feature set{}",
+            args.reps,
+            if args.tol > 0.0 {
+                format!(
+                    " (stopping early at tol {}; `--reps 10 --tol 0` is the paper's protocol)",
+                    args.tol
+                )
+            } else {
+                String::new()
+            }
         ),
     );
     let reps = args.reps.to_string();
     let epochs = args.epochs.to_string();
+    let tol = args.tol.to_string();
     let report_dir = out("report");
     let study_args: experiment::ExperimentArgs = parsed(&[
         "mira",
@@ -138,6 +152,8 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
         &reps,
         "--epochs",
         &epochs,
+        "--tol",
+        &tol,
         "--features",
         &args.features,
         "--report",
@@ -145,14 +161,40 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     ])?;
     experiment::run(ctx, study_args).await?;
     print_paper();
-    println!(
-        "\nfigures: {}, {}, {}; the study's report: {}",
-        out("lift.svg"),
-        out("put.svg"),
-        out("lift-objects.svg"),
-        report_dir
-    );
+    print_next_steps(&args, &id, &ctx.workspace, &report_dir);
     Ok(())
+}
+
+/// Where the demo's files are and what to try next.
+fn print_next_steps(args: &DemoArgs, run: &str, workspace: &std::path::Path, report: &str) {
+    let out = args.out.display();
+    println!("\n== done\n");
+    println!("the workspace (catalog and Parquet files): {}", workspace.display());
+    println!("the figures: {out}/lift.png, {out}/put.png, {out}/lift-objects.png");
+    println!("the study's report (Markdown, CSV, JSON, figures): {report}/");
+    println!("\nwhat to try next:");
+    for (command, what) in [
+        (
+            format!("dfr trends {run} --class lift --pair lift_m,gripper --level object"),
+            "each lift recording's own peak",
+        ),
+        (
+            format!("dfr plot {run} --pair lift_m,gripper --out pair.png"),
+            "one pair across all 14 actions",
+        ),
+        ("dfr runs".to_string(), "every run in the workspace"),
+        (
+            format!(
+                "dfr experiment mira --reps 10{}",
+                if args.tol > 0.0 { " --tol 0" } else { "" }
+            ),
+            "the paper's full protocol (10 repetitions, every epoch)",
+        ),
+        ("dfr train mira --features dfr --model mira.json".to_string(), "train and save a model"),
+        ("dfr predict mira.json recordings.csv".to_string(), "classify new recordings with it"),
+    ] {
+        println!("  {command:<72} {what}");
+    }
 }
 
 /// The paper's Table I (the MIRA robot's real recordings, which are not public).

@@ -108,6 +108,11 @@ pub struct TrainingOptions {
     /// Training epochs.
     #[arg(long, default_value_t = 500)]
     pub epochs: i64,
+    /// Early stopping: end training once the epoch's mean loss has not improved on the best
+    /// by more than this for 10 epochs (scikit-learn's rule); 0 trains every epoch (the
+    /// paper's protocol).
+    #[arg(long, default_value_t = 0.0)]
+    pub tol: f64,
     /// Learning rate.
     #[arg(long, default_value_t = 0.3)]
     pub learning_rate: f64,
@@ -128,6 +133,7 @@ impl TrainingOptions {
             resample: self.resample.clone(),
             hidden,
             epochs: self.epochs,
+            tol: self.tol,
             learning_rate: self.learning_rate,
             optimizer: self.optimizer.clone(),
             theta: self.theta,
@@ -273,6 +279,8 @@ pub struct FitSpec {
     pub hidden: String,
     /// Training epochs.
     pub epochs: i64,
+    /// Early-stopping tolerance (0: off).
+    pub tol: f64,
     /// Learning rate.
     pub learning_rate: f64,
     /// `sgd` or `adam`.
@@ -309,7 +317,8 @@ pub fn fit_and_score(
     spec: &FitSpec,
 ) -> anyhow::Result<Fitted> {
     let mlp = params(json!({
-        "hidden": spec.hidden, "epochs": spec.epochs, "learning_rate": spec.learning_rate,
+        "hidden": spec.hidden, "epochs": spec.epochs, "tol": spec.tol,
+        "learning_rate": spec.learning_rate,
         "optimizer": spec.optimizer, "seed": spec.seed,
     }));
     let steps = feature_steps(plugins, spec, mlp)?;

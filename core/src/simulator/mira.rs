@@ -1426,7 +1426,7 @@ mod tests {
         let (xa, xb) = (scaled(a), scaled(b));
         let mut out: Vec<(String, Vec<f64>)> = Vec::new();
         for action in ACTIONS {
-            let mut sum = vec![0.0; T - 1];
+            let mut sum = [0.0; T - 1];
             let mut n = 0.0;
             for (i, _) in objects.iter().enumerate().filter(|(_, o)| o.label == action) {
                 let r: Vec<f64> = (0..T)
