@@ -12,4 +12,5 @@ mod plugin_host;
 mod predict;
 mod reliability;
 mod run;
+mod runs;
 mod simulate;

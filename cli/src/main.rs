@@ -46,6 +46,8 @@ enum Command {
     Mine(commands::mine::MineArgs),
     /// What a mining run found: class-level trends with peaks and support, or object-level ones.
     Trends(commands::trends::TrendsArgs),
+    /// List the workspace's runs: id, kind, dataset, plugins and parameters, status, duration.
+    Runs(commands::runs::RunsArgs),
     /// Draw dFr over time for a pair (per object of a class, or per class mean), peaks labelled.
     Plot(commands::plot::PlotArgs),
     /// Run a pipeline file (TOML: a dataset and stages by plugin name with their parameters),
@@ -146,6 +148,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Show(args) => commands::datasets::show(&ctx, args).await,
         Command::Mine(args) => commands::mine::run(&ctx, args).await,
         Command::Trends(args) => commands::trends::run(&ctx, args).await,
+        Command::Runs(args) => commands::runs::run(&ctx, args).await,
         Command::Plot(args) => commands::plot::run(&ctx, args).await,
         Command::Run(args) => commands::run::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,

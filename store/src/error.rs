@@ -73,6 +73,14 @@ pub enum StoreError {
         /// What is wrong, naming the run.
         message: String,
     },
+    /// A trends query asks for a class, sensor, pair or time point the run does not have.
+    #[error("run {run}: {problem}")]
+    Query {
+        /// The run's id.
+        run: i64,
+        /// What the run lacks, and what it has instead.
+        problem: TrendQueryError,
+    },
     /// No dataset has this name.
     #[error("no dataset named '{name}' in workspace {} (datasets: {known})", workspace.display())]
     UnknownDataset {
@@ -103,5 +111,65 @@ impl StoreError {
         ]
         .iter()
         .any(|m| text.contains(m))
+    }
+}
+
+/// What a trends query asks of a run that the run does not have. Each names what was asked and
+/// lists what the run has (long lists abbreviated), so the user can ask again.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrendQueryError {
+    /// No class of this name.
+    #[error("no class '{class}' (classes: {})", abbreviate(classes, 20))]
+    UnknownClass {
+        /// The class asked for.
+        class: String,
+        /// The run's classes, sorted.
+        classes: Vec<String>,
+    },
+    /// No pair of the run has this sensor.
+    #[error("no sensor '{sensor}' in its pairs (sensors: {})", abbreviate(sensors, 20))]
+    UnknownSensor {
+        /// The sensor asked for.
+        sensor: String,
+        /// The sensors of the run's pairs, sorted.
+        sensors: Vec<String>,
+    },
+    /// Both sensors are there, but not as a pair of the run (or they are the same sensor).
+    #[error("no pair {a},{b} (pairs: {})", abbreviate(pairs, 10))]
+    UnknownPair {
+        /// First sensor asked for.
+        a: String,
+        /// Second sensor asked for.
+        b: String,
+        /// The run's pairs as `A,B`, sorted.
+        pairs: Vec<String>,
+    },
+    /// A time point outside the run's trends.
+    #[error("{}", peak_range(*t, *last))]
+    PeakOutOfRange {
+        /// The t asked for.
+        t: i64,
+        /// The run's last t (T − 1 for T time points; 0 for a run without values).
+        last: i64,
+    },
+}
+
+/// `names` joined by `, `, cut after `limit` with how many there are in all.
+fn abbreviate(names: &[String], limit: usize) -> String {
+    match names.len() {
+        0 => "none".to_string(),
+        n if n <= limit => names.join(", "),
+        n => format!("{}, … ({n} in all)", names[..limit].join(", ")),
+    }
+}
+
+fn peak_range(t: i64, last: i64) -> String {
+    if last < 1 {
+        format!("no peak at t = {t}: the run has no trend values")
+    } else {
+        format!(
+            "no peak at t = {t}: its trends have t = 1…{last} (dFr between {} time points)",
+            last + 1
+        )
     }
 }

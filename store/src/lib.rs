@@ -15,16 +15,18 @@ mod table_file;
 mod trends;
 mod workspace;
 
-pub use error::StoreError;
+pub use error::{StoreError, TrendQueryError};
 pub use health::{Health, Problem, Recovered};
 pub use parallel_parquet::ParallelParquetWriter;
-pub use runs::{NewRun, RunRecord};
+pub use runs::{
+    NewRun, PIPELINE_OUTPUT, PluginUse, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,
+};
 pub use summaries::{
     ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,
     read_object_summaries, write_object_summaries,
 };
 pub use table_file::{TableFormat, write_table_file, write_trends_file};
-pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery};
+pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery, TrendSummariser};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,
     open_panel_file,

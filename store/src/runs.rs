@@ -2,6 +2,8 @@
 //! ends (`done` with its outputs, or `failed` with its error), so a crash leaves a visible
 //! `running` row rather than nothing.
 
+use std::path::PathBuf;
+
 use serde::Serialize;
 use serde_json::Value;
 use sqlx::Row;
@@ -175,26 +177,161 @@ impl Workspace {
         .map_err(self.catalog_error())
     }
 
-    /// The folder of a finished mining run (its trends and summaries), or an error saying why
-    /// the run has none: it does not exist, is not a mining run, or did not finish.
-    pub async fn mined_run_dir(&self, id: i64) -> Result<std::path::PathBuf, StoreError> {
-        match self.run_record(id).await? {
-            Some(r) if r.kind == "mine" && r.status == "done" => {
-                Ok(self.root().join("runs").join(id.to_string()))
-            }
-            Some(r) => Err(StoreError::Run {
-                id,
-                message: format!(
-                    "run {id} is a {} run with status {}{}: it has no trends",
-                    r.kind,
-                    r.status,
-                    r.error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default()
-                ),
-            }),
-            None => Err(StoreError::Run {
+    /// The trends of run `id` — a `mine` run, or a `dfr run` pipeline whose output is a
+    /// trends table — or an error saying why it has none: it does not exist, did not finish,
+    /// or its output is another kind of table. A pipeline run stored without its summaries
+    /// (before `dfr run` made them) gets them now, built once from its output and stored.
+    pub async fn trends_run(&self, id: i64) -> Result<TrendsRun, StoreError> {
+        let Some(r) = self.run_record(id).await? else {
+            return Err(StoreError::Run {
                 id,
                 message: format!("no run {id} in workspace {}", self.root().display()),
-            }),
+            });
+        };
+        let output = output_kind(&r.kind, &r.outputs);
+        let no_trends = |why: String| StoreError::Run {
+            id,
+            message: format!("run {id} is a {} run {why}: it has no trends", r.kind),
+        };
+        if r.status != "done" {
+            let error = r.error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default();
+            return Err(no_trends(format!("with status {}{error}", r.status)));
         }
+        let dir = self.root().join("runs").join(id.to_string());
+        let run = match (r.kind.as_str(), output.as_deref()) {
+            ("mine", _) => TrendsRun {
+                id,
+                trends_file: dir.join("trends.parquet"),
+                summaries_file: dir.join(RUN_SUMMARIES),
+            },
+            ("pipeline", Some("trends")) => TrendsRun {
+                id,
+                trends_file: dir.join(PIPELINE_OUTPUT),
+                summaries_file: dir.join(RUN_SUMMARIES),
+            },
+            (_, Some(kind)) => {
+                return Err(no_trends(format!("whose output is a {kind} table, not trends")));
+            }
+            (_, None) => return Err(no_trends("without a trends table".into())),
+        };
+        if !run.summaries_file.is_file() {
+            self.summarise_trends_file(id, &run.trends_file, &run.summaries_file).await?;
+        }
+        Ok(run)
     }
+
+    /// [`trends_run`](Self::trends_run), then [`check_trend_query`](Self::check_trend_query):
+    /// the run `dfr trends` and `dfr plot` answer `q` from, once it is known to have what `q`
+    /// asks for.
+    pub async fn checked_trends_run(
+        &self,
+        id: i64,
+        q: &crate::TrendQuery,
+    ) -> Result<TrendsRun, StoreError> {
+        let run = self.trends_run(id).await?;
+        self.check_trend_query(id, q).await?;
+        Ok(run)
+    }
+
+    /// Every run, oldest first, as `dfr runs` lists them.
+    pub async fn runs(&self) -> Result<Vec<RunListing>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, kind, dataset, parameters, plugins, status, error, outputs, started_at, \
+             finished_at, (julianday(finished_at) - julianday(started_at)) * 86400.0 AS seconds \
+             FROM runs ORDER BY id",
+        )
+        .fetch_all(self.pool())
+        .await
+        .map_err(self.catalog_error())?;
+        let listing = |r: &sqlx::sqlite::SqliteRow| -> Result<RunListing, sqlx::Error> {
+            let kind: String = r.try_get("kind")?;
+            let plugins = match json(r.try_get("plugins")?) {
+                Value::Array(list) => list
+                    .iter()
+                    .map(|p| PluginUse {
+                        name: p["name"].as_str().unwrap_or_default().to_string(),
+                        version: p["version"].as_str().unwrap_or_default().to_string(),
+                    })
+                    .collect(),
+                _ => Vec::new(),
+            };
+            Ok(RunListing {
+                id: r.try_get("id")?,
+                output: output_kind(&kind, &json(r.try_get("outputs")?)),
+                kind,
+                dataset: r.try_get("dataset")?,
+                plugins,
+                parameters: json(r.try_get("parameters")?),
+                status: r.try_get("status")?,
+                error: r.try_get("error")?,
+                created: r.try_get("started_at")?,
+                finished: r.try_get("finished_at")?,
+                duration_seconds: r.try_get("seconds")?,
+            })
+        };
+        rows.iter().map(listing).collect::<Result<_, _>>().map_err(self.catalog_error())
+    }
+}
+
+/// The file a pipeline run keeps its output table in, under `runs/<id>/`.
+pub const PIPELINE_OUTPUT: &str = "output.parquet";
+
+/// The file a run whose output is trends keeps their object-level summaries in, under
+/// `runs/<id>/` (its class-level trends are in the catalog).
+pub const RUN_SUMMARIES: &str = "summaries.parquet";
+
+/// The kind of table a run's output is (`trends` for a mining run; a pipeline run records its
+/// own), if known.
+fn output_kind(kind: &str, outputs: &Value) -> Option<String> {
+    match kind {
+        "mine" => Some("trends".into()),
+        _ => outputs["kind"].as_str().map(str::to_string),
+    }
+}
+
+/// Where a run's trends are: what `dfr trends` and `dfr plot` read.
+#[derive(Debug, Clone)]
+pub struct TrendsRun {
+    /// The run's id.
+    pub id: i64,
+    /// The trends table, `object_id, label, split, a, b, t, dfr`.
+    pub trends_file: PathBuf,
+    /// Its object-level summaries (see [`crate::summaries`]).
+    pub summaries_file: PathBuf,
+}
+
+/// A plugin a run used.
+#[derive(Debug, Clone, Serialize)]
+pub struct PluginUse {
+    /// Its name.
+    pub name: String,
+    /// Its version.
+    pub version: String,
+}
+
+/// A run as `dfr runs` lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunListing {
+    /// Its id (what `dfr trends` and `dfr plot` take).
+    pub id: i64,
+    /// `mine` or `pipeline`.
+    pub kind: String,
+    /// The dataset it ran on (its name then).
+    pub dataset: String,
+    /// The kind of table it produced (`trends`, `features`, `predictions`, …), if it finished.
+    pub output: Option<String>,
+    /// The plugins of its stages, in order.
+    pub plugins: Vec<PluginUse>,
+    /// The resolved parameters of every stage: `[{stage, params}]`.
+    pub parameters: Value,
+    /// `running`, `done` or `failed`.
+    pub status: String,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// When it started (UTC, ISO 8601).
+    pub created: String,
+    /// When it ended.
+    pub finished: Option<String>,
+    /// How long it took, for a run that ended.
+    pub duration_seconds: Option<f64>,
 }

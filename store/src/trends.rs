@@ -2,11 +2,15 @@
 //! the object-level summaries are a sorted Parquet file beside the run's trends (see
 //! [`crate::summaries`]).
 
-use dfr_core::trends::ClassPairTrend;
+use std::path::Path;
+
+use arrow::array::RecordBatch;
+use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use serde::Serialize;
 use sqlx::Row;
 
-use crate::{StoreError, Workspace};
+use crate::error::TrendQueryError;
+use crate::{StoreError, SummaryWriter, Workspace};
 
 /// A class-level trend as stored.
 #[derive(Debug, Clone, Serialize)]
@@ -69,7 +73,154 @@ pub struct TrendQuery {
     pub top: Option<usize>,
 }
 
+/// Summarises a trends table (`object_id, label, split, a, b, t, dfr`, rows grouped by object)
+/// as it streams past, into what `dfr trends` and `dfr plot` read: object-level summaries in
+/// `summaries.parquet` and class-level trends in the catalog. The mining thread of `dfr mine`
+/// does the same with the same [`TrendCollector`] and [`SummaryWriter`]; this is the form a run
+/// of any pipeline whose output is trends uses (and a run stored without them, later).
+#[derive(Debug)]
+pub struct TrendSummariser {
+    collector: TrendCollector<SummaryWriter>,
+}
+
+impl TrendSummariser {
+    /// A summariser writing object summaries to `summaries` (nothing appears there until
+    /// [`finish`](Self::finish)).
+    pub fn create(summaries: &Path) -> Result<Self, StoreError> {
+        Ok(TrendSummariser {
+            collector: TrendCollector::new(0.0, SummaryWriter::create(summaries)?),
+        })
+    }
+
+    /// Observes one batch of the trends table.
+    pub fn observe(&mut self, batch: &RecordBatch) -> Result<(), arrow::error::ArrowError> {
+        self.collector.observe(batch)
+    }
+
+    /// The objects seen so far.
+    pub fn objects(&self) -> u64 {
+        self.collector.objects()
+    }
+
+    /// Stores run `run`'s class-level trends (one transaction), then commits the summaries
+    /// file: a run whose `summaries.parquet` exists has its class trends too. Returns the
+    /// objects summarised.
+    pub async fn finish(self, ws: &Workspace, run: i64) -> Result<u64, StoreError> {
+        let objects = self.collector.objects();
+        let (summaries, classes) = self.collector.finish()?;
+        ws.save_class_trends(run, &classes).await?;
+        summaries.finish()?;
+        Ok(objects)
+    }
+}
+
 impl Workspace {
+    /// Builds the summaries of the trends table `trends` of run `run` (written to `summaries`),
+    /// for a run stored without them.
+    pub(crate) async fn summarise_trends_file(
+        &self,
+        run: i64,
+        trends: &Path,
+        summaries: &Path,
+    ) -> Result<u64, StoreError> {
+        let arrow = |e: arrow::error::ArrowError| StoreError::Io {
+            path: trends.to_path_buf(),
+            source: std::io::Error::other(e.to_string()),
+        };
+        let mut summariser = TrendSummariser::create(summaries)?;
+        for batch in crate::open_panel_file(trends)? {
+            summariser.observe(&batch.map_err(arrow)?).map_err(arrow)?;
+        }
+        summariser.finish(self, run).await
+    }
+
+    /// Checks that run `run` has what `q` asks for — its class, both sensors of its pair as a
+    /// pair, a `peak_at` within t = 1 … T−1 — so that a mistyped name is an error listing what
+    /// the run has rather than an empty answer. A valid question with no answer passes.
+    pub async fn check_trend_query(&self, run: i64, q: &TrendQuery) -> Result<(), StoreError> {
+        let err = self.catalog_error();
+        let problem = |problem| StoreError::Query { run, problem };
+        if let Some(class) = &q.class {
+            let found: Option<i64> = sqlx::query_scalar(
+                "SELECT 1 FROM class_trends WHERE run_id = ? AND class = ? LIMIT 1",
+            )
+            .bind(run)
+            .bind(class)
+            .fetch_optional(self.pool())
+            .await
+            .map_err(&err)?;
+            if found.is_none() {
+                let classes = sqlx::query_scalar(
+                    "SELECT DISTINCT class FROM class_trends WHERE run_id = ? ORDER BY class",
+                )
+                .bind(run)
+                .fetch_all(self.pool())
+                .await
+                .map_err(&err)?;
+                return Err(problem(TrendQueryError::UnknownClass {
+                    class: class.clone(),
+                    classes,
+                }));
+            }
+        }
+        if let Some((a, b)) = &q.pair {
+            let found: Option<i64> = sqlx::query_scalar(
+                "SELECT 1 FROM class_trends WHERE run_id = ? AND a IN (?, ?) AND b IN (?, ?) \
+                 LIMIT 1",
+            )
+            .bind(run)
+            .bind(a)
+            .bind(b)
+            .bind(a)
+            .bind(b)
+            .fetch_optional(self.pool())
+            .await
+            .map_err(&err)?;
+            if found.is_none() || a == b {
+                let sensors: Vec<String> = sqlx::query_scalar(
+                    "SELECT a FROM class_trends WHERE run_id = ? UNION \
+                     SELECT b FROM class_trends WHERE run_id = ? ORDER BY 1",
+                )
+                .bind(run)
+                .bind(run)
+                .fetch_all(self.pool())
+                .await
+                .map_err(&err)?;
+                if let Some(sensor) = [a, b].into_iter().find(|s| !sensors.contains(s)) {
+                    let sensor = sensor.clone();
+                    return Err(problem(TrendQueryError::UnknownSensor { sensor, sensors }));
+                }
+                let pairs = sqlx::query_scalar(
+                    "SELECT DISTINCT a || ',' || b FROM class_trends WHERE run_id = ? ORDER BY 1",
+                )
+                .bind(run)
+                .fetch_all(self.pool())
+                .await
+                .map_err(&err)?;
+                return Err(problem(TrendQueryError::UnknownPair {
+                    a: a.clone(),
+                    b: b.clone(),
+                    pairs,
+                }));
+            }
+        }
+        if let Some(t) = q.peak_at {
+            // The mean trends hold t = 1 … T−1; the longest is the run's range.
+            let last: Option<i64> = sqlx::query_scalar(
+                "SELECT max(json_array_length(mean_trend)) FROM class_trends WHERE run_id = ?",
+            )
+            .bind(run)
+            .fetch_one(self.pool())
+            .await
+            .map_err(&err)?;
+            let last = last.unwrap_or(0);
+            if t < 1 || t > last {
+                return Err(problem(TrendQueryError::PeakOutOfRange { t, last }));
+            }
+        }
+        Ok(())
+    }
+
     /// Stores a run's class-level trends (one transaction).
     pub async fn save_class_trends(
         &self,
@@ -275,6 +426,54 @@ mod tests {
         assert!(rows.iter().all(|r| r.class == "y" && r.peak_t == Some(2)));
         let strength = |r: &ClassTrendRow| r.peak_value.map_or(0.0, f64::abs);
         assert!(rows.windows(2).all(|w| strength(&w[0]) >= strength(&w[1])), "strongest first");
+        ws.close().await;
+    }
+
+    #[tokio::test]
+    async fn a_query_for_what_the_run_lacks_is_a_typed_error_listing_what_it_has() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (ws, run) = workspace(dir.path()).await;
+        let check = async |q: TrendQuery| match ws.check_trend_query(run, &q).await {
+            Ok(()) => None,
+            Err(StoreError::Query { run: r, problem }) if r == run => Some(problem),
+            Err(other) => panic!("{other}"),
+        };
+        let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
+        let q = TrendQuery { class: Some("w".into()), ..TrendQuery::default() };
+        let classes = vec!["x".to_string(), "y".into(), "z".into()];
+        assert_eq!(
+            check(q).await,
+            Some(TrendQueryError::UnknownClass { class: "w".into(), classes })
+        );
+        let q = TrendQuery { pair: pair("s1", "s9"), ..TrendQuery::default() };
+        let Some(TrendQueryError::UnknownSensor { sensor, sensors }) = check(q).await else {
+            panic!("an unknown sensor")
+        };
+        assert_eq!((sensor.as_str(), sensors.len()), ("s9", 4));
+        let q = TrendQuery { pair: pair("s2", "s2"), ..TrendQuery::default() };
+        let Some(TrendQueryError::UnknownPair { pairs, .. }) = check(q).await else {
+            panic!("a pair of one sensor")
+        };
+        assert_eq!(pairs.len(), 6);
+        for t in [0, 4, 60] {
+            let q = TrendQuery { peak_at: Some(t), ..TrendQuery::default() };
+            assert_eq!(check(q).await, Some(TrendQueryError::PeakOutOfRange { t, last: 3 }));
+        }
+        // Valid questions pass, whether or not anything matches them.
+        let q = TrendQuery {
+            class: Some("y".into()),
+            pair: pair("s0", "s3"),
+            peak_at: Some(3),
+            ..TrendQuery::default()
+        };
+        assert_eq!(check(q).await, None);
+        let text = TrendQueryError::UnknownPair {
+            a: "a".into(),
+            b: "b".into(),
+            pairs: (0..25).map(|i| format!("p{i},q")).collect(),
+        }
+        .to_string();
+        assert!(text.ends_with("p9,q, … (25 in all))"), "{text}");
         ws.close().await;
     }
 

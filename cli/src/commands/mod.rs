@@ -16,6 +16,7 @@ pub mod plot;
 pub mod plugins;
 pub mod report;
 pub mod run;
+pub mod runs;
 pub mod simulate;
 pub mod sql;
 pub mod trends;

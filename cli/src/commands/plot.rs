@@ -106,7 +106,17 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    let run_dir = ws.mined_run_dir(args.run).await;
+    // The run must have trends, and the class and pair asked for (an error lists what it has).
+    let asked = TrendQuery {
+        pair: args
+            .pair
+            .as_deref()
+            .and_then(|p| p.split_once(','))
+            .map(|(a, b)| (a.trim().to_string(), b.trim().to_string())),
+        class: args.class.clone(),
+        ..TrendQuery::default()
+    };
+    let run_dir = ws.checked_trends_run(args.run, &asked).await.map(|r| r.trends_file);
     let pairs: Vec<(String, String)> = match (&args.pair, &args.class, args.top) {
         (Some(p), _, _) => match p.split_once(',') {
             Some((a, b)) => vec![(a.trim().to_string(), b.trim().to_string())],
@@ -120,7 +130,7 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
         _ => bail!("give --pair A,B, or --class C with --top K"),
     };
     ws.close().await;
-    let path = run_dir?.join("trends.parquet");
+    let path = run_dir?;
     let trends = read_trends(&path, &pairs, args.class.as_deref())?;
     if trends.is_empty() {
         bail!(

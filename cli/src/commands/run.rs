@@ -5,8 +5,9 @@
 //! parameters, the chain's table kinds, the dataset, the split, `--out`), so that a pipeline
 //! that fails validation leaves the workspace exactly as it was. Then a `running` row is
 //! written, the chain is fitted stage by stage and streamed into `runs/<id>/output.parquet`
-//! (and `--out`), a classifier's predictions are scored on the test split, and the row is
-//! completed as `done`, or marked `failed` with the error.
+//! (and `--out`), a classifier's predictions are scored on the test split, trends are
+//! summarised as they stream past (what `dfr trends` and `dfr plot` read, as for `dfr mine`),
+//! and the row is completed as `done`, or marked `failed` with the error.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -24,7 +25,10 @@ use dfr_core::pipeline::{ChainObserver, FittedChain, Step};
 use dfr_core::pipeline_file::{PipelineFile, ResolvedPipeline, SplitSpec};
 use dfr_core::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::{NewRun, TableFormat, Workspace, open_panel_file, write_table_file};
+use dfr_store::{
+    NewRun, PIPELINE_OUTPUT, RUN_SUMMARIES, TableFormat, TrendSummariser, Workspace,
+    open_panel_file, write_table_file,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -34,7 +38,7 @@ use crate::output;
 use crate::progress;
 
 /// The file each run keeps its output in, under `runs/<id>/`.
-const OUTPUT_FILE: &str = "output.parquet";
+const OUTPUT_FILE: &str = PIPELINE_OUTPUT;
 
 /// Options of `dfr run`.
 #[derive(Debug, Args)]
@@ -97,6 +101,8 @@ struct Outcome {
     stored: String,
     stream_seconds: f64,
     scores: Option<Evaluation>,
+    /// For trends: their summaries, to be stored with the run.
+    summariser: Option<TrendSummariser>,
 }
 
 async fn run_in(
@@ -155,7 +161,15 @@ async fn run_in(
         })
         .await?;
     let output_kind = resolved.output_kind(TableKind::Panel);
-    let outcome = execute(ws, run_id, &resolved, &source, output_kind, args.out.as_deref());
+    let outcome = match execute(ws, run_id, &resolved, &source, output_kind, args.out.as_deref()) {
+        Ok(mut done) => match done.summariser.take() {
+            Some(summariser) => {
+                summariser.finish(ws, run_id).await.map(|_| done).map_err(Into::into)
+            }
+            None => Ok(done),
+        },
+        Err(e) => Err(e),
+    };
     let outcome = match outcome {
         Ok(done) => done,
         Err(e) => {
@@ -226,8 +240,17 @@ fn execute(
     let stored = dir.join(OUTPUT_FILE);
     let streamed = Instant::now();
     let bar = progress::objects(format!("streaming {total} stages into {OUTPUT_FILE}"), None);
-    let mut reader =
-        Counting { inner: chain.stream(source)?, bar: bar.clone(), last: None, objects: 0 };
+    let summariser = match output_kind {
+        TableKind::Trends => Some(TrendSummariser::create(&dir.join(RUN_SUMMARIES))?),
+        _ => None,
+    };
+    let mut reader = Counting {
+        inner: chain.stream(source)?,
+        bar: bar.clone(),
+        last: None,
+        objects: 0,
+        summariser,
+    };
     let rows = write_table_file(&stored, &mut reader);
     bar.finish_and_clear();
     let rows = rows?;
@@ -246,7 +269,15 @@ fn execute(
         _ => None,
     };
     let relative = stored.strip_prefix(ws.root()).unwrap_or(&stored).display().to_string();
-    Ok(Outcome { chain, rows, objects: reader.objects, stored: relative, stream_seconds, scores })
+    Ok(Outcome {
+        chain,
+        rows,
+        objects: reader.objects,
+        stored: relative,
+        stream_seconds,
+        scores,
+        summariser: reader.summariser.take(),
+    })
 }
 
 /// The scores of the predictions stored at `path` on their test rows (`None` without any).
@@ -293,6 +324,10 @@ fn report(
         "kind": kind.name(), "rows": outcome.rows, "objects": outcome.objects, "files": files,
         "steps": step_names,
     });
+    if kind == TableKind::Trends {
+        // Beside the output, what `dfr trends` and `dfr plot` read (class trends: the catalog).
+        outputs["summaries"] = json!(format!("runs/{run_id}/{RUN_SUMMARIES}"));
+    }
     let metrics = match &outcome.scores {
         Some(e) => {
             outputs["test_objects"] = json!(e.objects);
@@ -452,12 +487,14 @@ impl Drop for StageBars {
 }
 
 /// Counts the objects of the chain's output as it streams past, for the progress bar and the
-/// run's outputs (every table kind starts with `object_id`, grouped by object).
+/// run's outputs (every table kind starts with `object_id`, grouped by object), and hands
+/// trends to their summariser on the way.
 struct Counting {
     inner: BatchReader,
     bar: ProgressBar,
     last: Option<String>,
     objects: u64,
+    summariser: Option<TrendSummariser>,
 }
 
 impl Iterator for Counting {
@@ -475,6 +512,11 @@ impl Iterator for Counting {
                 }
             }
             self.bar.set_position(self.objects);
+        }
+        if let (Ok(batch), Some(summariser)) = (&item, self.summariser.as_mut())
+            && let Err(e) = summariser.observe(batch)
+        {
+            return Some(Err(e));
         }
         Some(item)
     }

@@ -1,5 +1,7 @@
-//! `dfr trends RUN`: what a mining run found — class-level trends (their peaks and support) from
-//! the catalog, or object-level summaries from the run's Parquet file.
+//! `dfr trends RUN`: what a run whose output is trends found (`dfr mine`, or `dfr run` of a
+//! mining pipeline) — class-level trends (their peaks and support) from the catalog, or
+//! object-level summaries from the run's Parquet file. The query is checked against the run
+//! first: a class, sensor, pair or t it does not have is an error listing what it has.
 
 use std::io::Write as _;
 
@@ -22,7 +24,7 @@ pub enum Level {
 /// Options of `dfr trends`.
 #[derive(Debug, Args)]
 pub struct TrendsArgs {
-    /// The run's id (as `dfr mine` printed it).
+    /// The run's id (as `dfr mine` or `dfr run` printed it; `dfr runs` lists them).
     run: i64,
     /// Trends whose peak is at this t (1-based).
     #[arg(long)]
@@ -66,7 +68,9 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    let rows: anyhow::Result<Rows> = match ws.mined_run_dir(args.run).await {
+    // A class, pair or t the run does not have is an error listing what it has; a valid
+    // question with no answer is an empty list.
+    let rows: anyhow::Result<Rows> = match ws.checked_trends_run(args.run, &query).await {
         Err(e) => Err(e.into()),
         Ok(_) if args.level == Level::Class => ws
             .class_trends(args.run, &query)
@@ -74,7 +78,7 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
             .map(|v| Rows::Class(serde_json::to_value(v).unwrap_or_default()))
             .map_err(Into::into),
         // Object level: only the row groups and pages whose statistics can match are read.
-        Ok(dir) => query_object_summaries(&dir.join("summaries.parquet"), &query)
+        Ok(found) => query_object_summaries(&found.summaries_file, &query)
             .map(Rows::Object)
             .map_err(Into::into),
     };

@@ -1,0 +1,117 @@
+//! `dfr runs`: every run of the workspace — what ran (kind, plugins and their parameters), on
+//! which dataset, how it ended and how long it took — so that a run's id can be found again for
+//! `dfr trends` and `dfr plot`.
+
+use clap::Args;
+use dfr_store::RunListing;
+use serde_json::Value;
+
+use super::Context;
+use crate::output;
+
+/// Options of `dfr runs`.
+#[derive(Debug, Args)]
+pub struct RunsArgs {
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Lists the runs, oldest first.
+pub async fn run(ctx: &Context, args: RunsArgs) -> anyhow::Result<()> {
+    let runs = match ctx.existing_workspace().await? {
+        Some(ws) => {
+            let list = ws.runs().await;
+            ws.close().await;
+            list?
+        }
+        None => Vec::new(),
+    };
+    if args.json {
+        return output::json(&runs);
+    }
+    if runs.is_empty() {
+        eprintln!(
+            "no runs in {}; make one with `dfr mine DATASET` or `dfr run PIPELINE.toml`",
+            ctx.workspace.display()
+        );
+        return Ok(());
+    }
+    let mut table = output::table([
+        "id",
+        "kind",
+        "dataset",
+        "output",
+        "stages (plugin version: parameters)",
+        "status",
+        "created (UTC)",
+        "duration",
+    ]);
+    for r in &runs {
+        table.add_row(vec![
+            r.id.to_string(),
+            r.kind.clone(),
+            r.dataset.clone(),
+            r.output.clone().unwrap_or_default(),
+            stages(r),
+            status(r),
+            r.created.replace('T', " ").split('.').next().unwrap_or_default().to_string(),
+            r.duration_seconds.map(duration).unwrap_or_default(),
+        ]);
+    }
+    println!("{table}");
+    Ok(())
+}
+
+/// Each stage as `plugin version: k=v …`, one per line.
+fn stages(r: &RunListing) -> String {
+    let params: Vec<&Value> =
+        r.parameters.as_array().map(|a| a.iter().collect()).unwrap_or_default();
+    r.plugins
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let set = params
+                .get(i)
+                .and_then(|s| s["params"].as_object())
+                .map(|m| {
+                    m.iter()
+                        .map(|(k, v)| match v {
+                            Value::String(s) => format!("{k}={s}"),
+                            other => format!("{k}={other}"),
+                        })
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                })
+                .unwrap_or_default();
+            if set.is_empty() {
+                format!("{} {}", p.name, p.version)
+            } else {
+                format!("{} {}: {set}", p.name, p.version)
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// The status, with the start of the error of a failed run.
+fn status(r: &RunListing) -> String {
+    match &r.error {
+        Some(e) if r.status == "failed" => {
+            let short: String = e.chars().take(60).collect();
+            let more = if e.chars().count() > 60 { "…" } else { "" };
+            format!("failed: {short}{more}")
+        }
+        _ => r.status.clone(),
+    }
+}
+
+/// Seconds as `0.84 s`, or `3 min 05 s` from a minute on.
+fn duration(seconds: f64) -> String {
+    if seconds < 60.0 {
+        format!("{seconds:.2} s")
+    } else {
+        let whole = seconds.round() as u64;
+        format!("{} min {:02} s", whole / 60, whole % 60)
+    }
+}
