@@ -4,6 +4,7 @@ mod util;
 
 mod bad_input;
 mod demo;
+mod feedback;
 mod import;
 mod isolation;
 mod mine;

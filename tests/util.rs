@@ -124,6 +124,11 @@ impl TestCommand {
         self
     }
 
+    /// The command itself, for a test that wires its standard streams its own way.
+    pub fn into_command(self) -> Command {
+        self.cmd
+    }
+
     /// Starts it without waiting (stdout and stderr captured).
     pub fn spawn(mut self) -> std::process::Child {
         self.cmd
