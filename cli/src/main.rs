@@ -2,6 +2,7 @@
 //! ratios (DESIGN.md section 7 is its contract).
 
 mod commands;
+mod figure;
 mod logging;
 mod memory;
 mod output;

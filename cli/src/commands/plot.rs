@@ -13,8 +13,13 @@ use clap::Args;
 use dfr_core::trends::{ClassTrendBuilder, TrendSummary};
 use dfr_store::{TrendQuery, open_panel_file};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::Context;
+use crate::figure::{
+    self, Marker, Rect, SeriesStyle, coincident_groups, dashes, drawing_error, fit_text,
+    integer_ticks, marker_polygon, place_labels, series_style, text_width, wrap,
+};
 
 /// Options of `dfr plot`.
 #[derive(Debug, Args)]
@@ -177,105 +182,301 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
         }
     }
     let svg = draw(&title, &lines, args.width, args.height)?;
-    let bytes = if png { rasterise(&svg, args.width, args.height)? } else { svg.into_bytes() };
+    let bytes = if png { figure::rasterise(&svg, 1.0)? } else { svg.into_bytes() };
     write_atomically(&args.out, &bytes)?;
     println!("wrote {} ({} lines)", args.out.display(), lines.len());
     Ok(())
 }
 
+/// The face every figure's text is set in (mapped to DejaVu Sans when rasterised).
+const FONT: &str = "sans-serif";
+
+/// One entry of the legend: its text and how its line is drawn (`None`: the thin grey lines
+/// of the class's objects).
+struct Entry {
+    text: String,
+    style: Option<SeriesStyle>,
+}
+
+/// Draws the figure: the lines in the plot area, the legend (and any peak without room for its
+/// label) in a panel to its right, outside the data, and below the plot a note naming the lines
+/// that coincide. Each coloured line's peak is marked and labelled, the labels moved up or
+/// down until none overlaps another or a peak.
 fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<String> {
-    let t_max = lines.iter().map(|l| l.values.len()).max().unwrap_or(1).max(2);
+    let t_max = lines.iter().map(|l| l.values.len()).max().unwrap_or(1).max(1);
     let all = lines.iter().flat_map(|l| l.values.iter().flatten().copied());
     let (lo, hi) = all.fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
-    let pad = ((hi - lo) * 0.15).max(1e-3);
+    let pad = ((hi - lo) * 0.12).max(1e-3);
+    let coloured: Vec<usize> = (0..lines.len()).filter(|&i| lines[i].bold).collect();
+    let style_of = |i: usize| coloured.iter().position(|&c| c == i).map(series_style);
+    let objects = lines.len() - coloured.len();
+
+    // Lines identical at every t are drawn over one another: the legend and a note say so.
+    let values: Vec<&[Option<f64>]> = lines.iter().map(|l| l.values.as_slice()).collect();
+    let groups = coincident_groups(&values);
+    let same_as = |i: usize| groups.iter().find(|g| g[1..].contains(&i)).map(|g| g[0]);
+    let mut entries = Vec::new();
+    if objects > 0 {
+        entries.push(Entry { text: format!("each object ({objects})"), style: None });
+    }
+    for &i in &coloured {
+        let text = match same_as(i) {
+            Some(first) => format!("{} (= {})", lines[i].name, lines[first].name),
+            None => lines[i].name.clone(),
+        };
+        entries.push(Entry { text, style: style_of(i) });
+    }
+    let note = (!groups.is_empty()).then(|| {
+        let named: Vec<String> = groups
+            .iter()
+            .map(|g| g.iter().map(|&i| lines[i].name.as_str()).collect::<Vec<_>>().join(" = "))
+            .collect();
+        format!("Identical at every t, drawn over one another: {}.", named.join("; "))
+    });
+
+    let (w, h) = (width as f64, height as f64);
+    let legend_font = 14.0;
+    let longest = entries.iter().map(|e| text_width(&e.text, legend_font)).fold(0.0, f64::max);
+    let legend_w = (longest + 56.0).clamp(120.0, w * 0.34).round();
+    let note_lines = note.as_deref().map_or(Vec::new(), |n| wrap(n, 13.0, w - 32.0, 3));
+    let note_h = 18 * note_lines.len() as u32;
+
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 22))
+        root.fill(&WHITE).map_err(drawing_error)?;
+        let (chart_area, _) = root.split_horizontally(width - legend_w as u32);
+        let (chart_area, _) = chart_area.split_vertically(height - note_h);
+        // As many decimals as the y ticks (about five over the range) need.
+        let decimals = (-((hi - lo + 2.0 * pad) / 5.0).log10().floor()).clamp(0.0, 6.0) as usize;
+        // Integer ticks, about one per 45 pixels of the plot's width.
+        let plot_w = w - legend_w - 2.0 * 16.0 - 72.0;
+        let ticks = integer_ticks(1, t_max as i64, (plot_w / 45.0) as usize);
+        let mut chart = ChartBuilder::on(&chart_area)
+            .caption(title, (FONT, 22))
             .margin(16)
             .x_label_area_size(44)
-            .y_label_area_size(64)
-            .build_cartesian_2d(1f64..t_max as f64, (lo - pad)..(hi + pad))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .y_label_area_size(72)
+            .build_cartesian_2d(0.6f64..t_max as f64 + 0.4, (lo - pad)..(hi + pad))
+            .map_err(drawing_error)?;
+        let (xs, ys) = chart.plotting_area().get_pixel_range();
         chart
             .configure_mesh()
-            .x_desc("time")
+            .x_desc("time point t")
             .y_desc("covariance in dFr")
-            .x_labels(t_max.min(20))
+            .x_labels(0)
+            .y_label_formatter(&|v| number(*v, decimals))
+            .disable_x_mesh()
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 16))
+            .light_line_style(WHITE)
+            .bold_line_style(BLACK.mix(0.08))
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let many = lines.iter().filter(|l| !l.bold).count() > 10;
-        for (i, line) in lines.iter().enumerate() {
-            let colour = if line.bold { Palette99::pick(i).to_rgba() } else { BLACK.mix(0.25) };
-            let style = ShapeStyle {
-                color: colour,
-                filled: false,
-                stroke_width: if line.bold { 3 } else { 1 },
-            };
-            let points: Vec<(f64, f64)> = line
-                .values
-                .iter()
-                .enumerate()
-                .filter_map(|(t, v)| v.map(|v| ((t + 1) as f64, v)))
-                .collect();
-            let series = chart
-                .draw_series(LineSeries::new(points, style))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            if line.bold || !many {
-                series
-                    .label(line.name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
-            }
-            // The peak: argmax |dFr| (first on ties), marked and labelled.
-            let summary = TrendSummary::of(&line.values, f64::INFINITY);
-            if let (Some(t), Some(v)) = (summary.peak_t, summary.peak_value)
-                && line.bold
-            {
-                chart
-                    .draw_series(std::iter::once(Circle::new((t as f64, v), 6, colour.filled())))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        format!("t={t}: {v:.3}"),
-                        (t as f64, v),
-                        ("sans-serif", 15).into_font().color(&colour),
-                    )))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(drawing_error)?;
+        let pixel = |t: usize, v: f64| chart.backend_coord(&((t + 1) as f64, v));
+        // t is an integer: its ticks are drawn here, the mesh's would be 1.0, 1.5, 2.0, ….
+        let label = TextStyle::from((FONT, 15).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+        for &t in &ticks {
+            let (x, _) = pixel(t as usize - 1, 0.0);
+            let grid = vec![(x, ys.start), (x, ys.end)];
+            root.draw(&PathElement::new(grid, BLACK.mix(0.08))).map_err(drawing_error)?;
+            let tick = vec![(x, ys.end), (x, ys.end + 5)];
+            root.draw(&PathElement::new(tick, BLACK)).map_err(drawing_error)?;
+            root.draw(&Text::new(t.to_string(), (x, ys.end + 8), label.clone()))
+                .map_err(drawing_error)?;
+        }
+        if lo < 0.0 {
+            let zero = vec![pixel(0, 0.0), pixel(t_max - 1, 0.0)];
+            root.draw(&PathElement::new(zero, BLACK.mix(0.4))).map_err(drawing_error)?;
+        }
+        // The objects' thin grey lines first, then the coloured ones over them.
+        let order = (0..lines.len()).filter(|&i| !lines[i].bold).chain(coloured.iter().copied());
+        for i in order {
+            let style = style_of(i);
+            for run in runs(&lines[i].values) {
+                let points: Vec<(i32, i32)> = run.iter().map(|&(t, v)| pixel(t, v)).collect();
+                draw_line(&root, &points, style, coloured.len())?;
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+
+        // Peaks: marked on their line, labelled beside the mark without covering another.
+        let mut peaks = Vec::new();
+        // A line drawn over an identical one shares its peak: that is labelled once.
+        for &i in coloured.iter().filter(|&&i| same_as(i).is_none()) {
+            let summary = TrendSummary::of(&lines[i].values, f64::INFINITY);
+            if let (Some(t), Some(v)) = (summary.peak_t, summary.peak_value) {
+                peaks.push((i, t, v, pixel(t - 1, v)));
+            }
+        }
+        let label_font = 14.0;
+        let label_h = label_font + 4.0;
+        let marks: Vec<Rect> = peaks
+            .iter()
+            .map(|&(.., (x, y))| Rect { x: x as f64 - 7.0, y: y as f64 - 7.0, w: 14.0, h: 14.0 })
+            .collect();
+        let wanted: Vec<Rect> = peaks
+            .iter()
+            .map(|&(_, t, v, (x, y))| {
+                let w = text_width(&peak_label(t, v), label_font) + 8.0;
+                let right = x as f64 + 10.0 + w <= xs.end as f64;
+                let x = if right { x as f64 + 10.0 } else { x as f64 - 10.0 - w };
+                let y = if v >= 0.0 { y as f64 - label_h - 6.0 } else { y as f64 + 6.0 };
+                Rect { x, y, w, h: label_h }
+            })
+            .collect();
+        // Placed top to bottom, a crowd of labels keeps the order of its points.
+        let mut by_height: Vec<usize> = (0..wanted.len()).collect();
+        by_height.sort_by(|&a, &b| wanted[a].y.total_cmp(&wanted[b].y));
+        let sorted: Vec<Rect> = by_height.iter().map(|&k| wanted[k]).collect();
+        let spots = place_labels(&sorted, &marks, ys.start as f64 + 2.0, ys.end as f64 - 2.0, 2.0);
+        let mut placed = vec![None; wanted.len()];
+        for (&k, spot) in by_height.iter().zip(spots) {
+            placed[k] = spot;
+        }
+        let mut without_room = Vec::new();
+        for (&(i, t, v, (x, y)), spot) in peaks.iter().zip(&placed) {
+            let style = style_of(i).unwrap_or(series_style(0));
+            let colour = style.colour;
+            draw_marker(&root, style.marker, (x, y), 6, colour, true)?;
+            let Some(r) = spot else {
+                without_room.push((i, t, v));
+                continue;
+            };
+            // A label moved off its place is tied to its peak by a thin line.
+            let (cx, cy) = (if r.x > x as f64 { r.x } else { r.x + r.w }, r.y + r.h / 2.0);
+            if (cy - y as f64).abs() > label_h + 8.0 {
+                let tie = vec![(x, y), (cx as i32, cy as i32)];
+                root.draw(&PathElement::new(tie, colour.stroke_width(1))).map_err(drawing_error)?;
+            }
+            let corners = [(r.x as i32, r.y as i32), ((r.x + r.w) as i32, (r.y + r.h) as i32)];
+            root.draw(&Rectangle::new(corners, WHITE.mix(0.9).filled())).map_err(drawing_error)?;
+            root.draw(&Rectangle::new(corners, colour.stroke_width(2))).map_err(drawing_error)?;
+            let text = (FONT, label_font).into_font().color(&BLACK);
+            root.draw(&Text::new(peak_label(t, v), (r.x as i32 + 4, r.y as i32 + 3), text))
+                .map_err(drawing_error)?;
+        }
+
+        // The legend, right of the plot, at the height of its top.
+        let x0 = (w - legend_w + 6.0) as i32;
+        let mut y = ys.start + 4;
+        let font = (FONT, legend_font).into_font();
+        for entry in &entries {
+            let sample = vec![(x0, y + 8), (x0 + 34, y + 8)];
+            draw_line(&root, &sample, entry.style, coloured.len())?;
+            if let Some(style) = entry.style {
+                draw_marker(&root, style.marker, (x0 + 17, y + 8), 4, style.colour, true)?;
+            }
+            let text = fit_text(&entry.text, legend_font, legend_w - 52.0);
+            root.draw(&Text::new(text, (x0 + 42, y), font.clone())).map_err(drawing_error)?;
+            y += 22;
+        }
+        if !without_room.is_empty() {
+            y += 10;
+            root.draw(&Text::new("peaks (no room in the plot):", (x0, y), (FONT, 13)))
+                .map_err(drawing_error)?;
+            for (i, t, v) in without_room {
+                y += 18;
+                let text = fit_text(
+                    &format!("{}: {}", lines[i].name, peak_label(t, v)),
+                    13.0,
+                    legend_w - 12.0,
+                );
+                root.draw(&Text::new(text, (x0, y), (FONT, 13))).map_err(drawing_error)?;
+            }
+        }
+        for (k, line) in note_lines.iter().enumerate() {
+            let at = (16, (h as u32 - note_h) as i32 + 18 * k as i32);
+            root.draw(&Text::new(line.clone(), at, (FONT, 13))).map_err(drawing_error)?;
+        }
+        root.present().map_err(drawing_error)?;
     }
     Ok(svg)
 }
 
-/// The SVG as a PNG of the same size (text drawn with the system's fonts).
-fn rasterise(svg: &str, width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
-    let mut options = resvg::usvg::Options::default();
-    let fonts = options.fontdb_mut();
-    fonts.load_system_fonts();
-    // plotters asks for `sans-serif`; map it to a face this machine has.
-    let family = fonts
-        .faces()
-        .flat_map(|f| f.families.iter().map(|(name, _)| name.clone()))
-        .find(|name| name == "DejaVu Sans")
-        .or_else(|| fonts.faces().next().and_then(|f| f.families.first().map(|(n, _)| n.clone())));
-    if let Some(family) = family {
-        fonts.set_sans_serif_family(family);
+/// A peak's label: its t and value.
+fn peak_label(t: usize, v: f64) -> String {
+    format!("t={t}: {}", number(v, 3))
+}
+
+/// A number with this many decimals as print sets it: a true minus sign, and no "−0.0".
+fn number(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    match text.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        Some(rest) => format!("−{rest}"),
+        None => text,
     }
-    let tree = resvg::usvg::Tree::from_str(svg, &options).context("rendering the figure")?;
-    let mut pixmap =
-        resvg::tiny_skia::Pixmap::new(width, height).context("allocating the image")?;
-    pixmap.fill(resvg::tiny_skia::Color::WHITE);
-    resvg::render(&tree, resvg::tiny_skia::Transform::identity(), &mut pixmap.as_mut());
-    pixmap.encode_png().context("encoding the PNG")
+}
+
+/// The runs of a line's present values, as (t − 1, value): a missing value breaks the line.
+fn runs(values: &[Option<f64>]) -> Vec<Vec<(usize, f64)>> {
+    let mut out: Vec<Vec<(usize, f64)>> = vec![Vec::new()];
+    for (t, v) in values.iter().enumerate() {
+        match v {
+            Some(v) => out.last_mut().map_or((), |run| run.push((t, *v))),
+            None => out.push(Vec::new()),
+        }
+    }
+    out.retain(|run| !run.is_empty());
+    out
+}
+
+/// A line through these pixels in its style (`None`: an object's thin grey line), its points
+/// marked; a lone point is only marked.
+fn draw_line<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    points: &[(i32, i32)],
+    style: Option<SeriesStyle>,
+    lines: usize,
+) -> anyhow::Result<()> {
+    let Some(style) = style else {
+        if points.len() < 2 {
+            return Ok(());
+        }
+        return area
+            .draw(&PathElement::new(points.to_vec(), BLACK.mix(0.28).stroke_width(1)))
+            .map_err(drawing_error);
+    };
+    let stroke = style.colour.stroke_width(if lines > 7 { 2 } else { 3 });
+    let pieces = if style.dashed { dashes(points, 9.0, 5.0) } else { vec![points.to_vec()] };
+    // A path of one pixel has no length to stroke.
+    for piece in pieces.into_iter().filter(|p| p.windows(2).any(|w| w[0] != w[1])) {
+        area.draw(&PathElement::new(piece, stroke)).map_err(drawing_error)?;
+    }
+    if points.len() > 2 || points.len() == 1 {
+        for &p in points {
+            draw_marker(area, style.marker, p, 3, style.colour, false)?;
+        }
+    }
+    Ok(())
+}
+
+/// A marker of radius `r` at `at`; a peak's (`outlined`) has a black rim.
+fn draw_marker<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    marker: Marker,
+    at: (i32, i32),
+    r: i32,
+    colour: RGBColor,
+    outlined: bool,
+) -> anyhow::Result<()> {
+    match marker_polygon(marker, at, r) {
+        None => {
+            area.draw(&Circle::new(at, r, colour.filled())).map_err(drawing_error)?;
+            if outlined {
+                area.draw(&Circle::new(at, r, BLACK.stroke_width(1))).map_err(drawing_error)?;
+            }
+        }
+        Some(points) => {
+            area.draw(&Polygon::new(points.clone(), colour.filled())).map_err(drawing_error)?;
+            if outlined {
+                let mut rim = points;
+                rim.push(rim[0]);
+                area.draw(&PathElement::new(rim, BLACK.stroke_width(1))).map_err(drawing_error)?;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {

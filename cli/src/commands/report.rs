@@ -1,9 +1,10 @@
 //! `dfr experiment --report DIR`: the study as files a researcher puts in a paper or re-analyses
 //! without re-running — `report.md` (the tables), `summary.csv` (one row per dataset and
 //! feature set), `results.json` (what `--json` prints), each repetition's test predictions in
-//! tsml-eval's results layout (`predictions/<dataset>/<features>/testResample<seed>.csv`) and SVG
-//! plots (accuracy per feature set with its spread, confusion matrices, and across several
-//! datasets the critical-difference diagram). The folder is written whole or not at all.
+//! tsml-eval's results layout (`predictions/<dataset>/<features>/testResample<seed>.csv`) and the
+//! plots, each as SVG and PNG (accuracy per feature set with its spread, confusion matrices with
+//! their colour scale, and across several datasets the critical-difference diagram). The folder
+//! is written whole or not at all.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -11,10 +12,14 @@ use std::path::Path;
 use anyhow::{Context as _, bail};
 use dfr_core::statistics::Friedman;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde_json::Value;
 
 use super::experiment::{Repetition, Study, TABLE_HEADER, mean_sd, table_rows};
 use super::model::FeatureSet;
+use crate::figure::{
+    blues, cliques, fit_text, needs_light_text, rasterise, series_style, text_width, wrap,
+};
 
 /// Refuses a report folder that exists and is not empty (before any work is done).
 pub fn check_target(dir: &Path) -> anyhow::Result<()> {
@@ -56,6 +61,11 @@ pub fn write(
         }
         std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))
     };
+    // Each figure as SVG (for print) and as a PNG at twice its size (for slides and viewers).
+    let put_figure = |name: &str, svg: &str| -> anyhow::Result<()> {
+        put(&format!("{name}.svg"), svg.as_bytes())?;
+        put(&format!("{name}.png"), &rasterise(svg, 2.0)?)
+    };
     put("results.json", serde_json::to_string_pretty(document)?.as_bytes())?;
     put("summary.csv", summary_csv(studies).as_bytes())?;
     put("report.md", markdown(studies, features, ranking).as_bytes())?;
@@ -70,13 +80,14 @@ pub fn write(
                 );
                 put(&name, tsml_results(study, r).as_bytes())?;
             }
-            let name = format!("plots/confusion-{}-{}.svg", study.dataset, set.name());
-            put(&name, confusion_svg(study, *set, reps)?.as_bytes())?;
+            let name = format!("plots/confusion-{}-{}", study.dataset, set.name());
+            put_figure(&name, &confusion_svg(study, *set, reps)?)?;
         }
-        put(&format!("plots/accuracy-{}.svg", study.dataset), accuracy_svg(study)?.as_bytes())?;
+        put_figure(&format!("plots/accuracy-{}", study.dataset), &accuracy_svg(study)?)?;
     }
     if let Some(f) = ranking {
-        put("plots/critical-difference.svg", critical_difference_svg(f, features)?.as_bytes())?;
+        let svg = critical_difference_svg(f, features, studies.len())?;
+        put_figure("plots/critical-difference", &svg)?;
     }
     if dir.exists() {
         std::fs::remove_dir(dir).with_context(|| format!("cannot replace {}", dir.display()))?;
@@ -242,69 +253,93 @@ fn plot_error(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("drawing the report's plots: {e}")
 }
 
-/// Accuracy per feature set: each repetition as a dot, the mean as a bar with ± 1 sd.
+/// The face every figure's text is set in (mapped to DejaVu Sans when rasterised).
+const FONT: &str = "sans-serif";
+
+/// Text anchored at `h` horizontally and `v` vertically.
+fn anchored(size: f64, h: HPos, v: VPos) -> TextStyle<'static> {
+    TextStyle::from((FONT, size).into_font()).pos(Pos::new(h, v))
+}
+
+/// Accuracy per feature set: the mean of the repetitions as a bar, ± 1 sd as a whisker with
+/// caps on the bar's centre line, each repetition as a dot spread evenly about that line, and
+/// the mean ± sd written above the whisker.
 fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
     let sets = &study.features;
+    let (width, height) = (130 * sets.len() as u32 + 140, 500);
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (120 * sets.len() as u32 + 160, 480))
-            .into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
+        let title = format!("{}: test accuracy per feature set", study.dataset);
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("{}: test accuracy per feature set", study.dataset),
-                ("sans-serif", 20),
-            )
+            .caption(title, (FONT, 20))
             .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(56)
-            .build_cartesian_2d(-0.5f64..sets.len() as f64 - 0.5, 0f64..100f64)
+            .x_label_area_size(64)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5f64..sets.len() as f64 - 0.5, 0f64..108f64)
             .map_err(plot_error)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
-            .x_labels(sets.len())
-            .x_label_formatter(&|x| {
-                let i = x.round() as usize;
-                if (x - x.round()).abs() < 1e-6 {
-                    sets.get(i).map_or("", |s| s.name()).to_string()
-                } else {
-                    String::new()
-                }
-            })
+            .x_labels(0)
+            .y_labels(12)
+            .y_label_formatter(&|y| if *y <= 100.0 { format!("{y:.0}") } else { String::new() })
             .y_desc("accuracy (%)")
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 15))
+            .light_line_style(WHITE)
+            .bold_line_style(BLACK.mix(0.08))
             .draw()
             .map_err(plot_error)?;
+        let (_, ys) = chart.plotting_area().get_pixel_range();
         for (i, &set) in sets.iter().enumerate() {
             let xs = study.metric(set, |r| 100.0 * r.eval.accuracy);
             let (m, sd) = mean_sd(&xs);
             let x = i as f64;
-            let colour = Palette99::pick(i).to_rgba();
+            let colour = series_style(i).colour;
+            let bar = [(x - 0.3, 0.0), (x + 0.3, m)];
             chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(x - 0.3, 0.0), (x + 0.3, m)],
-                    colour.mix(0.35).filled(),
-                )))
+                .draw_series([Rectangle::new(bar, colour.mix(0.45).filled())])
                 .map_err(plot_error)?;
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(x, (m - sd).max(0.0)), (x, (m + sd).min(100.0))],
-                    BLACK.stroke_width(2),
-                )))
-                .map_err(plot_error)?;
+            chart.draw_series([Rectangle::new(bar, colour.stroke_width(1))]).map_err(plot_error)?;
+            // The repetitions spread evenly about the centre line, the whisker drawn over them.
+            let n = xs.len().max(1) as f64;
             chart
                 .draw_series(xs.iter().enumerate().map(|(k, &y)| {
-                    let jitter = (k as f64 / xs.len().max(1) as f64 - 0.5) * 0.3;
-                    Circle::new((x + jitter, y), 3, colour.filled())
+                    let offset = ((k as f64 + 0.5) / n - 0.5) * 0.4;
+                    Circle::new((x + offset, y), 4, BLACK.mix(0.55).filled())
                 }))
                 .map_err(plot_error)?;
+            let (low, high) = ((m - sd).max(0.0), (m + sd).min(100.0));
+            let whisker = BLACK.stroke_width(2);
+            chart
+                .draw_series([
+                    PathElement::new(vec![(x, low), (x, high)], whisker),
+                    PathElement::new(vec![(x - 0.08, low), (x + 0.08, low)], whisker),
+                    PathElement::new(vec![(x - 0.08, high), (x + 0.08, high)], whisker),
+                ])
+                .map_err(plot_error)?;
+            let (px, py) = chart.backend_coord(&(x, high));
+            let text = format!("{m:.1} ± {sd:.1}");
+            root.draw(&Text::new(text, (px, py - 6), anchored(14.0, HPos::Center, VPos::Bottom)))
+                .map_err(plot_error)?;
+            let name = fit_text(set.name(), 15.0, 124.0);
+            root.draw(&Text::new(name, (px, ys.end + 8), anchored(15.0, HPos::Center, VPos::Top)))
+                .map_err(plot_error)?;
         }
+        let note = format!(
+            "bar: mean of {} repetitions; whisker: ± 1 sd; dots: each repetition",
+            study.reps
+        );
+        root.draw(&Text::new(note, (16, height as i32 - 22), (FONT, 13))).map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
 }
 
-/// The confusion matrix summed over the repetitions, each row as shares of its class.
+/// The confusion matrix summed over the repetitions: each cell's count, coloured by its share
+/// of the true class's objects on the scale drawn beside it.
 fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow::Result<String> {
     let k = study.classes.len();
     let mut total = vec![vec![0usize; k]; k];
@@ -315,103 +350,192 @@ fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow:
             }
         }
     }
+    let font = 14.0;
+    let widest = study.classes.iter().map(|c| text_width(c, font)).fold(0.0, f64::max).ceil();
     let cell = 40i32;
-    let (left, top) = (150i32, 60i32);
-    let size = (left + cell * k as i32 + 20, top + cell * k as i32 + 150);
+    let title =
+        format!("{} / {}: confusion over {} repetitions", study.dataset, set.name(), reps.len());
+    let (left, top) = (widest as i32 + 44, 78i32);
+    let side = cell * k as i32;
+    let scale_x = left + side + 28;
+    let width = (scale_x + 20 + 70).max(text_width(&title, 18.0) as i32 + 32);
+    let height = top + side + widest as i32 + 54;
     let mut svg = String::new();
     {
         let root =
-            SVGBackend::with_string(&mut svg, (size.0 as u32, size.1 as u32)).into_drawing_area();
+            SVGBackend::with_string(&mut svg, (width as u32, height as u32)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let title = format!(
-            "{} / {}: confusion over {} repetitions",
-            study.dataset,
-            set.name(),
-            reps.len()
-        );
-        root.draw(&Text::new(title, (10, 10), ("sans-serif", 18))).map_err(plot_error)?;
+        root.draw(&Text::new(title, (16, 12), (FONT, 18))).map_err(plot_error)?;
+        root.draw(&Text::new(
+            "rows: true class; columns: predicted; colour: share of the row",
+            (16, 38),
+            (FONT, 13),
+        ))
+        .map_err(plot_error)?;
         for (i, row) in total.iter().enumerate() {
             let sum: usize = row.iter().sum();
             let y = top + cell * i as i32;
-            root.draw(&Text::new(study.classes[i].clone(), (8, y + cell / 3), ("sans-serif", 13)))
+            let name = anchored(font, HPos::Right, VPos::Center);
+            root.draw(&Text::new(study.classes[i].clone(), (left - 8, y + cell / 2), name))
                 .map_err(plot_error)?;
             for (j, &n) in row.iter().enumerate() {
                 let share = if sum == 0 { 0.0 } else { n as f64 / sum as f64 };
                 let x = left + cell * j as i32;
-                let shade = RGBColor(
-                    (255.0 * (1.0 - 0.8 * share)) as u8,
-                    (255.0 * (1.0 - 0.6 * share)) as u8,
-                    255,
-                );
-                root.draw(&Rectangle::new([(x, y), (x + cell, y + cell)], shade.filled()))
-                    .map_err(plot_error)?;
-                root.draw(&Rectangle::new([(x, y), (x + cell, y + cell)], BLACK.mix(0.2)))
-                    .map_err(plot_error)?;
+                let shade = blues(share);
+                let corners = [(x, y), (x + cell, y + cell)];
+                root.draw(&Rectangle::new(corners, shade.filled())).map_err(plot_error)?;
+                root.draw(&Rectangle::new(corners, BLACK.mix(0.15))).map_err(plot_error)?;
                 if n > 0 {
-                    root.draw(&Text::new(n.to_string(), (x + 8, y + cell / 3), ("sans-serif", 13)))
+                    let ink = if needs_light_text(shade) { WHITE } else { BLACK };
+                    let style = anchored(font, HPos::Center, VPos::Center).color(&ink);
+                    root.draw(&Text::new(n.to_string(), (x + cell / 2, y + cell / 2), style))
                         .map_err(plot_error)?;
                 }
             }
         }
-        let y = top + cell * k as i32 + 10;
+        root.draw(&Rectangle::new([(left, top), (left + side, top + side)], BLACK.stroke_width(1)))
+            .map_err(plot_error)?;
+        let y = top + side + 8;
         for (j, class) in study.classes.iter().enumerate() {
-            let x = left + cell * j as i32 + cell / 3;
-            let style = ("sans-serif", 13).into_font().transform(FontTransform::Rotate90);
+            let x = left + cell * j as i32 + cell / 2;
+            let style = anchored(font, HPos::Left, VPos::Center).transform(FontTransform::Rotate90);
             root.draw(&Text::new(class.clone(), (x, y), style)).map_err(plot_error)?;
         }
-        root.draw(&Text::new("rows: true class; columns: predicted", (10, 34), ("sans-serif", 13)))
+        let axis = anchored(15.0, HPos::Center, VPos::Top);
+        root.draw(&Text::new("predicted class", (left + side / 2, height - 26), axis.clone()))
             .map_err(plot_error)?;
+        let rotated = axis.transform(FontTransform::Rotate270);
+        root.draw(&Text::new("true class", (10, top + side / 2), rotated)).map_err(plot_error)?;
+        // The colour scale: the share of the true class's objects, 0 at the bottom.
+        let steps = 50;
+        for s in 0..steps {
+            let y0 = top + side - side * (s + 1) / steps;
+            let y1 = top + side - side * s / steps;
+            let shade = blues((s as f64 + 0.5) / steps as f64);
+            root.draw(&Rectangle::new([(scale_x, y0), (scale_x + 20, y1)], shade.filled()))
+                .map_err(plot_error)?;
+        }
+        let frame = [(scale_x, top), (scale_x + 20, top + side)];
+        root.draw(&Rectangle::new(frame, BLACK.stroke_width(1))).map_err(plot_error)?;
+        for pct in [0, 25, 50, 75, 100] {
+            let y = top + side - side * pct / 100;
+            let tick = vec![(scale_x + 20, y), (scale_x + 25, y)];
+            root.draw(&PathElement::new(tick, BLACK)).map_err(plot_error)?;
+            let style = anchored(13.0, HPos::Left, VPos::Center);
+            root.draw(&Text::new(format!("{pct} %"), (scale_x + 28, y), style))
+                .map_err(plot_error)?;
+        }
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
 }
 
-/// Demšar's critical-difference diagram: the average ranks on an axis, with a bar as long as
-/// the Nemenyi critical difference.
-fn critical_difference_svg(f: &Friedman, features: &[FeatureSet]) -> anyhow::Result<String> {
+/// Demšar's (2006) critical-difference diagram: an axis of average ranks from 1 (best, left) to
+/// k, each feature set's rank marked and named (the better half on the left, the rest on the
+/// right), the Nemenyi critical difference as a bar to the same scale above the axis, and the
+/// cliques — feature sets whose ranks differ by less than it — joined by thick lines.
+fn critical_difference_svg(
+    f: &Friedman,
+    features: &[FeatureSet],
+    datasets: usize,
+) -> anyhow::Result<String> {
     let k = features.len().max(2);
+    let font = 14.0;
+    let labels: Vec<String> = features
+        .iter()
+        .zip(&f.average_ranks)
+        .map(|(s, r)| format!("{} ({r:.2})", s.name()))
+        .collect();
+    let label_w = labels.iter().map(|l| text_width(l, font)).fold(0.0, f64::max).ceil() as i32;
+    let cd = f.critical_difference;
+    // The CD bar runs from rank 1 to 1 + CD on the axis's scale; when CD exceeds the axis
+    // (k − 1), the drawing widens so that it is still drawn whole.
+    let span = cd.map_or(k as f64 - 1.0, |cd| cd.max(k as f64 - 1.0));
+    let per_rank = (560.0 / (k as f64 - 1.0)).min(150.0);
+    let x0 = 24 + label_w + 24;
+    let x_of = |rank: f64| x0 + ((rank - 1.0) * per_rank).round() as i32;
+    let x_end = x_of(1.0 + span);
+    let width = x_end + 24 + label_w + 24;
+    let groups = cd.map_or(Vec::new(), |cd| cliques(&f.average_ranks, cd));
+    let axis_y = 96;
+    let rows_y = axis_y + 18 + 10 * groups.len() as i32 + 10;
+    let half = k.div_ceil(2);
+    let height = rows_y + 24 * half as i32 + 58;
     let mut svg = String::new();
     {
         let root =
-            SVGBackend::with_string(&mut svg, (860, 140 + 26 * k as u32)).into_drawing_area();
+            SVGBackend::with_string(&mut svg, (width as u32, height as u32)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let (x0, x1, axis_y) = (80i32, 640i32, 70i32);
-        let x_of = |rank: f64| x0 + ((rank - 1.0) / (k as f64 - 1.0) * (x1 - x0) as f64) as i32;
-        root.draw(&Text::new("average rank (1 is best)", (x0, 8), ("sans-serif", 15)))
+        root.draw(&Text::new("average rank (1 is best)", (16, 10), (FONT, 15)))
             .map_err(plot_error)?;
-        root.draw(&PathElement::new(vec![(x0, axis_y), (x1, axis_y)], BLACK.stroke_width(2)))
+        let axis_end = x_of(k as f64);
+        root.draw(&PathElement::new(vec![(x0, axis_y), (axis_end, axis_y)], BLACK.stroke_width(2)))
             .map_err(plot_error)?;
-        for r in 1..=k {
-            let x = x_of(r as f64);
-            root.draw(&PathElement::new(vec![(x, axis_y - 6), (x, axis_y)], BLACK))
-                .map_err(plot_error)?;
-            root.draw(&Text::new(r.to_string(), (x - 4, axis_y - 24), ("sans-serif", 13)))
+        for half_rank in 2..=2 * k {
+            let x = x_of(half_rank as f64 / 2.0);
+            let long = half_rank % 2 == 0;
+            let tick = vec![(x, axis_y - if long { 8 } else { 4 }), (x, axis_y)];
+            root.draw(&PathElement::new(tick, BLACK)).map_err(plot_error)?;
+            if long {
+                let text = (half_rank / 2).to_string();
+                let style = anchored(14.0, HPos::Center, VPos::Bottom);
+                root.draw(&Text::new(text, (x, axis_y - 11), style)).map_err(plot_error)?;
+            }
+        }
+        if let Some(cd) = cd {
+            let (y, end) = (50, x_of(1.0 + cd));
+            let bar = BLACK.stroke_width(2);
+            root.draw(&PathElement::new(vec![(x0, y), (end, y)], bar)).map_err(plot_error)?;
+            for x in [x0, end] {
+                root.draw(&PathElement::new(vec![(x, y - 5), (x, y + 5)], bar))
+                    .map_err(plot_error)?;
+            }
+            let style = anchored(14.0, HPos::Center, VPos::Bottom);
+            root.draw(&Text::new(format!("CD = {cd:.2}"), ((x0 + end) / 2, y - 6), style))
                 .map_err(plot_error)?;
         }
-        if let Some(cd) = f.critical_difference {
-            let y = 34;
-            root.draw(&PathElement::new(vec![(x0, y), (x_of(1.0 + cd), y)], RED.stroke_width(3)))
-                .map_err(plot_error)?;
-            root.draw(&Text::new(
-                format!("CD = {cd:.2}"),
-                (x_of(1.0 + cd) + 6, y - 8),
-                ("sans-serif", 13),
-            ))
-            .map_err(plot_error)?;
-        }
+        // Each feature set: down from its rank, then out to its name.
         let mut order: Vec<usize> = (0..features.len()).collect();
         order.sort_by(|&a, &b| f.average_ranks[a].total_cmp(&f.average_ranks[b]));
-        for (row, &i) in order.iter().enumerate() {
+        let line = BLACK.mix(0.75).stroke_width(1);
+        for (place, &i) in order.iter().enumerate() {
             let x = x_of(f.average_ranks[i]);
-            let y = axis_y + 24 + 24 * row as i32;
-            root.draw(&PathElement::new(vec![(x, axis_y), (x, y), (x1 + 8, y)], BLUE.mix(0.7)))
+            let (row, left) =
+                if place < half { (place, true) } else { (order.len() - 1 - place, false) };
+            let y = rows_y + 24 * row as i32;
+            let out = if left { x0 - 12 } else { x_end + 12 };
+            root.draw(&PathElement::new(vec![(x, axis_y), (x, y), (out, y)], line))
                 .map_err(plot_error)?;
-            root.draw(&Text::new(
-                format!("{} ({:.2})", features[i].name(), f.average_ranks[i]),
-                (x1 + 14, y - 7),
-                ("sans-serif", 13),
-            ))
-            .map_err(plot_error)?;
+            root.draw(&Circle::new((x, axis_y), 3, BLACK.filled())).map_err(plot_error)?;
+            let (at, h) = if left { (out - 6, HPos::Right) } else { (out + 6, HPos::Left) };
+            root.draw(&Text::new(labels[i].clone(), (at, y), anchored(font, h, VPos::Center)))
+                .map_err(plot_error)?;
+        }
+        for (row, group) in groups.iter().enumerate() {
+            let ranks = group.iter().map(|&i| f.average_ranks[i]);
+            let (lo, hi) = ranks
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r), hi.max(r)));
+            let y = axis_y + 18 + 10 * row as i32;
+            let clique = vec![(x_of(lo) - 6, y), (x_of(hi) + 6, y)];
+            root.draw(&PathElement::new(clique, BLACK.stroke_width(5))).map_err(plot_error)?;
+        }
+        let note = match cd {
+            Some(cd) if cd >= k as f64 - 1.0 => format!(
+                "Nemenyi, α = 0.05, {k} feature sets on {datasets} datasets: the CD exceeds the \
+                 rank range, so no two feature sets differ significantly."
+            ),
+            Some(_) => format!(
+                "Nemenyi, α = 0.05, {k} feature sets on {datasets} datasets; a thick line joins \
+                 feature sets that do not differ significantly."
+            ),
+            None => format!(
+                "{k} feature sets: beyond the tabulated 10, no Nemenyi critical difference."
+            ),
+        };
+        let lines = wrap(&note, 13.0, width as f64 - 32.0, 2);
+        for (n, text) in lines.iter().enumerate() {
+            let at = (16, height - 44 + 18 * n as i32);
+            root.draw(&Text::new(text.clone(), at, (FONT, 13))).map_err(plot_error)?;
         }
         root.present().map_err(plot_error)?;
     }
