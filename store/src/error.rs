@@ -114,6 +114,87 @@ impl StoreError {
     }
 }
 
+/// A path given to write an output to (`--out`, `--model`, `--report`) that is refused before
+/// any work, naming the path and why.
+#[derive(Debug, thiserror::Error)]
+#[error("refusing to write {}: {problem}", path.display())]
+pub struct OutputPathError {
+    /// The path as the user gave it.
+    pub path: PathBuf,
+    /// Why it cannot be written.
+    pub problem: OutputProblem,
+}
+
+/// Why an output path is refused (see `check_output_file` and `check_output_folder`).
+#[derive(Debug, thiserror::Error)]
+pub enum OutputProblem {
+    /// The path lies inside the workspace folder (its catalog, datasets, runs or plugins).
+    #[error(
+        "it {}is inside the workspace {} (use a path outside it)",
+        resolved.as_ref().map(|r| format!("leads to {}, which ", r.display())).unwrap_or_default(),
+        workspace.display()
+    )]
+    InsideWorkspace {
+        /// The workspace folder, as given.
+        workspace: PathBuf,
+        /// Where the path really leads, when links make that differ from how it reads.
+        resolved: Option<PathBuf>,
+    },
+    /// An output folder that holds the workspace (and would be replaced or filled around it).
+    #[error("the workspace {} is inside it (use a folder outside the workspace)", workspace.display())]
+    HoldsWorkspace {
+        /// The workspace folder, as given.
+        workspace: PathBuf,
+    },
+    /// The file exists and `--force` was not given.
+    #[error("it exists (pass --force to replace it)")]
+    Exists,
+    /// A file was asked for, and the path is a folder.
+    #[error("it is a folder (give a file name)")]
+    IsAFolder,
+    /// A folder was asked for, and the path is a file.
+    #[error("it is a file, not a folder")]
+    NotAFolder,
+    /// The path is a device, a pipe or a socket, which an atomic replace would destroy.
+    #[error("it is not a regular file (a device, pipe or socket is never replaced)")]
+    NotARegularFile,
+    /// The path ends in `..` or `/` and names no file.
+    #[error("it does not name a file")]
+    NoFileName,
+    /// The extension does not name the format the command writes.
+    #[error("the file must end in {expected}")]
+    WrongExtension {
+        /// The extensions the format takes, e.g. `.csv or .parquet`.
+        expected: &'static str,
+    },
+    /// The folder the file would go in does not exist.
+    #[error("its folder {} does not exist", folder.display())]
+    MissingFolder {
+        /// The folder, as given.
+        folder: PathBuf,
+    },
+    /// What would be the file's folder is a file.
+    #[error("{} is not a folder", folder.display())]
+    ParentNotAFolder {
+        /// The path given as the folder.
+        folder: PathBuf,
+    },
+    /// No file can be created in the folder.
+    #[error("its folder {} is not writable ({source})", folder.display())]
+    FolderNotWritable {
+        /// The folder, as given.
+        folder: PathBuf,
+        /// Why a file could not be created there.
+        source: std::io::Error,
+    },
+    /// The path could not be resolved (a loop of links, or no current folder).
+    #[error("cannot resolve it: {source}")]
+    Unresolvable {
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
 /// What a trends query asks of a run that the run does not have. Each names what was asked and
 /// lists what the run has (long lists abbreviated), so the user can ask again.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

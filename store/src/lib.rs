@@ -8,6 +8,7 @@
 mod dataset_file;
 mod error;
 mod health;
+mod output_path;
 mod parallel_parquet;
 mod runs;
 pub mod summaries;
@@ -15,8 +16,9 @@ mod table_file;
 mod trends;
 mod workspace;
 
-pub use error::{StoreError, TrendQueryError};
+pub use error::{OutputPathError, OutputProblem, StoreError, TrendQueryError};
 pub use health::{Health, Problem, Recovered};
+pub use output_path::{OutputFormat, check_output_file, check_output_folder};
 pub use parallel_parquet::ParallelParquetWriter;
 pub use runs::{
     NewRun, PIPELINE_OUTPUT, PluginUse, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,
