@@ -164,11 +164,13 @@ impl Rect {
     }
 }
 
-/// Places labels by moving each up or down only: in the order given, each label takes the free
-/// place nearest its wanted box (not overlapping the labels placed before it nor any obstacle,
-/// such as the points the labels name), inside `top..bottom`. A label with no free place is
-/// `None` (the caller lists it elsewhere). Free places lie at the wanted height, against the
-/// bounds, or just above or below a box already there, so those are the candidates tried.
+/// Places labels by moving each up or down only. From the top down (by wanted height), each
+/// label takes the free place nearest its wanted box: not overlapping the labels placed before
+/// it nor any obstacle (such as the points the labels name), inside `top..bottom`, and below the
+/// labels above it in its column when it can, so a crowd keeps the order of its points. A label
+/// with no free place is `None` (the caller lists it elsewhere). Free places lie at the wanted
+/// height, against the bounds, or just above or below a box already there, so those are the
+/// candidates tried. The answer is in the order given.
 pub fn place_labels(
     wanted: &[Rect],
     obstacles: &[Rect],
@@ -176,25 +178,33 @@ pub fn place_labels(
     bottom: f64,
     gap: f64,
 ) -> Vec<Option<Rect>> {
+    let mut order: Vec<usize> = (0..wanted.len()).collect();
+    order.sort_by(|&a, &b| wanted[a].y.total_cmp(&wanted[b].y));
     let mut placed: Vec<Rect> = Vec::new();
-    let mut out = Vec::with_capacity(wanted.len());
-    for want in wanted {
+    let mut out = vec![None; wanted.len()];
+    for k in order {
+        let want = &wanted[k];
         let fits = |y: f64| y >= top && y + want.h <= bottom;
         let mut candidates = vec![want.y, top, bottom - want.h];
         for other in placed.iter().chain(obstacles) {
             candidates.push(other.y - want.h - gap);
             candidates.push(other.y + other.h + gap);
         }
-        let best = candidates
+        let free: Vec<Rect> = candidates
             .into_iter()
             .filter(|&y| fits(y))
             .map(|y| Rect { y, ..*want })
             .filter(|r| !placed.iter().chain(obstacles).any(|o| r.overlaps(o, gap * 0.5)))
-            .min_by(|a, b| (a.y - want.y).abs().total_cmp(&(b.y - want.y).abs()));
-        if let Some(r) = best {
+            .collect();
+        let in_order =
+            |r: &&Rect| placed.iter().all(|p| r.x >= p.x + p.w || p.x >= r.x + r.w || r.y >= p.y);
+        let nearest = |a: &&Rect, b: &&Rect| (a.y - want.y).abs().total_cmp(&(b.y - want.y).abs());
+        let best =
+            free.iter().filter(in_order).min_by(nearest).or_else(|| free.iter().min_by(nearest));
+        if let Some(&r) = best {
             placed.push(r);
+            out[k] = Some(r);
         }
-        out.push(best);
     }
     out
 }
@@ -432,8 +442,20 @@ mod tests {
             for b in &boxes[i + 1..] {
                 assert!(!a.overlaps(b, 0.0), "{a:?} {b:?}");
             }
-            assert!((a.y - want.y).abs() <= 2.0 * (14.0 + 2.0), "near its point: {a:?}");
+            // Stacked in a column: the fourth is three labels from its place.
+            assert!((a.y - want.y).abs() <= 3.0 * (14.0 + 2.0), "near its point: {a:?}");
         }
+        // A crowd keeps the order of its points, top to bottom, whatever order it comes in.
+        let crowd: Vec<Rect> =
+            [108.0, 100.0, 109.0, 101.0].iter().map(|&y| Rect { y, ..want }).collect();
+        let placed: Vec<f64> = place_labels(&crowd, &[], 40.0, 400.0, 2.0)
+            .iter()
+            .map(|p| p.expect("room").y)
+            .collect();
+        assert!(
+            placed[1] < placed[3] && placed[3] < placed[0] && placed[0] < placed[2],
+            "{placed:?}"
+        );
         // Random crowds: never an overlap, never outside the bounds, nothing lost with room.
         let mut state = 7u64;
         for _ in 0..300 {

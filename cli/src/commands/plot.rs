@@ -191,18 +191,48 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
 /// The face every figure's text is set in (mapped to DejaVu Sans when rasterised).
 const FONT: &str = "sans-serif";
 
-/// One entry of the legend: its text and how its line is drawn (`None`: the thin grey lines
-/// of the class's objects).
+/// One entry of the legend: its text, how its line is drawn (`None`: the thin grey lines of
+/// the class's objects) and, when the peaks are listed there, its line's peak.
 struct Entry {
     text: String,
     style: Option<SeriesStyle>,
+    peak: Option<String>,
 }
 
-/// Draws the figure: the lines in the plot area, the legend (and any peak without room for its
-/// label) in a panel to its right, outside the data, and below the plot a note naming the lines
-/// that coincide. Each coloured line's peak is marked and labelled, the labels moved up or
-/// down until none overlaps another or a peak.
+/// Where the peaks' labels go.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Peaks {
+    /// Beside their marks in the plot.
+    InPlot,
+    /// In a column of the legend, when the plot has no room for them near their marks.
+    InLegend,
+}
+
+/// How far (in label heights) a label may be moved from its mark before the peaks are listed
+/// in the legend instead: further, it would name a point it no longer sits by.
+const MOST_LABEL_MOVE: f64 = 4.0;
+
+/// Draws the figure: the lines in the plot area, the legend in a panel to its right, outside
+/// the data, and below the plot a note naming the lines that coincide. Each coloured line's
+/// peak is marked and labelled beside its mark, the labels moved up or down until none overlaps
+/// another or a mark; in a plot too crowded for that, the peaks are listed in the legend.
 fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<String> {
+    match render(title, lines, width, height, Peaks::InPlot)? {
+        Some(svg) => Ok(svg),
+        None => render(title, lines, width, height, Peaks::InLegend)?
+            .context("the peaks fit in the legend"),
+    }
+}
+
+/// The figure with its peaks labelled as `peaks_at` says; `None` when they are to go in the
+/// plot and some label finds no place near its mark.
+fn render(
+    title: &str,
+    lines: &[Line],
+    width: u32,
+    height: u32,
+    peaks_at: Peaks,
+) -> anyhow::Result<Option<String>> {
     let t_max = lines.iter().map(|l| l.values.len()).max().unwrap_or(1).max(1);
     let all = lines.iter().flat_map(|l| l.values.iter().flatten().copied());
     let (lo, hi) = all.fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
@@ -215,16 +245,29 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
     let values: Vec<&[Option<f64>]> = lines.iter().map(|l| l.values.as_slice()).collect();
     let groups = coincident_groups(&values);
     let same_as = |i: usize| groups.iter().find(|g| g[1..].contains(&i)).map(|g| g[0]);
+    // A line drawn over an identical one shares its peak: that is labelled once.
+    let mut peaks = Vec::new();
+    for &i in coloured.iter().filter(|&&i| same_as(i).is_none()) {
+        let summary = TrendSummary::of(&lines[i].values, f64::INFINITY);
+        if let (Some(t), Some(v)) = (summary.peak_t, summary.peak_value) {
+            peaks.push((i, t, v));
+        }
+    }
     let mut entries = Vec::new();
     if objects > 0 {
-        entries.push(Entry { text: format!("each object ({objects})"), style: None });
+        let text = format!("each object ({objects})");
+        entries.push(Entry { text, style: None, peak: None });
     }
     for &i in &coloured {
         let text = match same_as(i) {
             Some(first) => format!("{} (= {})", lines[i].name, lines[first].name),
             None => lines[i].name.clone(),
         };
-        entries.push(Entry { text, style: style_of(i) });
+        let peak = peaks
+            .iter()
+            .find(|p| p.0 == i && peaks_at == Peaks::InLegend)
+            .map(|&(_, t, v)| peak_label(t, v));
+        entries.push(Entry { text, style: style_of(i), peak });
     }
     let note = (!groups.is_empty()).then(|| {
         let named: Vec<String> = groups
@@ -236,8 +279,11 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
 
     let (w, h) = (width as f64, height as f64);
     let legend_font = 14.0;
-    let longest = entries.iter().map(|e| text_width(&e.text, legend_font)).fold(0.0, f64::max);
-    let legend_w = (longest + 56.0).clamp(120.0, w * 0.34).round();
+    let peak_font = 13.0;
+    let peak_w = |e: &Entry| e.peak.as_deref().map_or(0.0, |p| text_width(p, peak_font) + 12.0);
+    let longest =
+        entries.iter().map(|e| text_width(&e.text, legend_font) + peak_w(e)).fold(0.0, f64::max);
+    let legend_w = (longest + 56.0).clamp(120.0, w * 0.4).round();
     let note_lines = note.as_deref().map_or(Vec::new(), |n| wrap(n, 13.0, w - 32.0, 3));
     let note_h = 18 * note_lines.len() as u32;
 
@@ -275,7 +321,7 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
             .map_err(drawing_error)?;
         let pixel = |t: usize, v: f64| chart.backend_coord(&((t + 1) as f64, v));
         // t is an integer: its ticks are drawn here, the mesh's would be 1.0, 1.5, 2.0, ….
-        let label = TextStyle::from((FONT, 15).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+        let label = anchored(15.0, HPos::Center, VPos::Top);
         for &t in &ticks {
             let (x, _) = pixel(t as usize - 1, 0.0);
             let grid = vec![(x, ys.start), (x, ys.end)];
@@ -300,14 +346,8 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
         }
 
         // Peaks: marked on their line, labelled beside the mark without covering another.
-        let mut peaks = Vec::new();
-        // A line drawn over an identical one shares its peak: that is labelled once.
-        for &i in coloured.iter().filter(|&&i| same_as(i).is_none()) {
-            let summary = TrendSummary::of(&lines[i].values, f64::INFINITY);
-            if let (Some(t), Some(v)) = (summary.peak_t, summary.peak_value) {
-                peaks.push((i, t, v, pixel(t - 1, v)));
-            }
-        }
+        let peaks: Vec<(usize, usize, f64, (i32, i32))> =
+            peaks.iter().map(|&(i, t, v)| (i, t, v, pixel(t - 1, v))).collect();
         let label_font = 14.0;
         let label_h = label_font + 4.0;
         let marks: Vec<Rect> = peaks
@@ -324,24 +364,23 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
                 Rect { x, y, w, h: label_h }
             })
             .collect();
-        // Placed top to bottom, a crowd of labels keeps the order of its points.
-        let mut by_height: Vec<usize> = (0..wanted.len()).collect();
-        by_height.sort_by(|&a, &b| wanted[a].y.total_cmp(&wanted[b].y));
-        let sorted: Vec<Rect> = by_height.iter().map(|&k| wanted[k]).collect();
-        let spots = place_labels(&sorted, &marks, ys.start as f64 + 2.0, ys.end as f64 - 2.0, 2.0);
-        let mut placed = vec![None; wanted.len()];
-        for (&k, spot) in by_height.iter().zip(spots) {
-            placed[k] = spot;
+        let placed = match peaks_at {
+            Peaks::InPlot => {
+                place_labels(&wanted, &marks, ys.start as f64 + 2.0, ys.end as f64 - 2.0, 2.0)
+            }
+            Peaks::InLegend => vec![None; wanted.len()],
+        };
+        let near = |(want, spot): (&Rect, &Option<Rect>)| {
+            spot.is_some_and(|r| (r.y - want.y).abs() <= MOST_LABEL_MOVE * label_h)
+        };
+        if peaks_at == Peaks::InPlot && !wanted.iter().zip(&placed).all(near) {
+            return Ok(None);
         }
-        let mut without_room = Vec::new();
         for (&(i, t, v, (x, y)), spot) in peaks.iter().zip(&placed) {
             let style = style_of(i).unwrap_or(series_style(0));
             let colour = style.colour;
             draw_marker(&root, style.marker, (x, y), 6, colour, true)?;
-            let Some(r) = spot else {
-                without_room.push((i, t, v));
-                continue;
-            };
+            let Some(r) = spot else { continue };
             // A label moved off its place is tied to its peak by a thin line.
             let (cx, cy) = (if r.x > x as f64 { r.x } else { r.x + r.w }, r.y + r.h / 2.0);
             if (cy - y as f64).abs() > label_h + 8.0 {
@@ -356,33 +395,27 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
                 .map_err(drawing_error)?;
         }
 
-        // The legend, right of the plot, at the height of its top.
+        // The legend, right of the plot, from the height of its top; rows closer together
+        // when many.
         let x0 = (w - legend_w + 6.0) as i32;
+        let room = (ys.end - ys.start - 4).max(1);
+        let row = (room / entries.len().max(1) as i32).clamp(15, 22);
         let mut y = ys.start + 4;
         let font = (FONT, legend_font).into_font();
+        let right = anchored(peak_font, HPos::Right, VPos::Top);
         for entry in &entries {
             let sample = vec![(x0, y + 8), (x0 + 34, y + 8)];
             draw_line(&root, &sample, entry.style, coloured.len())?;
             if let Some(style) = entry.style {
                 draw_marker(&root, style.marker, (x0 + 17, y + 8), 4, style.colour, true)?;
             }
-            let text = fit_text(&entry.text, legend_font, legend_w - 52.0);
+            let text = fit_text(&entry.text, legend_font, legend_w - 52.0 - peak_w(entry));
             root.draw(&Text::new(text, (x0 + 42, y), font.clone())).map_err(drawing_error)?;
-            y += 22;
-        }
-        if !without_room.is_empty() {
-            y += 10;
-            root.draw(&Text::new("peaks (no room in the plot):", (x0, y), (FONT, 13)))
-                .map_err(drawing_error)?;
-            for (i, t, v) in without_room {
-                y += 18;
-                let text = fit_text(
-                    &format!("{}: {}", lines[i].name, peak_label(t, v)),
-                    13.0,
-                    legend_w - 12.0,
-                );
-                root.draw(&Text::new(text, (x0, y), (FONT, 13))).map_err(drawing_error)?;
+            if let Some(peak) = &entry.peak {
+                root.draw(&Text::new(peak.clone(), (width as i32 - 6, y + 1), right.clone()))
+                    .map_err(drawing_error)?;
             }
+            y += row;
         }
         for (k, line) in note_lines.iter().enumerate() {
             let at = (16, (h as u32 - note_h) as i32 + 18 * k as i32);
@@ -390,7 +423,12 @@ fn draw(title: &str, lines: &[Line], width: u32, height: u32) -> anyhow::Result<
         }
         root.present().map_err(drawing_error)?;
     }
-    Ok(svg)
+    Ok(Some(svg))
+}
+
+/// Text anchored at `h` horizontally and `v` vertically.
+fn anchored(size: f64, h: HPos, v: VPos) -> TextStyle<'static> {
+    TextStyle::from((FONT, size).into_font()).pos(Pos::new(h, v))
 }
 
 /// A peak's label: its t and value.

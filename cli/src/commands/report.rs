@@ -302,7 +302,12 @@ fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
             chart
                 .draw_series([Rectangle::new(bar, colour.mix(0.45).filled())])
                 .map_err(plot_error)?;
-            chart.draw_series([Rectangle::new(bar, colour.stroke_width(1))]).map_err(plot_error)?;
+            // A bar of no height has no outline to stroke.
+            if m > 0.0 {
+                chart
+                    .draw_series([Rectangle::new(bar, colour.stroke_width(1))])
+                    .map_err(plot_error)?;
+            }
             // The repetitions spread evenly about the centre line, the whisker drawn over them.
             let n = xs.len().max(1) as f64;
             chart
@@ -313,25 +318,35 @@ fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
                 .map_err(plot_error)?;
             let (low, high) = ((m - sd).max(0.0), (m + sd).min(100.0));
             let whisker = BLACK.stroke_width(2);
-            chart
-                .draw_series([
-                    PathElement::new(vec![(x, low), (x, high)], whisker),
-                    PathElement::new(vec![(x - 0.08, low), (x + 0.08, low)], whisker),
-                    PathElement::new(vec![(x - 0.08, high), (x + 0.08, high)], whisker),
-                ])
-                .map_err(plot_error)?;
+            if xs.len() > 1 {
+                chart
+                    .draw_series([
+                        PathElement::new(vec![(x - 0.08, low), (x + 0.08, low)], whisker),
+                        PathElement::new(vec![(x - 0.08, high), (x + 0.08, high)], whisker),
+                    ])
+                    .map_err(plot_error)?;
+                if high > low {
+                    chart
+                        .draw_series([PathElement::new(vec![(x, low), (x, high)], whisker)])
+                        .map_err(plot_error)?;
+                }
+            }
             let (px, py) = chart.backend_coord(&(x, high));
-            let text = format!("{m:.1} ± {sd:.1}");
+            let text = if xs.len() > 1 { format!("{m:.1} ± {sd:.1}") } else { format!("{m:.1}") };
             root.draw(&Text::new(text, (px, py - 6), anchored(14.0, HPos::Center, VPos::Bottom)))
                 .map_err(plot_error)?;
             let name = fit_text(set.name(), 15.0, 124.0);
             root.draw(&Text::new(name, (px, ys.end + 8), anchored(15.0, HPos::Center, VPos::Top)))
                 .map_err(plot_error)?;
         }
-        let note = format!(
-            "bar: mean of {} repetitions; whisker: ± 1 sd; dots: each repetition",
-            study.reps
-        );
+        let note = if study.reps > 1 {
+            format!(
+                "bar: mean of {} repetitions; whisker: ± 1 sd; dots: each repetition",
+                study.reps
+            )
+        } else {
+            "bar: the accuracy of the one repetition".to_string()
+        };
         root.draw(&Text::new(note, (16, height as i32 - 22), (FONT, 13))).map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
