@@ -38,7 +38,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::errors::MlpError;
-use crate::hyperparams::{Activation, MlpValidParams, Optimizer, sigmoid};
+use crate::hyperparams::{
+    Activation, MAX_WEIGHT_MAGNITUDE, MlpValidParams, Optimizer, check_network_size, sigmoid,
+};
 
 /// Initial weights and biases are uniform in [−INIT_RANGE, INIT_RANGE] (Weka).
 pub const INIT_RANGE: f64 = 0.05;
@@ -160,13 +162,16 @@ impl Mlp {
         let mut sizes = vec![inputs];
         sizes.extend(params.hidden().resolve(inputs, classes));
         sizes.push(classes);
+        check_network_size(&sizes)?;
 
         let mut rng = ChaCha8Rng::seed_from_u64(params.seed());
         let mut net = Mlp::initialise(params.activation(), &sizes, &mut rng);
         let batch = params.batch_size().min(n);
         let mut ws = Workspace::new(&sizes, batch, params.optimizer());
         let mut order: Vec<usize> = (0..n).collect();
-        let mut report = TrainingReport { loss: Vec::with_capacity(params.epochs()), updates: 0 };
+        // The losses grow with the epochs actually run (early stopping or divergence may end
+        // training long before `epochs`).
+        let mut report = TrainingReport { loss: Vec::new(), updates: 0 };
         let mut best = f64::INFINITY;
         let mut stale = 0;
         for _ in 0..params.epochs() {
@@ -178,6 +183,7 @@ impl Mlp {
             }
             let loss = total / n as f64;
             report.loss.push(loss);
+            net.check_converging(params, report.loss.len(), loss)?;
             if params.tol() > 0.0 {
                 // scikit-learn's rule: an epoch counts as no change unless it beats the best
                 // loss so far by more than tol.
@@ -188,17 +194,44 @@ impl Mlp {
                 }
             }
         }
-        if !net.layers.iter().all(|l| l.weights.iter().chain(&l.biases).all(|w| w.is_finite())) {
-            return Err(MlpError::InvalidParameter {
-                name: "learning_rate",
-                reason: format!(
-                    "training diverged (weights became infinite or NaN) with learning rate {}; \
-                     lower it",
-                    params.learning_rate()
-                ),
-            });
-        }
         Ok((net, report))
+    }
+
+    /// The largest |weight| or |bias| (NaN if any is NaN).
+    pub fn max_abs_weight(&self) -> f64 {
+        self.layers.iter().flat_map(|l| l.weights.iter().chain(&l.biases)).fold(
+            0.0,
+            |m: f64, &w| if w.is_nan() || m.is_nan() { f64::NAN } else { m.max(w.abs()) },
+        )
+    }
+
+    /// After each epoch: training has diverged, and stops with an error naming the learning
+    /// rate, once the epoch's loss is not finite or a weight is NaN or beyond
+    /// [`MAX_WEIGHT_MAGNITUDE`] (see there why finite but huge weights count too). One pass over
+    /// the weights per epoch, against the epoch's n passes.
+    fn check_converging(
+        &self,
+        params: &MlpValidParams,
+        epoch: usize,
+        loss: f64,
+    ) -> Result<(), MlpError> {
+        let largest = self.max_abs_weight();
+        let what = if !loss.is_finite() {
+            format!("the loss became {loss}")
+        } else if !(largest <= MAX_WEIGHT_MAGNITUDE) {
+            format!("a weight reached {largest:e}, beyond ±{MAX_WEIGHT_MAGNITUDE:e}")
+        } else {
+            return Ok(());
+        };
+        Err(MlpError::InvalidParameter {
+            name: "learning_rate",
+            reason: format!(
+                "training diverged at epoch {epoch} of {} ({what}) with learning rate {:?}; \
+                 lower it",
+                params.epochs(),
+                params.learning_rate()
+            ),
+        })
     }
 
     /// One forward and backward pass over the objects `rows` of `x`, and the weight update;
@@ -733,7 +766,7 @@ mod tests {
     use ndarray::array;
 
     use super::*;
-    use crate::hyperparams::MlpParams;
+    use crate::hyperparams::{MAX_EPOCHS, MlpParams};
     use crate::metrics;
 
     fn xor() -> (Array2<f64>, Vec<usize>) {
@@ -760,6 +793,31 @@ mod tests {
         let labels: Vec<String> = t.iter().map(|c| c.to_string()).collect();
         let scores = net.predict(x.view()).expect("predicts");
         metrics::accuracy(&labels, &names, scores.view()).expect("accuracy")
+    }
+
+    #[test]
+    fn a_diverging_fit_stops_at_once_with_an_error_naming_the_learning_rate() {
+        // η = 1e308 saturates every unit within an epoch: the weights stay finite (≈ 1e304) and
+        // the loss too, so only the magnitude rule catches it, in the first epoch.
+        let (x, t) = blobs();
+        for optimizer in [Optimizer::Sgd, Optimizer::Adam] {
+            let params = MlpParams::new()
+                .hidden("4")
+                .optimizer(optimizer)
+                .learning_rate(1e308)
+                .epochs(MAX_EPOCHS)
+                .check()
+                .expect("valid");
+            let started = std::time::Instant::now();
+            let e = Mlp::fit(&params, x.view(), &t, 3).expect_err("diverges").to_string();
+            assert!(e.contains("learning_rate") && e.contains("1e308"), "{e}");
+            assert!(e.contains("diverged at epoch 1 of 1000000"), "{e}");
+            assert!(started.elapsed().as_secs() < 5, "stopped at once");
+        }
+        // Too many weights: refused before any is allocated.
+        let params = MlpParams::new().hidden("50000000,50000000").check().expect("valid");
+        let e = Mlp::fit(&params, x.view(), &t, 3).expect_err("too big").to_string();
+        assert!(e.contains("hidden") && e.contains("limit"), "{e}");
     }
 
     #[test]

@@ -11,6 +11,46 @@ use serde::{Deserialize, Serialize};
 
 use crate::errors::MlpError;
 
+/// The most epochs a fit may run (`epochs` above it is refused): far beyond any real training
+/// (the paper's 500, scikit-learn's default 200), low enough that a typo such as 10000000000 is
+/// caught before it runs for days.
+pub const MAX_EPOCHS: usize = 1_000_000;
+
+/// The most weights and biases a network may have (8 bytes each, kept two to four times over by
+/// the optimiser: at most ≈ 3.2 GB with Adam). A hidden layer that would need more is refused
+/// before anything is allocated, instead of aborting the process when memory runs out.
+pub const MAX_WEIGHTS: usize = 100_000_000;
+
+/// The largest magnitude a weight may reach in training or in a loaded state. Weights of a
+/// network that learns stay within a few hundred; one beyond 1e100 only comes from a learning
+/// rate so large that every update overshoots (1e308 leaves weights near 1e304 — finite, but the
+/// outputs are saturated at 0 or 1 and meaningless), so training stops there with an error.
+pub const MAX_WEIGHT_MAGNITUDE: f64 = 1e100;
+
+/// The number of weights and biases of a network with these layer sizes (inputs, hidden…,
+/// outputs), or `None` when it overflows.
+pub fn weight_count(sizes: &[usize]) -> Option<usize> {
+    sizes
+        .windows(2)
+        .try_fold(0usize, |total, w| w[0].checked_add(1)?.checked_mul(w[1])?.checked_add(total))
+}
+
+/// The weights of a network of these sizes, refused beyond [`MAX_WEIGHTS`]: the message names
+/// the layer sizes and the limit.
+pub fn check_network_size(sizes: &[usize]) -> Result<usize, MlpError> {
+    match weight_count(sizes) {
+        Some(n) if n <= MAX_WEIGHTS => Ok(n),
+        n => Err(MlpError::InvalidParameter {
+            name: "hidden",
+            reason: format!(
+                "layer sizes {sizes:?} need {} weights, more than the limit of {MAX_WEIGHTS}; \
+                 use fewer hidden units",
+                n.map_or_else(|| "more than 2^64".to_string(), |n| n.to_string())
+            ),
+        }),
+    }
+}
+
 /// The activation of the hidden units (the output units are always sigmoid).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -243,6 +283,10 @@ impl FromStr for HiddenLayers {
                         "'{s}' has a layer of 0 units; the MLP needs at least one hidden unit per \
                          layer"
                     ))),
+                    Ok(n) if n > MAX_WEIGHTS => Err(bad(format!(
+                        "a layer of {n} units needs more than the limit of {MAX_WEIGHTS} \
+                         weights; use fewer hidden units"
+                    ))),
                     Ok(n) => Ok(LayerSize::Units(n)),
                     Err(_) => Err(bad(format!(
                         "'{n}' is neither a number of units nor one of the wildcards a, i, o, t"
@@ -322,7 +366,7 @@ impl MlpParams {
         self
     }
 
-    /// Passes over the training set (≥ 1).
+    /// Passes over the training set (1 to [`MAX_EPOCHS`]).
     pub fn epochs(mut self, epochs: usize) -> Self {
         self.epochs = epochs;
         self
@@ -365,8 +409,8 @@ impl MlpParams {
         if !(self.momentum.is_finite() && (0.0..1.0).contains(&self.momentum)) {
             return Err(bad("momentum", format!("{} must be in [0, 1)", self.momentum)));
         }
-        if self.epochs == 0 {
-            return Err(bad("epochs", "must be at least 1".into()));
+        if !(1..=MAX_EPOCHS).contains(&self.epochs) {
+            return Err(bad("epochs", format!("{} must be from 1 to {MAX_EPOCHS}", self.epochs)));
         }
         if self.batch_size == 0 {
             return Err(bad("batch_size", "must be at least 1".into()));
@@ -464,6 +508,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn network_sizes_are_counted_without_overflow_and_bounded() {
+        assert_eq!(weight_count(&[2, 3, 2]), Some(3 * 3 + 4 * 2));
+        assert_eq!(weight_count(&[usize::MAX, 2, 2]), None);
+        assert!(check_network_size(&[240, 166, 14]).is_ok());
+        let e = check_network_size(&[240, 1_000_000_000, 14]).expect_err("too big").to_string();
+        assert!(e.contains("hidden") && e.contains("100000000"), "{e}");
+    }
+
+    #[test]
     fn hidden_layers_parse_with_wildcards() {
         let h: HiddenLayers = "60, 30".parse().expect("sizes");
         assert_eq!(h.resolve(10, 3), vec![60, 30]);
@@ -474,7 +527,7 @@ mod tests {
         let h: HiddenLayers = "0.5i,0.7i".parse().expect("shares of the inputs");
         assert_eq!(h.resolve(240, 14), vec![120, 168]);
         assert_eq!(h.to_string(), "0.5i,0.7i");
-        for bad in ["", "0", "3,,4", "x", "0i", "-0.7i", "-2"] {
+        for bad in ["", "0", "3,,4", "x", "0i", "-0.7i", "-2", "1000000000"] {
             let e = bad.parse::<HiddenLayers>().expect_err(bad).to_string();
             assert!(e.contains("hidden"), "{e}");
         }
@@ -487,6 +540,8 @@ mod tests {
         assert!(e(MlpParams::new().learning_rate(0.0)).contains("learning_rate"));
         assert!(e(MlpParams::new().momentum(1.0)).contains("momentum"));
         assert!(e(MlpParams::new().epochs(0)).contains("epochs"));
+        assert!(e(MlpParams::new().epochs(MAX_EPOCHS + 1)).contains("1000000"));
+        assert!(MlpParams::new().epochs(MAX_EPOCHS).check().is_ok());
         assert!(e(MlpParams::new().batch_size(0)).contains("batch_size"));
         assert!("softmax".parse::<Activation>().is_err());
         assert_eq!("adam".parse::<Optimizer>().expect("adam"), Optimizer::Adam);

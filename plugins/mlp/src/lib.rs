@@ -36,7 +36,10 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::algorithm::{Layer, Mlp, TrainingReport};
 pub use crate::errors::MlpError;
-pub use crate::hyperparams::{Activation, HiddenLayers, MlpParams, MlpValidParams, Optimizer};
+pub use crate::hyperparams::{
+    Activation, HiddenLayers, MAX_EPOCHS, MAX_WEIGHT_MAGNITUDE, MAX_WEIGHTS, MlpParams,
+    MlpValidParams, Optimizer,
+};
 pub use crate::table::KEY_COLUMNS;
 
 /// The version of the [`MlpState`] layout.
@@ -188,6 +191,8 @@ impl FittedMlp {
                 state.classes.len()
             )));
         }
+        // Sizes read from a file: bounded before any matrix is shaped from them.
+        hyperparams::check_network_size(sizes).map_err(|e| bad(e.to_string()))?;
         if state.classes.len() < 2 || state.classes.windows(2).any(|w| w[0] >= w[1]) {
             return Err(bad("the classes must be ≥ 2 distinct labels, sorted".into()));
         }
@@ -197,8 +202,11 @@ impl FittedMlp {
             .zip(sizes.windows(2))
             .enumerate()
             .map(|(k, (l, w))| {
-                if l.weights.iter().chain(&l.biases).any(|v| !v.is_finite()) {
-                    return Err(bad(format!("layer {k} has a non-finite weight")));
+                if l.weights.iter().chain(&l.biases).any(|v| !(v.abs() <= MAX_WEIGHT_MAGNITUDE)) {
+                    return Err(bad(format!(
+                        "layer {k} has a weight that is not finite or beyond \
+                         ±{MAX_WEIGHT_MAGNITUDE:e} (a network that diverged in training)"
+                    )));
                 }
                 let weights = Array2::from_shape_vec((w[0], w[1]), l.weights)
                     .map_err(|_| bad(format!("layer {k} needs {} × {} weights", w[0], w[1])))?;
@@ -296,8 +304,11 @@ impl Stage for MlpStage {
                     "hidden",
                     ParamType::String,
                     json!("a"),
-                    "hidden layer sizes, comma-separated (\"60\", \"60,30\"); Weka's wildcards: \
-                     a = (inputs + classes) / 2, i = inputs, o = classes, t = inputs + classes",
+                    &format!(
+                        "hidden layer sizes, comma-separated (\"60\", \"60,30\"); Weka's \
+                         wildcards: a = (inputs + classes) / 2, i = inputs, o = classes, t = \
+                         inputs + classes; the network may have at most {MAX_WEIGHTS} weights"
+                    ),
                 ),
                 ParamSpec::new(
                     "activation",
@@ -317,7 +328,9 @@ impl Stage for MlpStage {
                     "learning_rate",
                     ParamType::Float,
                     json!(0.3),
-                    "learning rate, > 0 (0.3 is Weka's for sgd; 0.001 is usual for adam)",
+                    "learning rate, > 0 (0.3 is Weka's for sgd; 0.001 is usual for adam); \
+                     training that diverges (a non-finite loss, or a weight beyond ±1e100) \
+                     stops with an error",
                 )
                 .range(Some(0.0), None),
                 ParamSpec::new(
@@ -331,9 +344,9 @@ impl Stage for MlpStage {
                     "epochs",
                     ParamType::Int,
                     json!(500),
-                    "passes over the training rows",
+                    &format!("passes over the training rows (at most {MAX_EPOCHS})"),
                 )
-                .range(Some(1.0), None),
+                .range(Some(1.0), Some(MAX_EPOCHS as f64)),
                 ParamSpec::new(
                     "tol",
                     ParamType::Float,
