@@ -469,9 +469,10 @@ pub async fn predict(ctx: &Context, args: PredictArgs) -> anyhow::Result<()> {
     let mut chain = FittedChain::restore(&model, &plugins)
         .with_context(|| format!("cannot restore model {}", args.model.display()))?;
     tracing::info!(
-        "restored the model {} ({} stages)",
+        "restored the model {} (trained on '{}', {} steps)",
         args.model.display(),
-        chain.records().len()
+        model.dataset,
+        model.steps.len()
     );
     let format = args.format.map(sources::Format::from);
     let options = ImportOptions {
