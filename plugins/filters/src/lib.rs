@@ -46,8 +46,9 @@ pub struct TrendFilter {
 }
 
 impl TrendFilter {
-    /// Whether a trend with these values passes (missing values are skipped).
-    pub fn passes(&self, values: &[Option<f64>]) -> bool {
+    /// A trend's score, compared with θ: its max (or mean) |dFr| (dFr when signed); `None` for
+    /// a trend with no value (missing values are skipped).
+    pub fn score(&self, values: &[Option<f64>]) -> Option<f64> {
         let xs = values.iter().flatten().map(|&v| if self.signed { v } else { v.abs() });
         match self.method {
             Method::Threshold => xs.fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x)))),
@@ -56,8 +57,26 @@ impl TrendFilter {
                 (n > 0).then(|| sum / n as f64)
             }
         }
-        .is_some_and(|score| score >= self.theta)
     }
+
+    /// Whether a trend with these values passes: its [score](Self::score) is at least θ.
+    pub fn passes(&self, values: &[Option<f64>]) -> bool {
+        self.score(values).is_some_and(|score| score >= self.theta)
+    }
+
+    /// What the score is, in words: `max |dFr|`, `mean dFr`, …
+    pub fn score_name(&self) -> String {
+        let of = if self.signed { "dFr" } else { "|dFr|" };
+        match self.method {
+            Method::Threshold => format!("max {of}"),
+            Method::Mean => format!("mean {of}"),
+        }
+    }
+}
+
+/// A number as a user would write it: 1e9 rather than 1000000000, 0.05 as is.
+fn readable(x: f64) -> String {
+    if x != 0.0 && !(1e-4..1e6).contains(&x.abs()) { format!("{x:e}") } else { format!("{x}") }
 }
 
 /// The pairs kept by feature selection (the fitted state, as JSON).
@@ -214,6 +233,8 @@ impl Stage for FilterStage {
         let mut order: Vec<(String, String)> = Vec::new();
         let mut tally: HashMap<(String, String), (usize, usize)> = HashMap::new();
         let mut train_objects = BTreeSet::new();
+        // The largest score of a training trend, for the error when θ keeps no pair.
+        let mut best: Option<f64> = None;
         for batch in whole {
             for (id, split, rows) in objects_of(&batch?)? {
                 if split.as_deref() != Some("train") {
@@ -221,7 +242,11 @@ impl Stage for FilterStage {
                 }
                 train_objects.insert(id);
                 for (pair, _, values) in rows.trends {
-                    let passes = self.filter.passes(&values);
+                    let score = self.filter.score(&values);
+                    if let Some(x) = score {
+                        best = Some(best.map_or(x, |b| b.max(x)));
+                    }
+                    let passes = score.is_some_and(|x| x >= self.filter.theta);
                     let entry = tally.entry(pair.clone()).or_insert_with(|| {
                         order.push(pair);
                         (0, 0)
@@ -237,10 +262,26 @@ impl Stage for FilterStage {
             ));
         }
         let n = train_objects.len() as f64;
-        let pairs = order
+        let pairs: Vec<Pair> = order
             .into_iter()
             .filter(|p| tally.get(p).is_some_and(|&(pass, _)| pass as f64 >= share * n))
             .collect();
+        if pairs.is_empty() {
+            // An empty selection leaves the classifier no feature: say why here, rather than
+            // let the next stage find no rows.
+            let score = self.filter.score_name();
+            let largest = match best {
+                Some(b) => format!("the largest {score} of a training trend is {}", readable(b)),
+                None => "no training trend has a dFr value".to_string(),
+            };
+            return Err(StageError::InvalidArgument(format!(
+                "the threshold θ = {} keeps no pair: none passes for a share {} of the {} \
+                 training objects ({largest}); lower theta",
+                readable(self.filter.theta),
+                share,
+                train_objects.len()
+            )));
+        }
         let selection = Selection { pairs };
         let bytes = serde_json::to_vec(&selection)
             .map_err(|e| StageError::InvalidArgument(e.to_string()))?;
@@ -420,14 +461,22 @@ mod tests {
         let kept = rows_of(restored.apply(reader(vec![batch])).expect("applies"));
         assert_eq!(kept.len(), 3, "x,y kept for every object: {kept:?}");
         assert!(kept.iter().all(|(_, a, b)| (a.as_str(), b.as_str()) == ("x", "y")));
+        // A selection keeping no pair is an error saying so, with the best score there was.
         let mut strict = stage(json!({"theta": 0.5, "mode": "select", "share": 0.75}));
-        let state = strict
+        let e = strict
             .fit(reader(vec![trends(&[
-                ("o1", "train", "x", "y", 1, Some(0.9)),
+                ("o1", "train", "x", "y", 1, Some(-0.9)),
                 ("o2", "train", "x", "y", 1, Some(0.0)),
             ])]))
-            .expect("fits");
-        let selection: Selection = serde_json::from_slice(&state).expect("json");
-        assert!(selection.pairs.is_empty());
+            .expect_err("keeps no pair")
+            .to_string();
+        assert!(e.contains("θ = 0.5 keeps no pair"), "{e}");
+        assert!(e.contains("the largest max |dFr| of a training trend is 0.9"), "{e}");
+        let mut huge = stage(json!({"theta": 1e9, "mode": "select"}));
+        let e = huge
+            .fit(reader(vec![trends(&[("o1", "train", "x", "y", 1, Some(0.25))])]))
+            .expect_err("keeps no pair")
+            .to_string();
+        assert!(e.contains("θ = 1e9 keeps no pair") && e.contains("is 0.25"), "{e}");
     }
 }
