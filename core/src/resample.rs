@@ -60,6 +60,13 @@ impl FromStr for ResampleMode {
     }
 }
 
+/// The most points T an object may be resampled to. Every T is further bounded by the data
+/// (at most the longest object's readings, [`Resampler::check_longest`]); this bound is for
+/// where no data is at hand yet — a plugin's parameters, a model file — so that a typo or an
+/// edited file (T = 1e12) is refused before anything is allocated. Longer objects are mined at
+/// full resolution with T = 0 (`all`), which keeps every reading.
+pub const MAX_TIMEPOINTS: usize = 1_000_000;
+
 /// A checked resampling configuration: T ≥ 2 points by a mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Resampler {
@@ -68,14 +75,59 @@ pub struct Resampler {
 }
 
 impl Resampler {
-    /// A resampler to `timepoints` points; fewer than 2 is an error (there is no trend in one).
+    /// A resampler to `timepoints` points; fewer than 2 is an error (there is no trend in one),
+    /// and so is more than [`MAX_TIMEPOINTS`].
     pub fn new(timepoints: usize, mode: ResampleMode) -> Result<Self, SourceError> {
         if timepoints < 2 {
             return Err(SourceError::Parameter(format!(
                 "timepoints must be at least 2, got {timepoints}"
             )));
         }
+        if timepoints > MAX_TIMEPOINTS {
+            return Err(SourceError::Parameter(format!(
+                "timepoints is {timepoints}, above the limit of {MAX_TIMEPOINTS} (0, `all`, \
+                 keeps every reading of longer objects)"
+            )));
+        }
         Ok(Resampler { timepoints, mode })
+    }
+
+    /// T checked against the data: more points than the longest object's `longest` readings
+    /// would only repeat readings, so it is refused (in `what`'s terms: "dataset 'mira'").
+    pub fn check_longest(&self, longest: usize, what: &str) -> Result<(), SourceError> {
+        if self.timepoints > longest {
+            return Err(SourceError::Parameter(format!(
+                "timepoints is {}, but the longest object of {what} has {longest} readings: T \
+                 can be 2 to {longest} (or 0, `all`, to keep every reading)",
+                self.timepoints
+            )));
+        }
+        Ok(())
+    }
+
+    /// The number of sensors present (a finite value, or a state) at each of the T points the
+    /// object resamples to, one point at a time: what resampling would give, without
+    /// allocating the T points (the eq. 6 counts of a dry run).
+    pub fn present_counts<'a>(
+        &self,
+        object: &'a RecordedObject,
+    ) -> Result<impl Iterator<Item = u64> + 'a, SourceError> {
+        let len = object.len();
+        if len == 0 {
+            return Err(SourceError::Parameter(format!(
+                "object '{}' has no readings to resample",
+                object.id
+            )));
+        }
+        let mut series: Vec<Box<dyn Iterator<Item = bool> + 'a>> = Vec::new();
+        for s in &object.series {
+            series.push(match self.points(s, len) {
+                Points::Continuous(v) => Box::new(v.map(f64::is_finite)),
+                Points::Discrete(v) => Box::new(v.map(|s| s.is_some())),
+            });
+        }
+        Ok((0..self.timepoints)
+            .map(move |_| series.iter_mut().map(|s| u64::from(s.next().unwrap_or(false))).sum()))
     }
 
     /// The number of points T.
@@ -97,81 +149,115 @@ impl Resampler {
                 object.id
             )));
         }
-        let series = object.series.iter().map(|s| self.resample_series(s, len)).collect();
+        // T points per sensor, reserved fallibly: memory running out is an error naming the
+        // object, not an abort of the process.
+        let t = self.timepoints;
+        let cannot = |e: std::collections::TryReserveError| {
+            SourceError::Parameter(format!(
+                "object '{}': cannot hold {t} time points × {} sensors in memory ({e}); use a \
+                 smaller timepoints",
+                object.id,
+                object.series.len()
+            ))
+        };
+        let mut series = Vec::new();
+        series.try_reserve_exact(object.series.len()).map_err(cannot)?;
+        for s in &object.series {
+            series.push(match self.points(s, len) {
+                Points::Continuous(v) => {
+                    Series::Continuous(collect_fallibly(t, v).map_err(cannot)?)
+                }
+                Points::Discrete(v) => Series::Discrete(collect_fallibly(t, v).map_err(cannot)?),
+            });
+        }
         Ok(RecordedObject {
             id: object.id.clone(),
             label: object.label.clone(),
             split: object.split,
-            t: (0..self.timepoints).map(|j| j as f64).collect(),
+            t: collect_fallibly(t, (0..t).map(|j| j as f64)).map_err(cannot)?,
             series,
         })
     }
 
-    fn resample_series(&self, series: &Series, len: usize) -> Series {
+    /// The T resampled values of one series of `len` readings, computed as they are taken.
+    fn points<'a>(&self, series: &'a Series, len: usize) -> Points<'a> {
         let t = self.timepoints;
         match (self.mode, series) {
             (ResampleMode::Pick, Series::Continuous(v)) => {
-                Series::Continuous(pick_indices(len, t).map(|i| v[i]).collect())
+                Points::Continuous(Box::new(pick_indices(len, t).map(|i| v[i])))
             }
             (ResampleMode::Pick, Series::Discrete(v)) => {
-                Series::Discrete(pick_indices(len, t).map(|i| v[i]).collect())
+                Points::Discrete(Box::new(pick_indices(len, t).map(|i| v[i])))
             }
-            (ResampleMode::Interpolate, Series::Continuous(v)) => Series::Continuous(
-                (0..t)
-                    .map(|j| {
-                        let (i, frac) = position(j, len, t);
-                        if frac == 0.0 {
-                            v[i]
-                        } else {
-                            // NaN in either neighbour propagates: the value is missing.
-                            v[i] * (1.0 - frac) + v[i + 1] * frac
-                        }
-                    })
-                    .collect(),
-            ),
+            (ResampleMode::Interpolate, Series::Continuous(v)) => {
+                Points::Continuous(Box::new((0..t).map(move |j| {
+                    let (i, frac) = position(j, len, t);
+                    if frac == 0.0 {
+                        v[i]
+                    } else {
+                        // NaN in either neighbour propagates: the value is missing.
+                        v[i] * (1.0 - frac) + v[i + 1] * frac
+                    }
+                })))
+            }
             (ResampleMode::Interpolate, Series::Discrete(v)) => {
-                Series::Discrete(pick_indices(len, t).map(|i| v[i]).collect())
+                Points::Discrete(Box::new(pick_indices(len, t).map(|i| v[i])))
             }
-            (ResampleMode::Mean, Series::Continuous(v)) => Series::Continuous(
-                (0..t)
-                    .map(|j| {
-                        let (mut sum, mut weight) = (0.0, 0.0);
-                        for (i, w) in segment_weights(j, len, t) {
-                            if v[i].is_finite() {
-                                sum += w * v[i];
-                                weight += w;
+            (ResampleMode::Mean, Series::Continuous(v)) => {
+                Points::Continuous(Box::new((0..t).map(move |j| {
+                    let (mut sum, mut weight) = (0.0, 0.0);
+                    for (i, w) in segment_weights(j, len, t) {
+                        if v[i].is_finite() {
+                            sum += w * v[i];
+                            weight += w;
+                        }
+                    }
+                    if weight > 0.0 { sum / weight } else { f64::NAN }
+                })))
+            }
+            (ResampleMode::Mean, Series::Discrete(v)) => {
+                Points::Discrete(Box::new((0..t).map(move |j| {
+                    // The state covering most of the segment; ties go to the lower state.
+                    let mut weights: Vec<(u32, f64)> = Vec::new();
+                    for (i, w) in segment_weights(j, len, t) {
+                        if let Some(state) = v[i] {
+                            match weights.iter_mut().find(|(s, _)| *s == state) {
+                                Some((_, acc)) => *acc += w,
+                                None => weights.push((state, w)),
                             }
                         }
-                        if weight > 0.0 { sum / weight } else { f64::NAN }
-                    })
-                    .collect(),
-            ),
-            (ResampleMode::Mean, Series::Discrete(v)) => Series::Discrete(
-                (0..t)
-                    .map(|j| {
-                        // The state covering most of the segment; ties go to the lower state.
-                        let mut weights: Vec<(u32, f64)> = Vec::new();
-                        for (i, w) in segment_weights(j, len, t) {
-                            if let Some(state) = v[i] {
-                                match weights.iter_mut().find(|(s, _)| *s == state) {
-                                    Some((_, acc)) => *acc += w,
-                                    None => weights.push((state, w)),
-                                }
-                            }
-                        }
-                        weights.sort_by_key(|&(s, _)| s);
-                        weights
-                            .iter()
-                            .fold(None::<(u32, f64)>, |best, &(s, w)| match best {
-                                Some((_, bw)) if bw >= w => best,
-                                _ => Some((s, w)),
-                            })
-                            .map(|(s, _)| s)
-                    })
-                    .collect(),
-            ),
+                    }
+                    weights.sort_by_key(|&(s, _)| s);
+                    weights
+                        .iter()
+                        .fold(None::<(u32, f64)>, |best, &(s, w)| match best {
+                            Some((_, bw)) if bw >= w => best,
+                            _ => Some((s, w)),
+                        })
+                        .map(|(s, _)| s)
+                })))
+            }
         }
     }
+}
+
+/// The resampled values of one series, as they are computed.
+enum Points<'a> {
+    /// A continuous sensor's values (NaN: missing).
+    Continuous(Box<dyn Iterator<Item = f64> + 'a>),
+    /// A discrete sensor's states (None: missing).
+    Discrete(Box<dyn Iterator<Item = Option<u32>> + 'a>),
+}
+
+/// The `n` items of `items` in a vector whose memory is reserved fallibly first.
+fn collect_fallibly<T>(
+    n: usize,
+    items: impl Iterator<Item = T>,
+) -> Result<Vec<T>, std::collections::TryReserveError> {
+    let mut out = Vec::new();
+    out.try_reserve_exact(n)?;
+    out.extend(items);
+    Ok(out)
 }
 
 /// The indices `round(linspace(0, L−1, T))`, rounding half away from zero.
@@ -307,6 +393,53 @@ mod tests {
             interp.expect("resamples").series[0],
             Series::Discrete(vec![Some(0), Some(1), None])
         );
+    }
+
+    #[test]
+    fn t_is_bounded_by_the_limit_and_by_the_longest_object() {
+        let e = Resampler::new(MAX_TIMEPOINTS + 1, ResampleMode::Pick).expect_err("too many");
+        assert!(e.to_string().contains("above the limit of 1000000"), "{e}");
+        let r = Resampler::new(MAX_TIMEPOINTS, ResampleMode::Pick).expect("at the limit");
+        let e = r.check_longest(100, "dataset 'd'").expect_err("longer than the data");
+        assert!(e.to_string().contains("longest object of dataset 'd' has 100 readings"), "{e}");
+        assert!(
+            Resampler::new(100, ResampleMode::Pick).expect("valid").check_longest(100, "d").is_ok()
+        );
+    }
+
+    #[test]
+    fn present_counts_are_those_of_the_resampled_object() {
+        let o = RecordedObject {
+            id: "o".into(),
+            label: "c".into(),
+            split: None,
+            t: vec![0.0, 1.0, 2.0, 3.0, 4.0],
+            series: vec![
+                Series::Continuous(vec![1.0, f64::NAN, 3.0, 4.0, f64::NAN]),
+                Series::Discrete(vec![Some(0), None, None, Some(1), Some(1)]),
+            ],
+        };
+        for mode in [ResampleMode::Pick, ResampleMode::Interpolate, ResampleMode::Mean] {
+            for t in [2, 3, 4, 7] {
+                let r = Resampler::new(t, mode).expect("valid");
+                let resampled = r.resample(&o).expect("resamples");
+                let want: Vec<u64> = (0..t)
+                    .map(|j| {
+                        let c = match &resampled.series[0] {
+                            Series::Continuous(v) => u64::from(v[j].is_finite()),
+                            Series::Discrete(_) => unreachable!(),
+                        };
+                        let d = match &resampled.series[1] {
+                            Series::Discrete(v) => u64::from(v[j].is_some()),
+                            Series::Continuous(_) => unreachable!(),
+                        };
+                        c + d
+                    })
+                    .collect();
+                let got: Vec<u64> = r.present_counts(&o).expect("counts").collect();
+                assert_eq!(got, want, "{mode} T = {t}");
+            }
+        }
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! with clipping; a constant sensor maps to 0. Its fitted state is the per-sensor range.
 
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series, Split};
-use dfr_core::resample::{ResampleMode, Resampler};
+use dfr_core::resample::{MAX_TIMEPOINTS, ResampleMode, Resampler};
 use dfr_core::sources::PanelSource;
 use dfr_core::sources::parquet::ParquetSource;
 use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
@@ -95,9 +95,11 @@ impl Normaliser {
         let sensors = source.sensors().to_vec();
         let mut ranges: Vec<Option<Range>> = vec![None; sensors.len()];
         let mut any = false;
+        let mut longest = 0;
         while let Some(object) =
             source.next_object().map_err(|e| StageError::Input(e.to_string()))?
         {
+            longest = longest.max(object.len());
             if self.fit_on == FitOn::Train && object.split != Some(Split::Train) {
                 continue;
             }
@@ -112,6 +114,14 @@ impl Normaliser {
                     }
                 }
             }
+        }
+        // T is checked against the data here, where the data is first seen: beyond the
+        // longest object it would only repeat readings.
+        if let Some(r) = &self.resampler
+            && any
+        {
+            r.check_longest(longest, "the input")
+                .map_err(|e| StageError::InvalidArgument(e.to_string()))?;
         }
         if !any {
             return Err(StageError::Input(match self.fit_on {
@@ -192,9 +202,12 @@ impl Stage for Normaliser {
                     "timepoints",
                     ParamType::Int,
                     json!(10),
-                    "T, points per object (0: keep every reading)",
+                    &format!(
+                        "T, points per object: 2 to the longest object's readings, at most \
+                         {MAX_TIMEPOINTS} (0: keep every reading)"
+                    ),
                 )
-                .range(Some(0.0), None),
+                .range(Some(0.0), Some(MAX_TIMEPOINTS as f64)),
                 ParamSpec::new(
                     "resample",
                     ParamType::String,
@@ -219,10 +232,15 @@ impl Stage for Normaliser {
             params.str("resample")?.parse().map_err(StageError::InvalidArgument)?;
         let resampler = match timepoints {
             0 => None,
-            t => Some(
-                Resampler::new(t as usize, mode)
-                    .map_err(|e| StageError::InvalidArgument(e.to_string()))?,
-            ),
+            t => {
+                let t = usize::try_from(t).map_err(|_| {
+                    StageError::InvalidArgument(format!("timepoints is {t}, below 0"))
+                })?;
+                Some(
+                    Resampler::new(t, mode)
+                        .map_err(|e| StageError::InvalidArgument(e.to_string()))?,
+                )
+            }
         };
         let fit_on = if params.str("mode")? == "whole" { FitOn::Whole } else { FitOn::Train };
         Ok(Normaliser { resampler, fit_on, state: None })
@@ -413,6 +431,30 @@ mod tests {
         n.fit_objects(&mut src).expect("fits");
         let out = n.normalise(&sensors(), b).expect("normalises");
         assert_eq!(out.series[0], Series::Continuous(vec![0.0, 0.0]));
+    }
+
+    #[test]
+    fn t_beyond_the_longest_object_or_the_limit_is_refused() {
+        let with = |t: i64| {
+            let params = json!({"timepoints": t, "resample": "pick", "mode": "whole"});
+            Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default()))
+        };
+        let e = with(10_000_000_000).expect_err("above the limit").to_string();
+        assert!(e.contains("above the limit of 1000000"), "{e}");
+        assert!(with(-3).is_err());
+        // Objects of 2 and 3 readings: T = 3 fits, T = 4 only repeats readings.
+        let objects = || {
+            Objects(
+                vec![
+                    object("a", Split::Train, vec![1.0, 2.0], vec![Some(0), Some(1)]),
+                    object("b", Split::Test, vec![1.0, 2.0, 3.0], vec![None, None, None]),
+                ],
+                sensors(),
+            )
+        };
+        with(3).expect("valid").fit_objects(&mut objects()).expect("T = 3 fits");
+        let e = with(4).expect("valid").fit_objects(&mut objects()).expect_err("T = 4").to_string();
+        assert!(e.contains("timepoints is 4") && e.contains("has 3 readings"), "{e}");
     }
 
     #[test]
