@@ -3,18 +3,16 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use dfr_core::panel::{ContentHasher, PanelBatchBuilder};
 use dfr_core::{PanelSource, Split};
-use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
-use sha2::{Digest, Sha256};
 use tempfile::NamedTempFile;
 
-use crate::StoreError;
+use crate::{ParallelParquetWriter, StoreError};
 
 /// Rows per record batch handed to the Parquet writer.
 const BATCH_ROWS: usize = 64 * 1024;
@@ -52,26 +50,6 @@ impl WrittenDataset {
     }
 }
 
-/// Passes bytes through to a file while hashing them, so the file's checksum costs no re-read.
-struct HashingWriter<W> {
-    inner: W,
-    hasher: Sha256,
-    bytes: u64,
-}
-
-impl<W: Write> Write for HashingWriter<W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
-        self.hasher.update(&buf[..n]);
-        self.bytes += n as u64;
-        Ok(n)
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
-    }
-}
-
 /// Streams every object of `source` into a temporary Parquet file in `dir`.
 pub(crate) fn write_temp(
     dir: &Path,
@@ -91,11 +69,7 @@ pub(crate) fn write_temp(
     let temp = builder.tempfile_in(dir).map_err(io(dir))?;
     let temp_path: PathBuf = temp.path().to_path_buf();
     let file = temp.as_file().try_clone().map_err(io(&temp_path))?;
-    let sink = HashingWriter {
-        inner: BufWriter::with_capacity(1 << 20, file),
-        hasher: Sha256::new(),
-        bytes: 0,
-    };
+    let sink = BufWriter::with_capacity(1 << 20, file);
 
     let sensors = source.sensors().to_vec();
     let mut builder = PanelBatchBuilder::new(&sensors);
@@ -106,7 +80,7 @@ pub(crate) fn write_temp(
         .build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
     let mut writer =
-        ArrowWriter::try_new(sink, builder.schema(), Some(props)).map_err(parquet_err)?;
+        ParallelParquetWriter::try_new(sink, builder.schema(), props).map_err(parquet_err)?;
     let mut hasher = ContentHasher::new(&sensors);
     let mut objects = Vec::new();
     let mut classes = BTreeMap::new();
@@ -130,18 +104,16 @@ pub(crate) fn write_temp(
     if builder.rows() > 0 {
         writer.write(&builder.finish()).map_err(parquet_err)?;
     }
-    let mut sink = writer.into_inner().map_err(parquet_err)?;
-    sink.flush().map_err(io(&temp_path))?;
-    let HashingWriter { inner, hasher: file_hasher, bytes } = sink;
-    let file = inner
+    let (sink, _, digest) = writer.into_inner().map_err(parquet_err)?;
+    let file = sink
         .into_inner()
         .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
     file.sync_all().map_err(io(&temp_path))?;
     Ok(WrittenDataset {
         temp,
         content_hash: hasher.finish(),
-        file_sha256: hex::encode(file_hasher.finalize()),
-        file_bytes: bytes,
+        file_sha256: digest.sha256,
+        file_bytes: digest.bytes,
         objects,
         readings,
         classes,

@@ -34,14 +34,35 @@ pub enum StoreError {
         #[source]
         source: sqlx::migrate::MigrateError,
     },
-    /// A dataset file could not be written.
-    #[error("{}: cannot write Parquet: {source}", path.display())]
+    /// A Parquet file could not be written or read.
+    #[error("{}", parquet_message(path, source))]
     Parquet {
         /// The file.
         path: PathBuf,
-        /// The writer's error.
+        /// The writer's or reader's error.
         #[source]
         source: parquet::errors::ParquetError,
+    },
+    /// A file of the workspace is not what the catalog or its own checksums say it is: changed
+    /// on disk since dfr wrote it. Nothing is computed from it.
+    #[error("{}", crate::page_checksums::damaged_message(path, detail))]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// What differs.
+        detail: String,
+    },
+    /// The catalog fails SQLite's quick check, so nothing is written to it.
+    #[error(
+        "catalog {} is damaged ({detail}); nothing was written to it: run `dfr doctor` to see \
+         what is wrong",
+        path.display()
+    )]
+    CatalogDamaged {
+        /// The catalog file.
+        path: PathBuf,
+        /// What SQLite reported.
+        detail: String,
     },
     /// The input data is wrong (file, line or object named inside).
     #[error(transparent)]
@@ -233,6 +254,17 @@ pub enum TrendQueryError {
         /// The run's last t (T − 1 for T time points; 0 for a run without values).
         last: i64,
     },
+}
+
+/// A Parquet error of `path` as text naming the file once (a damaged page's message names it
+/// already).
+fn parquet_message(path: &std::path::Path, e: &parquet::errors::ParquetError) -> String {
+    let text = e.to_string();
+    let shown = path.display().to_string();
+    match text.find(&shown) {
+        Some(at) => text[at..].to_string(),
+        None => format!("{shown}: {text}"),
+    }
 }
 
 /// `names` joined by `, `, cut after `limit` with how many there are in all.

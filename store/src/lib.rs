@@ -9,6 +9,7 @@ mod dataset_file;
 mod error;
 mod health;
 mod output_path;
+mod page_checksums;
 mod parallel_parquet;
 mod runs;
 pub mod summaries;
@@ -19,6 +20,7 @@ mod workspace;
 pub use error::{OutputPathError, OutputProblem, StoreError, TrendQueryError};
 pub use health::{Health, Problem, Recovered};
 pub use output_path::{OutputFormat, check_output_file, check_output_folder};
+pub use page_checksums::{CHECKSUMS_KEY, CheckedFile, FileDigest, open_checked};
 pub use parallel_parquet::ParallelParquetWriter;
 pub use runs::{
     NewRun, PIPELINE_OUTPUT, PluginUse, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,

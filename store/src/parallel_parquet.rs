@@ -4,7 +4,9 @@
 //! text, and one thread encoding them was the slowest stage of `dfr mine`. This writer gives
 //! every column its own `ArrowColumnWriter` (parquet's low-level, parallel interface), cuts row
 //! groups at the properties' row count, and appends the encoded column chunks in order, so the
-//! file is the one [`ArrowWriter`] would write, Arrow schema in the footer included.
+//! file is the one [`ArrowWriter`] would write, Arrow schema in the footer included, plus a
+//! CRC32 of every page in the footer (see [`crate::page_checksums`]). Every Parquet file dfr
+//! writes goes through it.
 
 use std::io::Write;
 use std::sync::Arc;
@@ -17,14 +19,16 @@ use parquet::arrow::arrow_writer::{
     compute_leaves,
 };
 use parquet::errors::Result;
-use parquet::file::metadata::ParquetMetaData;
+use parquet::file::metadata::RowGroupMetaData;
 use parquet::file::properties::{DEFAULT_MAX_ROW_GROUP_ROW_COUNT, WriterProperties};
 use parquet::file::writer::SerializedFileWriter;
 use rayon::prelude::*;
 
+use crate::page_checksums::{ChecksumSink, FileDigest};
+
 /// Writes record batches to Parquet, encoding their columns in parallel.
 pub struct ParallelParquetWriter<W: Write + Send> {
-    file: SerializedFileWriter<W>,
+    file: SerializedFileWriter<ChecksumSink<W>>,
     factory: ArrowRowGroupWriterFactory,
     schema: SchemaRef,
     columns: Option<Vec<ArrowColumnWriter>>,
@@ -49,8 +53,9 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
             props.max_row_group_row_count().unwrap_or(DEFAULT_MAX_ROW_GROUP_ROW_COUNT).max(1);
         // ArrowWriter sets up the file (the Arrow schema in the key-value metadata, the Parquet
         // schema converted as it would) and hands over its low-level parts before writing.
-        let (file, factory) = ArrowWriter::try_new(sink, Arc::clone(&schema), Some(props))?
-            .into_serialized_writer()?;
+        let (file, factory) =
+            ArrowWriter::try_new(ChecksumSink::new(sink), Arc::clone(&schema), Some(props))?
+                .into_serialized_writer()?;
         Ok(ParallelParquetWriter {
             file,
             factory,
@@ -99,22 +104,48 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
         let Some(columns) = self.columns.take() else { return Ok(()) };
         let chunks: Vec<ArrowColumnChunk> =
             columns.into_par_iter().map(ArrowColumnWriter::close).collect::<Result<_>>()?;
+        // The pages' sizes (the offset index's, known before the chunks are laid out) and, once
+        // the row group is written, their bytes: what their checksums are taken of.
+        let page_sizes: Vec<Option<Vec<i32>>> = chunks
+            .iter()
+            .map(|c| {
+                let index = c.close().offset_index.as_ref()?;
+                Some(index.page_locations().iter().map(|p| p.compressed_page_size).collect())
+            })
+            .collect();
+        self.file.flush()?;
+        self.file.inner_mut().begin_row_group();
         let mut group = self.file.next_row_group()?;
         for chunk in chunks {
             chunk.append_to_row_group(&mut group)?;
         }
-        group.close()?;
+        let metadata = group.close()?;
+        self.file.flush()?;
+        self.file.inner_mut().end_row_group(&metadata, &page_sizes)?;
         self.row_group += 1;
         self.rows_in_group = 0;
         Ok(())
     }
 
-    /// Writes the last row group and the footer.
-    pub fn close(mut self) -> Result<ParquetMetaData> {
+    /// Writes the last row group and the footer (with the pages' checksums); returns the
+    /// row groups written and the digest of the file's bytes.
+    pub fn close(self) -> Result<(Vec<RowGroupMetaData>, FileDigest)> {
+        let (_, groups, digest) = self.into_inner()?;
+        Ok((groups, digest))
+    }
+
+    /// As [`close`](Self::close), and hands back the writer it was given, flushed.
+    pub fn into_inner(mut self) -> Result<(W, Vec<RowGroupMetaData>, FileDigest)> {
         if self.rows_in_group > 0 {
             self.close_row_group()?;
         }
-        self.file.close()
+        let checksums = self.file.inner().checksums();
+        self.file.append_key_value_metadata(checksums);
+        let groups = self.file.flushed_row_groups().to_vec();
+        let mut sink = self.file.into_inner()?;
+        sink.flush()?;
+        let (inner, digest) = sink.finish();
+        Ok((inner, groups, digest))
     }
 }
 
@@ -122,9 +153,11 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
 mod tests {
     use arrow::array::{Float64Array, Int64Builder, ListBuilder, StringArray};
     use arrow::datatypes::{DataType, Field, Schema};
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
+    use sha2::Digest;
 
     use super::*;
+    use crate::page_checksums::{CHECKSUMS_KEY, open_checked};
 
     /// Rows `from..to` of a table with text, nulls and a list column (a nested leaf).
     fn batch(schema: &SchemaRef, from: usize, to: usize) -> RecordBatch {
@@ -144,8 +177,8 @@ mod tests {
         .expect("batch")
     }
 
-    #[test]
-    fn writes_what_arrow_writer_writes_in_row_groups_of_the_set_size() {
+    /// Writes rows 0..57 of [`batch`] in row groups of 10 rows to a new file in `dir`.
+    fn write_test_file(dir: &std::path::Path) -> (std::path::PathBuf, SchemaRef, Vec<i64>) {
         let schema = Arc::new(
             Schema::new(vec![
                 Field::new("id", DataType::Utf8, false),
@@ -159,23 +192,85 @@ mod tests {
             .with_metadata(std::collections::HashMap::from([("dfr.table".into(), "test".into())])),
         );
         let props = WriterProperties::builder().set_max_row_group_row_count(Some(10)).build();
-        let file = tempfile::tempfile().expect("file");
-        let sink = file.try_clone().expect("file");
+        let path = dir.join("t.parquet");
+        let file = std::fs::File::create(&path).expect("file");
         let mut writer =
-            ParallelParquetWriter::try_new(sink, Arc::clone(&schema), props).expect("writer");
+            ParallelParquetWriter::try_new(file, Arc::clone(&schema), props).expect("writer");
         let cuts = [0, 7, 20, 33, 34, 57];
         for w in cuts.windows(2) {
             writer.write(&batch(&schema, w[0], w[1])).expect("write");
         }
-        let metadata = writer.close().expect("close");
-        let groups: Vec<i64> = metadata.row_groups().iter().map(|g| g.num_rows()).collect();
-        assert_eq!(groups, [10, 10, 10, 10, 10, 7]);
+        let (groups, digest) = writer.close().expect("close");
+        assert_eq!(digest.bytes, std::fs::metadata(&path).expect("size").len());
+        let written = std::fs::read(&path).expect("read");
+        assert_eq!(digest.sha256, hex::encode(sha2::Sha256::digest(&written)));
+        (path, schema, groups.iter().map(|g| g.num_rows()).collect())
+    }
 
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file).expect("parquet");
-        assert_eq!(builder.schema(), &schema, "the Arrow schema, metadata included, is kept");
-        let reader = builder.build().expect("reader");
-        let read: Vec<RecordBatch> = reader.map(|b| b.expect("batch")).collect();
+    fn read_checked(path: &std::path::Path) -> Result<(SchemaRef, Vec<RecordBatch>), String> {
+        let (file, metadata) =
+            open_checked(path, ArrowReaderOptions::new()).map_err(|e| e.to_string())?;
+        let builder = ParquetRecordBatchReaderBuilder::new_with_metadata(file, metadata);
+        let schema = builder.schema().clone();
+        let reader = builder.build().map_err(|e| e.to_string())?;
+        let batches = reader.collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+        Ok((schema, batches))
+    }
+
+    #[test]
+    fn writes_what_arrow_writer_writes_in_row_groups_of_the_set_size() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (path, schema, groups) = write_test_file(dir.path());
+        assert_eq!(groups, [10, 10, 10, 10, 10, 7]);
+        let (read_schema, read) = read_checked(&path).expect("reads");
+        assert_eq!(read_schema, schema, "the Arrow schema, metadata included, is kept");
         let read = arrow::compute::concat_batches(&schema, &read).expect("concat");
         assert_eq!(read, batch(&schema, 0, 57));
+        let plain = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap())
+            .expect("any reader reads it");
+        assert!(plain.schema().metadata().contains_key(CHECKSUMS_KEY));
+    }
+
+    #[test]
+    fn a_changed_byte_in_any_page_is_an_error_naming_the_file_and_doctor() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (path, _, _) = write_test_file(dir.path());
+        let good = std::fs::read(&path).expect("read");
+        let (file, _) = open_checked(&path, ArrowReaderOptions::new()).expect("opens");
+        let pages = file.check_all().expect("every page is sound");
+        assert!(pages >= 6 * 3, "a block per page or chunk of every column: {pages}");
+        let ParquetMetaDataLike { ranges } = ParquetMetaDataLike::of(&path);
+        for (start, len) in ranges {
+            for at in [start, start + len / 2, start + len - 1] {
+                let mut bad = good.clone();
+                bad[at as usize] ^= 0x40;
+                std::fs::write(&path, &bad).expect("write");
+                let e = read_checked(&path).expect_err("a damaged page is refused");
+                assert!(
+                    e.contains(&path.display().to_string()) && e.contains("dfr doctor"),
+                    "byte {at}: {e}"
+                );
+            }
+        }
+    }
+
+    /// The column chunks' byte ranges of a file.
+    struct ParquetMetaDataLike {
+        ranges: Vec<(u64, u64)>,
+    }
+
+    impl ParquetMetaDataLike {
+        fn of(path: &std::path::Path) -> Self {
+            let builder =
+                ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap())
+                    .expect("parquet");
+            let ranges = builder
+                .metadata()
+                .row_groups()
+                .iter()
+                .flat_map(|g| g.columns().iter().map(|c| c.byte_range()).collect::<Vec<_>>())
+                .collect();
+            ParquetMetaDataLike { ranges }
+        }
     }
 }

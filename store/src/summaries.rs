@@ -24,7 +24,6 @@
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -39,7 +38,6 @@ use arrow::datatypes::{
 };
 use arrow::error::ArrowError;
 use dfr_core::trends::{NameIndex, ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
-use parquet::arrow::ArrowWriter;
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
 use parquet::arrow::arrow_reader::{
@@ -54,7 +52,8 @@ use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 use tempfile::NamedTempFile;
 
-use crate::{ObjectTrendRow, StoreError, TrendQuery};
+use crate::page_checksums::open_checked;
+use crate::{ObjectTrendRow, ParallelParquetWriter, StoreError, TrendQuery};
 
 /// The sort key, most significant first, as column positions in [`summaries_schema`]:
 /// a, b, peak_t, class, object_id.
@@ -567,7 +566,7 @@ fn write_spill(
         .try_clone()
         .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
     let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
-    let mut writer = ArrowWriter::try_new(file, spill_schema(), Some(spill_properties()))
+    let mut writer = ParallelParquetWriter::try_new(file, spill_schema(), spill_properties())
         .map_err(parquet_err)?;
     for batch in batches {
         writer.write(&batch?).map_err(parquet_err)?;
@@ -594,14 +593,15 @@ fn write_final(
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
     let file = temp.file().try_clone().map_err(io)?;
-    let mut writer = ArrowWriter::try_new(file, summaries_schema(), Some(final_properties(layout)))
-        .map_err(parquet_err)?;
+    let mut writer =
+        ParallelParquetWriter::try_new(file, summaries_schema(), final_properties(layout))
+            .map_err(parquet_err)?;
     for batch in batches {
         writer.write(&batch?).map_err(parquet_err)?;
     }
-    let metadata = writer.close().map_err(parquet_err)?;
+    let (groups, _) = writer.close().map_err(parquet_err)?;
     temp.commit().map_err(io)?;
-    Ok(metadata.num_row_groups())
+    Ok(groups.len())
 }
 
 /// One sorted run being merged: its reader, the batch it is in, and that batch's key
@@ -674,12 +674,9 @@ impl Merge {
         };
         for spill in spills {
             let path = spill.path();
-            let file = spill
-                .reopen()
-                .map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
+            let (file, metadata) = open_checked(path, ArrowReaderOptions::new())?;
             let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
-            let mut reader = ParquetRecordBatchReaderBuilder::try_new(file)
-                .map_err(parquet_err)?
+            let mut reader = ParquetRecordBatchReaderBuilder::new_with_metadata(file, metadata)
                 .with_batch_size(RUN_BATCH_ROWS)
                 .build()
                 .map_err(parquet_err)?;
@@ -1119,10 +1116,8 @@ impl Ord for Ranked {
 /// in a bounded heap. Also says how much it read.
 pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery, StoreError> {
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
-    let file =
-        File::open(path).map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
     let options = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Optional);
-    let metadata = ArrowReaderMetadata::load(&file, options.clone()).map_err(parquet_err)?;
+    let (file, metadata) = open_checked(path, options.clone())?;
     let parquet_meta = metadata.metadata().clone();
     let schema = metadata.schema().clone();
     // a, b and class hold a few distinct values each, stored dictionary-encoded: read them as
@@ -1475,10 +1470,11 @@ mod tests {
         want.sort();
         assert_eq!(got, want, "the merged file holds exactly the rows pushed");
 
-        let meta = ParquetRecordBatchReaderBuilder::try_new(File::open(&path).expect("open"))
-            .expect("parquet")
-            .metadata()
-            .clone();
+        let meta =
+            ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).expect("open"))
+                .expect("parquet")
+                .metadata()
+                .clone();
         assert_eq!(meta.num_row_groups(), written.row_groups);
         assert!(meta.row_groups().iter().all(|g| g.num_rows() <= 64));
         assert!(meta.row_group(0).sorting_columns().is_some(), "the sort order is recorded");

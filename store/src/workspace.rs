@@ -548,18 +548,19 @@ impl Workspace {
     }
 }
 
-/// Streams a stored panel file as Arrow record batches.
+/// Streams a stored Parquet file (a dataset, a run's table) as Arrow record batches, checking
+/// each page's checksum as it is read (see [`crate::page_checksums`]).
 pub fn open_panel_file(
     path: &Path,
 ) -> Result<Box<dyn arrow::array::RecordBatchReader + Send>, StoreError> {
-    let file = std::fs::File::open(path)
-        .map_err(|source| StoreError::Io { path: path.to_path_buf(), source })?;
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(parquet_err)?
-        .with_batch_size(8192)
-        .build()
-        .map_err(parquet_err)?;
+    let (file, metadata) = crate::page_checksums::open_checked(path, Default::default())?;
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::new_with_metadata(
+        file, metadata,
+    )
+    .with_batch_size(8192)
+    .build()
+    .map_err(parquet_err)?;
     Ok(Box::new(reader))
 }
 
