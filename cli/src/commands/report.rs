@@ -369,7 +369,7 @@ fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow:
     let widest = study.classes.iter().map(|c| text_width(c, font)).fold(0.0, f64::max).ceil();
     let cell = 40i32;
     let title =
-        format!("{} / {}: confusion over {} repetitions", study.dataset, set.name(), reps.len());
+        format!("{} / {}: confusion over {}", study.dataset, set.name(), repetitions(reps.len()));
     let (left, top) = (widest as i32 + 44, 78i32);
     let side = cell * k as i32;
     let scale_x = left + side + 28;
@@ -555,4 +555,85 @@ fn critical_difference_svg(
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
+}
+
+/// "1 repetition", "2 repetitions".
+fn repetitions(n: usize) -> String {
+    if n == 1 { "1 repetition".to_string() } else { format!("{n} repetitions") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn friedman(ranks: &[f64], cd: Option<f64>) -> Friedman {
+        Friedman {
+            average_ranks: ranks.to_vec(),
+            chi_square: 0.0,
+            p_chi_square: 1.0,
+            f: 0.0,
+            p_f: 1.0,
+            critical_difference: cd,
+        }
+    }
+
+    /// The x pixels of the polylines drawn this thick, each as (first x, last x).
+    fn thick_lines(svg: &str, width: &str) -> Vec<(i32, i32)> {
+        svg.lines()
+            .filter(|l| {
+                l.starts_with("<polyline") && l.contains(&format!("stroke-width=\"{width}\""))
+            })
+            .filter_map(|l| {
+                let points = l.split("points=\"").nth(1)?.split('"').next()?;
+                let xs: Vec<i32> = points
+                    .split_whitespace()
+                    .filter_map(|p| p.split(',').next()?.parse().ok())
+                    .collect();
+                Some((*xs.first()?, *xs.last()?))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_critical_difference_diagram_draws_cliques_and_the_cd_to_the_axis_scale() {
+        let sets = [FeatureSet::Raw, FeatureSet::Pca, FeatureSet::Summary, FeatureSet::Dfr];
+        let f = friedman(&[3.92, 3.08, 1.25, 1.75], Some(1.915));
+        let svg = critical_difference_svg(&f, &sets, 6).expect("drawn");
+        assert!(svg.contains("CD = 1.92") || svg.contains("CD = 1.91"), "{svg}");
+        assert!(svg.contains("summary (1.25)") && svg.contains("raw (3.92)"));
+        // Two cliques: summary, dfr and pca (3.08 − 1.25 < 1.915); pca and raw.
+        let cliques = thick_lines(&svg, "5");
+        assert_eq!(cliques.len(), 2, "{svg}");
+        // The axis (stroke 2, the first such line) spans ranks 1..4; the CD bar is the line
+        // of stroke 2 starting at rank 1 and 1.915 ranks long on the same scale.
+        let twos = thick_lines(&svg, "2");
+        let (x1, x4) = twos[0];
+        let per_rank = (x4 - x1) as f64 / 3.0;
+        let bar = twos.iter().find(|&&(a, b)| a == x1 && b != x4 && b > a).expect("a CD bar");
+        assert!(((bar.1 - bar.0) as f64 - 1.915 * per_rank).abs() <= 1.0, "{bar:?} {per_rank}");
+        // The cliques lie on the axis's scale too: summary (1.25) to pca (3.08).
+        let x_of = |r: f64| x1 as f64 + (r - 1.0) * per_rank;
+        assert!(
+            cliques.iter().any(|&(a, b)| {
+                (a as f64 - (x_of(1.25) - 6.0)).abs() <= 1.0
+                    && (b as f64 - (x_of(3.08) + 6.0)).abs() <= 1.0
+            }),
+            "{cliques:?}"
+        );
+    }
+
+    #[test]
+    fn a_cd_beyond_the_rank_range_is_drawn_whole_and_said() {
+        let sets = [FeatureSet::Raw, FeatureSet::Pca, FeatureSet::Summary];
+        let f = friedman(&[1.5, 2.5, 2.0], Some(2.343));
+        let svg = critical_difference_svg(&f, &sets, 2).expect("drawn");
+        assert!(svg.contains("the CD exceeds the rank range"), "{svg}");
+        assert_eq!(thick_lines(&svg, "5").len(), 1, "one clique of all three");
+        let width: i32 = svg
+            .split("width=\"")
+            .nth(1)
+            .and_then(|w| w.split('"').next()?.parse().ok())
+            .expect("width");
+        assert!(thick_lines(&svg, "2").iter().all(|&(a, b)| a.max(b) < width), "inside the image");
+    }
 }
