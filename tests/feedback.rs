@@ -145,14 +145,14 @@ fn verbose_logs_one_plain_line_per_step_on_stderr() {
     let out = t.dfr().args(["-v", "datasets"]).env("NO_COLOR", "1").output();
     assert!(!String::from_utf8_lossy(&out.stderr).contains("\x1b["));
 
-    let out = t.dfr().args(["-v", "mine", "again"]).output();
+    let out = t.dfr().args(["-v", "mine", "again", "--timepoints", "3"]).output();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let log = String::from_utf8(out.stderr).expect("UTF-8");
     assert!(!log.contains("\x1b["), "no colour codes into a pipe:\n{log}");
     for step in [
         "fitted the normalise stage on 'again'",
-        "mining 3 objects × 1 pairs × 10 time points",
-        "trends.parquet (27 rows,",
+        "mining 3 objects × 1 pairs × 3 time points",
+        "trends.parquet (6 rows,",
         "summaries.parquet (",
     ] {
         assert!(log.lines().any(|l| l.contains(" INFO ") && l.contains(step)), "'{step}':\n{log}");
