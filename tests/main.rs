@@ -9,6 +9,7 @@ mod import;
 mod isolation;
 mod mine;
 mod model;
+mod outputs;
 mod plugin_host;
 mod predict;
 mod reliability;

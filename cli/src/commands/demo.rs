@@ -70,6 +70,7 @@ fn prepare(out: &PathBuf) -> anyhow::Result<()> {
 
 /// Runs `dfr demo`.
 pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
+    dfr_store::check_output_folder(&args.out, &ctx.workspace)?;
     prepare(&args.out)?;
     let out = |name: &str| args.out.join(name).display().to_string();
 

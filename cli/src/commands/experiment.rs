@@ -357,6 +357,7 @@ pub async fn run(ctx: &Context, mut args: ExperimentArgs) -> anyhow::Result<()> 
         new
     });
     if let Some(dir) = &args.report {
+        dfr_store::check_output_folder(dir, &ctx.workspace)?;
         report::check_target(dir)?;
     }
     let Some(ws) = ctx.existing_workspace().await? else {

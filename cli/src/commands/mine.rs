@@ -15,7 +15,8 @@ use dfr_core::pipeline::{FittedChain, StageSpec, plan};
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::{
-    NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file, write_trends_file,
+    NewRun, OutputFormat, SummaryWriter, Workspace, check_output_file, open_panel_file,
+    write_table_file, write_trends_file,
 };
 use serde_json::{Map, Value, json};
 
@@ -50,6 +51,9 @@ pub struct MineArgs {
     /// Also write the trends to this file: `object_id,label,a,b,t,dfr` (.csv or .parquet).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Replace the `--out` file if it exists.
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object (run id and counts) instead of text.
     #[arg(long)]
     json: bool,
@@ -143,10 +147,8 @@ fn param_map(value: Value) -> Map<String, Value> {
 
 /// Runs `dfr mine`.
 pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
-    if let Some(out) = &args.out
-        && dfr_store::TableFormat::from_path(out).is_none()
-    {
-        bail!("--out {}: the file must end in .csv or .parquet", out.display());
+    if let Some(out) = &args.out {
+        check_output_file(out, OutputFormat::Table, &ctx.workspace, args.force)?;
     }
     let timepoints: i64 = match args.timepoints.as_str() {
         "all" => 0,

@@ -20,7 +20,7 @@ use dfr_core::protocol::{WithSplit, stratified_split};
 use dfr_core::sources::conform::Conformed;
 use dfr_core::sources::{self, DiscreteDeclaration, ImportOptions};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::open_panel_file;
+use dfr_store::{OutputFormat, check_output_file, open_panel_file};
 use serde_json::{Map, Value, json};
 
 use super::Context;
@@ -79,6 +79,9 @@ pub struct TrainArgs {
     /// Where to save the model (JSON).
     #[arg(long, value_name = "FILE")]
     model: PathBuf,
+    /// Replace the `--model` file if it exists.
+    #[arg(long)]
+    force: bool,
     /// The split's seed (stratified, the paper's 75 % / 25 %).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -350,6 +353,7 @@ pub fn fit_and_score(
 
 /// Runs `dfr train`.
 pub async fn train(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
+    check_output_file(&args.model, OutputFormat::Model, &ctx.workspace, args.force)?;
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!(
             "no dataset named '{}': workspace {} has no catalog",

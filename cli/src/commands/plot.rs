@@ -38,6 +38,9 @@ pub struct PlotArgs {
     /// The output file, .svg or .png.
     #[arg(long, default_value = "trend.svg")]
     out: PathBuf,
+    /// Replace the `--out` file if it exists.
+    #[arg(long)]
+    force: bool,
     /// Image width in pixels.
     #[arg(long, default_value_t = 1000)]
     width: u32,
@@ -100,6 +103,12 @@ fn mean_of<'a>(trends: impl Iterator<Item = &'a Vec<Option<f64>>>) -> Vec<Option
 
 /// Runs `dfr plot`.
 pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
+    dfr_store::check_output_file(
+        &args.out,
+        dfr_store::OutputFormat::Figure,
+        &ctx.workspace,
+        args.force,
+    )?;
     let png = match args.out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase) {
         Some(e) if e == "svg" => false,
         Some(e) if e == "png" => true,

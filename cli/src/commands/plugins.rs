@@ -6,7 +6,7 @@ use anyhow::Context as _;
 use arrow::array::RecordBatchReader;
 use clap::{Args, Subcommand};
 use dfr_core::plugin_host::{Discovery, check_plugin, search_path};
-use dfr_store::write_table_file;
+use dfr_store::{OutputFormat, check_output_file, write_table_file};
 use serde_json::{Map, Value, json};
 
 use super::Context;
@@ -44,6 +44,9 @@ enum PluginsAction {
         /// Write the output table here (.csv or .parquet) instead of printing a summary.
         #[arg(long, value_name = "FILE")]
         out: Option<PathBuf>,
+        /// Replace the `--out` file if it exists.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -66,7 +69,10 @@ pub async fn run(ctx: &Context, args: PluginsArgs) -> anyhow::Result<()> {
     match args.action {
         None => list(ctx, args.json),
         Some(PluginsAction::Check { file, json }) => check(&file, json || args.json),
-        Some(PluginsAction::Run { name, dataset, set, out }) => {
+        Some(PluginsAction::Run { name, dataset, set, out, force }) => {
+            if let Some(out) = &out {
+                check_output_file(out, OutputFormat::Table, &ctx.workspace, force)?;
+            }
             run_stage(ctx, &name, &dataset, &set, out).await
         }
     }

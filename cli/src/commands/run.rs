@@ -26,8 +26,8 @@ use dfr_core::pipeline_file::{PipelineFile, ResolvedPipeline, SplitSpec};
 use dfr_core::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::{
-    NewRun, PIPELINE_OUTPUT, RUN_SUMMARIES, TableFormat, TrendSummariser, Workspace,
-    open_panel_file, write_table_file,
+    NewRun, OutputFormat, PIPELINE_OUTPUT, RUN_SUMMARIES, TrendSummariser, Workspace,
+    check_output_file, open_panel_file, write_table_file,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
@@ -49,6 +49,9 @@ pub struct RunArgs {
     /// Also write the chain's output table to this file (.csv or .parquet).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Replace the `--out` file if it exists.
+    #[arg(long)]
+    force: bool,
     /// Only validate the pipeline (file, plugins, parameters, kinds, dataset, split) and print
     /// its plan; nothing runs and nothing is written.
     #[arg(long)]
@@ -65,13 +68,7 @@ pub struct RunArgs {
 /// Runs `dfr run`.
 pub async fn run(ctx: &Context, args: RunArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
-        if TableFormat::from_path(out).is_none() {
-            bail!("--out {}: the file must end in .csv or .parquet", out.display());
-        }
-        let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        if !parent.is_dir() {
-            bail!("--out {}: the folder {} does not exist", out.display(), parent.display());
-        }
+        check_output_file(out, OutputFormat::Table, &ctx.workspace, args.force)?;
     }
     let mut file = PipelineFile::read(&args.pipeline)?;
     if args.isolate {

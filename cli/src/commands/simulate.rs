@@ -6,7 +6,7 @@ use clap::{Args, ValueEnum};
 use dfr_core::PanelSource;
 use dfr_core::simulator::{MiraConfig, MiraSimulator};
 use dfr_core::sources::csv::write_long_csv;
-use dfr_store::check_dataset_name;
+use dfr_store::{OutputFormat, check_dataset_name, check_output_file};
 
 use super::Context;
 use super::import::{import_into, report};
@@ -40,11 +40,17 @@ pub struct SimulateArgs {
     /// Write the recordings to this long CSV file instead of importing them.
     #[arg(long, value_name = "FILE.csv")]
     out: Option<PathBuf>,
+    /// Replace the `--out` file if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Simulates, then imports (or writes the CSV).
 pub async fn run(ctx: &Context, args: SimulateArgs) -> anyhow::Result<()> {
     let Robot::Mira = args.robot;
+    if let Some(out) = &args.out {
+        check_output_file(out, OutputFormat::LongCsv, &ctx.workspace, args.force)?;
+    }
     let mut simulator = MiraSimulator::new(MiraConfig { seed: args.seed, reps: args.reps })?;
     if let Some(out) = &args.out {
         let bar = progress::objects(format!("writing {}", out.display()), simulator.object_count());
