@@ -16,3 +16,4 @@ mod reliability;
 mod run;
 mod runs;
 mod simulate;
+mod trust;

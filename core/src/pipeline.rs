@@ -5,6 +5,7 @@
 //! output is then one streaming pass through every stage. A stage's fitted state is kept as
 //! bytes, so a saved pipeline can be restored without refitting.
 
+use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -367,13 +368,17 @@ impl FittedChain {
     }
 
     /// Restores a saved model: every plugin found by name, given its parameters and state.
+    /// A plugin whose file's checksum differs from the one the model recorded is used (its
+    /// name and version match), with a warning naming it, both checksums and its file — once
+    /// per plugin.
     pub fn restore(model: &SavedModel, plugins: &Discovery) -> Result<FittedChain, PipelineError> {
-        Self::restore_steps(&model.steps, plugins)
+        Self::restore_steps(&model.steps, plugins, &mut HashSet::new())
     }
 
     fn restore_steps(
         steps: &[SavedStep],
         plugins: &Discovery,
+        checked: &mut HashSet<String>,
     ) -> Result<FittedChain, PipelineError> {
         let mut chain = FittedChain::default();
         for step in steps {
@@ -386,13 +391,24 @@ impl FittedChain {
                 SavedStep::Concat { concat } => {
                     let branches = concat
                         .iter()
-                        .map(|b| Self::restore_steps(b, plugins))
+                        .map(|b| Self::restore_steps(b, plugins, checked))
                         .collect::<Result<Vec<_>, _>>()?;
                     chain.stages.push(StepInstance::Concat(branches));
                     chain.states.push(Vec::new());
                 }
-                SavedStep::Plugin { plugin, version, params, state, .. } => {
+                SavedStep::Plugin { plugin, version, sha256, params, state } => {
                     let library = plugins.get(plugin)?;
+                    if library.sha256() != sha256 && checked.insert(plugin.clone()) {
+                        let prefix = |s: &str| s.chars().take(12).collect::<String>();
+                        tracing::warn!(
+                            "plugin '{plugin}' differs from the one the model was made with: its \
+                             file {} has sha256 {}…, the model recorded {}… (same name and \
+                             version; predictions may differ from the model's)",
+                            library.path().display(),
+                            prefix(library.sha256()),
+                            prefix(sha256)
+                        );
+                    }
                     let found = &library.metadata().version;
                     if found != version {
                         return Err(PipelineError::Source(format!(

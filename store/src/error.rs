@@ -102,6 +102,12 @@ pub enum StoreError {
         /// What the run lacks, and what it has instead.
         problem: TrendQueryError,
     },
+    /// `dfr sql` was given a statement that would do more than read; nothing ran.
+    #[error("dfr sql is read-only: {reason}; nothing was run")]
+    SqlRefused {
+        /// What the statement would have done.
+        reason: String,
+    },
     /// No dataset has this name.
     #[error("no dataset named '{name}' in workspace {} (datasets: {known})", workspace.display())]
     UnknownDataset {

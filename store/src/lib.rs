@@ -11,6 +11,7 @@ mod health;
 mod output_path;
 mod page_checksums;
 mod parallel_parquet;
+mod read_only_sql;
 mod runs;
 pub mod summaries;
 mod table_file;
@@ -22,6 +23,7 @@ pub use health::{Health, Problem, Recovered};
 pub use output_path::{OutputFormat, check_output_file, check_output_folder};
 pub use page_checksums::{CHECKSUMS_KEY, CheckedFile, FileDigest, open_checked};
 pub use parallel_parquet::ParallelParquetWriter;
+pub use read_only_sql::ALLOWED_FUNCTIONS;
 pub use runs::{
     NewRun, PIPELINE_OUTPUT, PluginUse, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,
 };

@@ -180,65 +180,6 @@ impl Workspace {
         Ok(Workspace { root: root.to_path_buf(), pool })
     }
 
-    /// Runs one read-only SQL statement over the catalog on a connection opened read-only
-    /// (`query_only` too), so a write statement is refused by SQLite itself. Returns the column
-    /// names and the rows as JSON values.
-    pub async fn read_only_query(
-        root: &Path,
-        sql: &str,
-    ) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), StoreError> {
-        use sqlx::{Column, ConnectOptions, TypeInfo, ValueRef};
-        let path = root.join(CATALOG_FILE);
-        let err = |source| StoreError::Catalog { path: path.clone(), source };
-        if !path.is_file() {
-            return Err(StoreError::Io {
-                path: path.clone(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no catalog here"),
-            });
-        }
-        let mut conn = SqliteConnectOptions::from_str("sqlite:")
-            .map_err(err)?
-            .filename(&path)
-            .read_only(true)
-            .pragma("query_only", "ON")
-            .connect()
-            .await
-            .map_err(err)?;
-        let rows = sqlx::query(sql).fetch_all(&mut conn).await.map_err(err)?;
-        let columns: Vec<String> = rows
-            .first()
-            .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
-            .unwrap_or_default();
-        let values = rows
-            .iter()
-            .map(|r| {
-                (0..r.columns().len())
-                    .map(|i| {
-                        let raw = r.try_get_raw(i).ok();
-                        let kind = raw.as_ref().map(|v| v.type_info().name().to_string());
-                        if raw.as_ref().is_none_or(|v| v.is_null()) {
-                            return serde_json::Value::Null;
-                        }
-                        match kind.as_deref() {
-                            Some("INTEGER") => {
-                                r.try_get::<i64, _>(i).map(Into::into).unwrap_or_default()
-                            }
-                            Some("REAL") => {
-                                r.try_get::<f64, _>(i).map(Into::into).unwrap_or_default()
-                            }
-                            Some("BLOB") => r
-                                .try_get::<Vec<u8>, _>(i)
-                                .map(|b| format!("<{} bytes>", b.len()).into())
-                                .unwrap_or_default(),
-                            _ => r.try_get::<String, _>(i).map(Into::into).unwrap_or_default(),
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
-        Ok((columns, values))
-    }
-
     /// The workspace folder.
     pub fn root(&self) -> &Path {
         &self.root

@@ -124,7 +124,7 @@ fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
     }
     if found.plugins.is_empty() {
         eprintln!("no plugins found; give a folder with --plugin-dir or DFR_PLUGIN_PATH");
-        return Ok(());
+        return print_refused(&found);
     }
     let mut table =
         output::table(["name", "version", "kind", "in → out", "parameters", "path", "sha256"]);
@@ -150,6 +150,21 @@ fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
             p.library.path().display().to_string(),
             p.library.sha256()[..12].to_string(),
         ]);
+    }
+    println!("{table}");
+    print_refused(&found)
+}
+
+/// The files of the plugin folders that were not loaded, each with why (after the table of
+/// those that were).
+fn print_refused(found: &Discovery) -> anyhow::Result<()> {
+    if found.refused.is_empty() {
+        return Ok(());
+    }
+    let mut table = output::table(["refused", "path", "why"]);
+    for r in &found.refused {
+        let path = r.path().map(|p| p.display().to_string()).unwrap_or_default();
+        table.add_row(vec![r.name.clone(), path, r.error.reason()]);
     }
     println!("{table}");
     Ok(())

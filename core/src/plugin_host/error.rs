@@ -55,6 +55,24 @@ pub enum HostError {
         /// What is wrong, naming the plugin and parameter.
         message: String,
     },
+    /// A library of this name was found but refused; says which file and why.
+    #[error("no usable plugin named '{name}': {} was refused: {reason}", path.display())]
+    Refused {
+        /// The name asked for.
+        name: String,
+        /// The refused file.
+        path: PathBuf,
+        /// Why it was refused (without the path).
+        reason: String,
+    },
+    /// A file in a plugin folder that looks meant as a plugin but is not named as one.
+    #[error("{}: {reason}", path.display())]
+    Misnamed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with its name, and the name it needs.
+        reason: String,
+    },
     /// No plugin has this name.
     #[error("no plugin named '{name}' (plugins: {known})")]
     UnknownPlugin {
@@ -106,4 +124,38 @@ pub enum HostError {
         #[source]
         source: arrow::error::ArrowError,
     },
+}
+
+impl HostError {
+    /// Why a library was refused, without its path (for messages that name the path already).
+    pub fn reason(&self) -> String {
+        match self {
+            HostError::Load { message, .. } => format!("it cannot be loaded: {message}"),
+            HostError::NotAPlugin { .. } => "it has no `dfr_plugin_entry` symbol".into(),
+            HostError::AbiMismatch { plugin, host, .. } => {
+                format!("it speaks dfr plugin ABI version {plugin}, this dfr speaks {host}")
+            }
+            HostError::BadMetadata { message, .. } => format!("bad metadata: {message}"),
+            HostError::Unsafe { message, .. } => message.clone(),
+            HostError::Misnamed { reason, .. } => reason.clone(),
+            other => other.to_string(),
+        }
+    }
+
+    /// The file a loading error is about, if it names one.
+    pub fn path(&self) -> Option<&std::path::Path> {
+        match self {
+            HostError::Load { path, .. }
+            | HostError::NotAPlugin { path }
+            | HostError::AbiMismatch { path, .. }
+            | HostError::BadMetadata { path, .. }
+            | HostError::Unsafe { path, .. }
+            | HostError::Misnamed { path, .. }
+            | HostError::Refused { path, .. }
+            | HostError::Plugin { path, .. }
+            | HostError::WrongSchema { path, .. }
+            | HostError::Isolated { path, .. } => Some(path),
+            _ => None,
+        }
+    }
 }

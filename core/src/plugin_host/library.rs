@@ -83,7 +83,7 @@ impl PluginLibrary {
         if let Some(lib) = cache.get(&canonical) {
             return Ok(lib.clone());
         }
-        check_permissions(&canonical)?;
+        check_permissions(path, &canonical)?;
         // SAFETY: loading a library runs its initialisers; plugins come only from the folders
         // the user configured (never the current directory), which is the trust boundary.
         let library = unsafe { Library::new(&canonical) }
@@ -251,40 +251,105 @@ impl PluginLibrary {
     }
 }
 
-/// Checks that a plugin file cannot be replaced by other users.
-fn check_permissions(path: &Path) -> Result<(), HostError> {
+/// Checks that no other user can replace a plugin file, as ssh's `StrictModes` does for its
+/// keys: the file and every folder above it up to `/` (for the file as found and for where a
+/// link leads) must be owned by root or the current user and not writable by group or others.
+///
+/// One exception keeps the system's temporary folder usable: a folder writable by others is
+/// accepted when it is owned by root and has the sticky bit (`drwxrwxrwt root`, like `/tmp`),
+/// because there no user may rename or remove an entry they do not own — and everything below
+/// it is held to the rule, so the entry that leads to the plugin is the current user's or
+/// root's (the "secure path" rule of CERT FIO15-C). A file owned by another user in `/tmp`,
+/// or anything under a world-writable folder without the sticky bit, is refused.
+fn check_permissions(requested: &Path, canonical: &Path) -> Result<(), HostError> {
     #[cfg(unix)]
     {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(path)
-            .map_err(|e| HostError::Load { path: path.to_path_buf(), message: e.to_string() })?
-            .permissions()
-            .mode();
-        if mode & 0o002 != 0 {
-            return Err(HostError::Unsafe {
-                path: path.to_path_buf(),
-                message: "the file is writable by every user; run `chmod o-w` on it".into(),
-            });
+        check_secure_path(canonical)?;
+        // The folder the file was found in, if a link led elsewhere: whoever can write there
+        // could point the link at something else.
+        if let Some(dir) = requested.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(dir) = dir.canonicalize()
+            && Some(dir.as_path()) != canonical.parent()
+        {
+            check_secure_chain(canonical, &dir)?;
         }
-        // A folder every user may write to (without the sticky bit) lets anyone replace it.
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            let dir_mode = std::fs::metadata(dir)
-                .map_err(|e| HostError::Load { path: dir.to_path_buf(), message: e.to_string() })?
-                .permissions()
-                .mode();
-            if dir_mode & 0o002 != 0 && dir_mode & 0o1000 == 0 {
-                return Err(HostError::Unsafe {
-                    path: path.to_path_buf(),
-                    message: format!(
-                        "its folder {} is writable by every user, so anyone could replace it; \
-                         run `chmod o-w` on the folder",
-                        dir.display()
-                    ),
-                });
-            }
+    }
+    #[cfg(not(unix))]
+    let _ = (requested, canonical);
+    Ok(())
+}
+
+/// The file at `canonical` and every folder above it satisfy [`check_permissions`]'s rule.
+#[cfg(unix)]
+fn check_secure_path(canonical: &Path) -> Result<(), HostError> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(canonical)
+        .map_err(|e| HostError::Load { path: canonical.to_path_buf(), message: e.to_string() })?;
+    let refuse = |message: String| HostError::Unsafe { path: canonical.to_path_buf(), message };
+    let (owner, mode) = (meta.uid(), meta.mode() & 0o7777);
+    let me = current_uid();
+    if owner != 0 && owner != me {
+        return Err(refuse(format!(
+            "the file is owned by user {owner}, neither root nor you (user {me}), so that user \
+             could replace it"
+        )));
+    }
+    if mode & 0o002 != 0 {
+        return Err(refuse(format!(
+            "the file is writable by every user (mode {mode:o}); run `chmod go-w` on it"
+        )));
+    }
+    if mode & 0o020 != 0 {
+        return Err(refuse(format!(
+            "the file is writable by its group (mode {mode:o}); run `chmod go-w` on it"
+        )));
+    }
+    match canonical.parent() {
+        Some(dir) => check_secure_chain(canonical, dir),
+        None => Ok(()),
+    }
+}
+
+/// `dir` and every folder above it are owned by root or the current user and not writable by
+/// group or others, unless sticky and root's (see [`check_permissions`]); `plugin` is named in
+/// the refusal.
+#[cfg(unix)]
+fn check_secure_chain(plugin: &Path, dir: &Path) -> Result<(), HostError> {
+    use std::os::unix::fs::MetadataExt;
+    let me = current_uid();
+    for folder in dir.ancestors() {
+        let meta = std::fs::metadata(folder)
+            .map_err(|e| HostError::Load { path: folder.to_path_buf(), message: e.to_string() })?;
+        let (owner, mode) = (meta.uid(), meta.mode() & 0o7777);
+        let refuse = |why: String| HostError::Unsafe {
+            path: plugin.to_path_buf(),
+            message: format!("the folder {} {why}", folder.display()),
+        };
+        if owner != 0 && owner != me {
+            return Err(refuse(format!(
+                "is owned by user {owner}, neither root nor you (user {me}), so that user could \
+                 replace the plugin"
+            )));
+        }
+        let writable = mode & 0o022;
+        let sticky_roots = mode & 0o1000 != 0 && owner == 0;
+        if writable != 0 && !sticky_roots {
+            let who = if writable & 0o002 != 0 { "every user" } else { "its group" };
+            return Err(refuse(format!(
+                "is writable by {who} (mode {mode:o}) without being a sticky folder of root's, \
+                 so anyone who may write there could replace the plugin; run `chmod go-w {}`",
+                folder.display()
+            )));
         }
     }
     Ok(())
+}
+
+/// The effective user id of this process.
+#[cfg(unix)]
+fn current_uid() -> u32 {
+    // SAFETY: `geteuid` has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
 }
 
 /// A live stage of a plugin.

@@ -10,7 +10,8 @@ mod library;
 
 pub use conformance::{CheckResult, check_plugin};
 pub use discovery::{
-    Discovery, FoundPlugin, SearchDir, SearchOrigin, ShadowedPlugin, is_plugin_file, search_path,
+    Discovery, FoundPlugin, RefusedPlugin, SearchDir, SearchOrigin, ShadowedPlugin, is_plugin_file,
+    plugin_name_of, search_path,
 };
 pub use error::HostError;
 pub use isolated::IsolatedStage;
