@@ -111,7 +111,7 @@ impl Resampler {
     pub fn present_counts<'a>(
         &self,
         object: &'a RecordedObject,
-    ) -> Result<impl Iterator<Item = u64> + 'a, SourceError> {
+    ) -> Result<Box<dyn Iterator<Item = u64> + 'a>, SourceError> {
         let len = object.len();
         if len == 0 {
             return Err(SourceError::Parameter(format!(
@@ -126,8 +126,11 @@ impl Resampler {
                 Points::Discrete(v) => Box::new(v.map(|s| s.is_some())),
             });
         }
-        Ok((0..self.timepoints)
-            .map(move |_| series.iter_mut().map(|s| u64::from(s.next().unwrap_or(false))).sum()))
+        Ok(Box::new(
+            (0..self.timepoints).map(move |_| {
+                series.iter_mut().map(|s| u64::from(s.next().unwrap_or(false))).sum()
+            }),
+        ))
     }
 
     /// The number of points T.
@@ -238,6 +241,29 @@ impl Resampler {
                 })))
             }
         }
+    }
+}
+
+/// The number of sensors present at each point of `object` as `resampler` resamples it, or at
+/// each reading without one (T = 0, every reading kept); nothing is allocated per point.
+pub fn present_counts<'a>(
+    resampler: Option<&Resampler>,
+    object: &'a RecordedObject,
+) -> Result<Box<dyn Iterator<Item = u64> + 'a>, SourceError> {
+    match resampler {
+        Some(r) => r.present_counts(object),
+        None => Ok(Box::new((0..object.len()).map(move |i| {
+            object
+                .series
+                .iter()
+                .map(|s| {
+                    u64::from(match s {
+                        Series::Continuous(v) => v.get(i).is_some_and(|x| x.is_finite()),
+                        Series::Discrete(v) => v.get(i).is_some_and(|x| x.is_some()),
+                    })
+                })
+                .sum()
+        }))),
     }
 }
 

@@ -218,7 +218,7 @@ impl Mlp {
         let largest = self.max_abs_weight();
         let what = if !loss.is_finite() {
             format!("the loss became {loss}")
-        } else if !(largest <= MAX_WEIGHT_MAGNITUDE) {
+        } else if largest.is_nan() || largest > MAX_WEIGHT_MAGNITUDE {
             format!("a weight reached {largest:e}, beyond ±{MAX_WEIGHT_MAGNITUDE:e}")
         } else {
             return Ok(());

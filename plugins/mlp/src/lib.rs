@@ -202,7 +202,11 @@ impl FittedMlp {
             .zip(sizes.windows(2))
             .enumerate()
             .map(|(k, (l, w))| {
-                if l.weights.iter().chain(&l.biases).any(|v| !(v.abs() <= MAX_WEIGHT_MAGNITUDE)) {
+                if l.weights
+                    .iter()
+                    .chain(&l.biases)
+                    .any(|v| v.is_nan() || v.abs() > MAX_WEIGHT_MAGNITUDE)
+                {
                     return Err(bad(format!(
                         "layer {k} has a weight that is not finite or beyond \
                          ±{MAX_WEIGHT_MAGNITUDE:e} (a network that diverged in training)"
