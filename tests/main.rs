@@ -3,6 +3,7 @@
 mod util;
 
 mod bad_input;
+mod bounds;
 mod demo;
 mod feedback;
 mod import;

@@ -566,14 +566,26 @@ impl SavedModel {
     /// (by a dfr before the schema was recorded), since recordings could then be encoded
     /// otherwise than the model learnt (a discrete sensor's states numbered in another order)
     /// and classified wrong without a word.
+    ///
+    /// Its T is read from a file, so it is bounded here before anything is sized by it: 0
+    /// (every reading) or 2 to [`MAX_TIMEPOINTS`](crate::resample::MAX_TIMEPOINTS).
     pub fn schema(&self) -> Result<&ModelSchema, PipelineError> {
-        self.schema.as_ref().ok_or_else(|| {
+        let schema = self.schema.as_ref().ok_or_else(|| {
             PipelineError::Source(format!(
                 "the model (trained on '{}') was saved without the schema of its sensors, by an \
                  older dfr; train it again with `dfr train {} --model FILE` to use it",
                 self.dataset, self.dataset
             ))
-        })
+        })?;
+        let t = schema.timepoints;
+        let limit = crate::resample::MAX_TIMEPOINTS;
+        if t != 0 && !usize::try_from(t).is_ok_and(|t| (2..=limit).contains(&t)) {
+            return Err(PipelineError::Source(format!(
+                "the model's schema has timepoints {t}; a model's T is 0 (every reading) or 2 \
+                 to {limit}: the file is damaged or was edited"
+            )));
+        }
+        Ok(schema)
     }
 }
 
@@ -643,5 +655,12 @@ mod tests {
         let older: SavedModel = serde_json::from_str(older).expect("an older model still reads");
         let e = older.schema().expect_err("no schema").to_string();
         assert!(e.contains("without the schema") && e.contains("dfr train mira"), "{e}");
+
+        for t in [1, -10, 1_000_000_000_000] {
+            let mut edited = back.clone();
+            edited.schema.as_mut().expect("has one").timepoints = t;
+            let e = edited.schema().expect_err("out of range").to_string();
+            assert!(e.contains(&format!("timepoints {t}")), "{e}");
+        }
     }
 }

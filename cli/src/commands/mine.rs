@@ -12,6 +12,9 @@ use arrow::error::ArrowError;
 use clap::Args;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
 use dfr_core::pipeline::{FittedChain, StageSpec, plan};
+use dfr_core::resample::{Resampler, present_counts};
+use dfr_core::sources::PanelSource;
+use dfr_core::sources::parquet::ParquetSource;
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::{
@@ -29,7 +32,8 @@ use crate::progress;
 pub struct MineArgs {
     /// The dataset.
     dataset: String,
-    /// Time points per object T, or `all` to mine the original readings without resampling.
+    /// Time points per object T, 2 to the dataset's longest object (at most 1,000,000), or
+    /// `all` to mine the original readings without resampling.
     #[arg(long, default_value = "10")]
     timepoints: String,
     /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
@@ -132,13 +136,32 @@ impl Counter {
     }
 }
 
-/// The counts of a whole pass of `reader`.
-fn count(reader: BatchReader, pairs: u64) -> anyhow::Result<Counts> {
-    let mut counter = Counter::new(pairs);
-    for batch in reader {
-        counter.observe(&batch?);
+/// The counts a run would have, from the dataset's objects as recorded: per object, the
+/// sensors present at each point it resamples to, computed point by point (nothing is allocated
+/// per time point, and nothing is fitted), so a dry run answers at once for any T.
+fn dry_run_counts(
+    file: &Path,
+    resampler: Option<&Resampler>,
+    pairs: u64,
+) -> anyhow::Result<Counts> {
+    let reader = open_panel_file(file)?;
+    let mut source = ParquetSource::from_batches(reader, &file.display().to_string())?;
+    let mut counts = Counts { min_t: u64::MAX, ..Counts::default() };
+    while let Some(object) = source.next_object()? {
+        let mut t = 0u64;
+        for v in present_counts(resampler, &object)? {
+            t += 1;
+            counts.ratios += v * v.saturating_sub(1) / 2;
+        }
+        counts.objects += 1;
+        counts.dfr_values += pairs * t.saturating_sub(1);
+        counts.min_t = counts.min_t.min(t);
+        counts.max_t = counts.max_t.max(t);
     }
-    Ok(counter.finish())
+    if counts.objects == 0 {
+        counts.min_t = 0;
+    }
+    Ok(counts)
 }
 
 fn param_map(value: Value) -> Map<String, Value> {
@@ -176,6 +199,19 @@ async fn mine(
     timepoints: i64,
 ) -> anyhow::Result<()> {
     let summary = ws.require(&args.dataset).await?;
+    // T against the data before anything is read or allocated: 2 to the longest object.
+    let resampler = match usize::try_from(timepoints) {
+        Ok(0) => None,
+        Ok(t) => Some(
+            Resampler::new(t, args.resample.parse().map_err(anyhow::Error::msg)?)
+                .context("--timepoints")?,
+        ),
+        Err(_) => bail!("--timepoints {timepoints} is below 0"),
+    };
+    if let Some(r) = &resampler {
+        let longest = usize::try_from(summary.max_length).unwrap_or(0);
+        r.check_longest(longest, &format!("dataset '{}'", args.dataset)).context("--timepoints")?;
+    }
     let sensors = ws.sensors(&args.dataset).await?;
     let file = ws.dataset_file(&args.dataset).await?;
     let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
@@ -212,6 +248,32 @@ async fn mine(
     } else {
         args.pairs.len() as u64
     };
+    if args.dry_run {
+        let timepoints_json = if timepoints == 0 { json!("all") } else { json!(timepoints) };
+        let counts = dry_run_counts(&file, resampler.as_ref(), pairs)?;
+        let per_value = calibrate(&miner, sensors.len())?;
+        let estimate = per_value * counts.dfr_values as f64;
+        let report = json!({
+            "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),
+            "pairs": pairs, "timepoints": timepoints_json, "ratios": counts.ratios,
+            "dfr_values": counts.dfr_values, "estimated_seconds": estimate, "dry_run": true,
+        });
+        if args.json {
+            return output::json(&report);
+        }
+        println!(
+            "{}: {} objects, {} sensors, {} pairs, T = {}\nratios (eq. 6): {}\ndFr values: {}\nestimated mining time: {:.3} s (not mined: --dry-run)",
+            args.dataset,
+            counts.objects,
+            sensors.len(),
+            pairs,
+            timepoints_json,
+            counts.ratios,
+            counts.dfr_values,
+            estimate
+        );
+        return Ok(());
+    }
     let source = {
         let file = file.clone();
         move || open_panel_file(&file).map_err(|e| e.to_string())
@@ -235,32 +297,6 @@ async fn mine(
             args.dataset,
             r.fit_seconds
         );
-    }
-
-    if args.dry_run {
-        let counts = count(chain.stream_through(1, &source)?, pairs)?;
-        let per_value = calibrate(&miner, sensors.len())?;
-        let estimate = per_value * counts.dfr_values as f64;
-        let report = json!({
-            "dataset": args.dataset, "objects": counts.objects, "sensors": sensors.len(),
-            "pairs": pairs, "timepoints": timepoints_json, "ratios": counts.ratios,
-            "dfr_values": counts.dfr_values, "estimated_seconds": estimate, "dry_run": true,
-        });
-        if args.json {
-            return output::json(&report);
-        }
-        println!(
-            "{}: {} objects, {} sensors, {} pairs, T = {}\nratios (eq. 6): {}\ndFr values: {}\nestimated mining time: {:.3} s (not mined: --dry-run)",
-            args.dataset,
-            counts.objects,
-            sensors.len(),
-            pairs,
-            timepoints_json,
-            counts.ratios,
-            counts.dfr_values,
-            estimate
-        );
-        return Ok(());
     }
 
     let (plugins, parameters) = chain.catalog_json();

@@ -89,7 +89,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.25)]
     test_share: f64,
     /// Hidden layer sizes, e.g. `60` or `60,30` (Weka's wildcards a, i, o, t, or a share of the
-    /// inputs such as `0.7i`).
+    /// inputs such as `0.7i`); the network may have at most 100,000,000 weights.
     #[arg(long, default_value = "a")]
     hidden: String,
     #[command(flatten)]
@@ -102,13 +102,14 @@ pub struct TrainArgs {
 /// How the feature sets are built and the MLP trained (shared by `train` and `experiment`).
 #[derive(Debug, Clone, Args)]
 pub struct TrainingOptions {
-    /// Time points per object.
+    /// Time points per object: 2 to the dataset's longest object (at most 1,000,000), or 0 to
+    /// keep every reading.
     #[arg(long, default_value_t = 10)]
     pub timepoints: i64,
     /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
     #[arg(long, default_value = "pick", value_parser = ["pick", "interpolate", "mean"])]
     pub resample: String,
-    /// Training epochs.
+    /// Training epochs, 1 to 1,000,000.
     #[arg(long, default_value_t = 500)]
     pub epochs: i64,
     /// Early stopping: end training once the epoch's mean loss has not improved on the best
@@ -116,13 +117,15 @@ pub struct TrainingOptions {
     /// paper's protocol).
     #[arg(long, default_value_t = 0.0)]
     pub tol: f64,
-    /// Learning rate.
+    /// Learning rate; training that diverges (a loss that is not finite, or a weight beyond
+    /// ±1e100) stops with an error naming it.
     #[arg(long, default_value_t = 0.3)]
     pub learning_rate: f64,
     /// sgd (with momentum) or adam.
     #[arg(long, default_value = "sgd")]
     pub optimizer: String,
-    /// θ of the dFr feature-selection filter (threshold method, share 0.5).
+    /// θ of the dFr feature-selection filter (threshold method, share 0.5); a θ that keeps no
+    /// sensor pair is an error.
     #[arg(long, default_value_t = 0.05)]
     pub theta: f64,
 }
