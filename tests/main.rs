@@ -7,6 +7,7 @@ mod bounds;
 mod demo;
 mod feedback;
 mod import;
+mod integrity;
 mod isolation;
 mod mine;
 mod model;

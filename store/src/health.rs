@@ -13,6 +13,7 @@ use dfr_core::atomic::{process_alive, temporary_owner};
 use serde::Serialize;
 use sqlx::Row;
 
+use crate::page_checksums::{FileDigest, open_checked};
 use crate::workspace::{CATALOG_FILE, DATASETS_DIR};
 use crate::{StoreError, Workspace};
 
@@ -46,8 +47,10 @@ pub struct Recovered {
 /// One thing `dfr doctor` found.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Problem {
-    /// What kind of problem: `integrity`, `foreign_key`, `missing_file`, `file_mismatch`,
-    /// `interrupted_run`, `orphan_file`, `orphan_run_folder`, `temporary`, `missing_output`.
+    /// What kind of problem: `integrity` (the catalog is damaged), `foreign_key`,
+    /// `missing_file`, `file_mismatch` (a dataset's or run's file differs from what the catalog
+    /// recorded or fails its pages' checksums), `interrupted_run`, `orphan_file`,
+    /// `orphan_run_folder`, `temporary`, `missing_output`.
     pub kind: &'static str,
     /// The file, dataset or run concerned.
     pub subject: String,
@@ -64,6 +67,8 @@ pub struct Health {
     pub integrity: Vec<String>,
     /// Datasets whose file was checked (exists, size and SHA-256 as recorded).
     pub datasets_checked: usize,
+    /// Run files checked (size and SHA-256 as recorded, or their pages' checksums).
+    pub run_files_checked: usize,
     /// Runs checked.
     pub runs_checked: usize,
     /// Everything that is wrong.
@@ -103,6 +108,56 @@ fn older_than(path: &Path, age: Duration) -> bool {
         .is_some_and(|d| d >= age)
 }
 
+/// `path` relative to the workspace `root`, as the catalog names files.
+fn relative(root: &Path, path: &Path) -> String {
+    path.strip_prefix(root).unwrap_or(path).display().to_string()
+}
+
+/// Checks that `path` is there with `bytes` bytes: what every read checks before it starts.
+fn check_size(path: &Path, bytes: u64) -> Result<(), StoreError> {
+    let damaged = |detail| StoreError::Damaged { path: path.to_path_buf(), detail };
+    match std::fs::metadata(path) {
+        Err(e) => Err(damaged(format!("cannot read it: {e}"))),
+        Ok(m) if m.len() != bytes => {
+            Err(damaged(format!("{} bytes, the catalog recorded {bytes}", m.len())))
+        }
+        Ok(_) => Ok(()),
+    }
+}
+
+/// The catalog's problem, for `dfr doctor`.
+fn catalog_problem(detail: String) -> Problem {
+    Problem { kind: "integrity", subject: CATALOG_FILE.into(), detail, fixable: false }
+}
+
+/// What SQLite says of a damaged catalog, if `e` is that (`SQLITE_CORRUPT`, `SQLITE_NOTADB`,
+/// or the quick check before a write).
+pub fn catalog_damage(e: &StoreError) -> Option<String> {
+    let text = match e {
+        StoreError::CatalogDamaged { detail, .. } => return Some(detail.clone()),
+        StoreError::Catalog { source, .. } => source.to_string(),
+        StoreError::Migrate { source, .. } => source.to_string(),
+        _ => return None,
+    };
+    ["malformed", "file is not a database", "database disk image", "(code: 11)", "(code: 26)"]
+        .iter()
+        .any(|m| text.contains(m))
+        .then_some(text)
+}
+
+impl Health {
+    /// What `dfr doctor` reports of a workspace whose catalog could not even be opened because
+    /// it is damaged (`None` for another error).
+    pub fn of_unopenable_catalog(e: &StoreError) -> Option<Health> {
+        let detail = catalog_damage(e)?;
+        Some(Health {
+            integrity: vec![detail.clone()],
+            problems: vec![catalog_problem(detail)],
+            ..Health::default()
+        })
+    }
+}
+
 impl Workspace {
     /// Marks `running` runs of this machine whose process has ended as failed, and removes the
     /// temporary files of ended processes. Safe while other processes work: a live process's
@@ -122,6 +177,11 @@ impl Workspace {
             let Some(pid) = pid.and_then(|p| u32::try_from(p).ok()) else { continue };
             if run_host.as_deref() != Some(host.as_str()) || process_alive(pid) {
                 continue;
+            }
+            if let Err(e) = self.ensure_writable().await {
+                // A damaged catalog is not written to, not even to recover; `dfr doctor` says so.
+                tracing::warn!("{e}");
+                break;
             }
             sqlx::query(
                 "UPDATE runs SET status = 'failed', error = ?, \
@@ -148,30 +208,44 @@ impl Workspace {
     }
 
     /// Checks the workspace: the catalog's integrity and foreign keys, every dataset file
-    /// (exists, size and SHA-256 as recorded), every finished run's outputs, runs left
-    /// `running` by an ended process, files nothing names, and leftover temporary files.
+    /// (exists, size and SHA-256 as recorded), every finished run's files (size and SHA-256 as
+    /// recorded, and their pages' checksums), runs left `running` by an ended process, files
+    /// nothing names, and leftover temporary files. A catalog too damaged to be read is a
+    /// problem found, not an error.
     pub async fn check(&self) -> Result<Health, StoreError> {
+        let mut health = Health::default();
+        match sqlx::query_scalar::<_, String>("PRAGMA integrity_check").fetch_all(self.pool()).await
+        {
+            Ok(answer) => health.integrity = answer,
+            Err(e) => health.integrity = vec![e.to_string()],
+        }
+        if health.integrity != ["ok"] {
+            health.problems.push(catalog_problem(health.integrity.join("; ")));
+        }
+        match self.check_contents(&mut health).await {
+            Ok(()) => Ok(health),
+            Err(e) => match catalog_damage(&e) {
+                // What the integrity check found already explains a failed read.
+                Some(detail) => {
+                    if health.integrity == ["ok"] {
+                        health.problems.push(catalog_problem(detail));
+                    }
+                    Ok(health)
+                }
+                None => Err(e),
+            },
+        }
+    }
+
+    async fn check_contents(&self, health: &mut Health) -> Result<(), StoreError> {
         let err = self.catalog_error();
         let root = self.root().to_path_buf();
-        let mut health = Health::default();
         let problem = |kind, subject: String, detail: String, fixable| Problem {
             kind,
             subject,
             detail,
             fixable,
         };
-        health.integrity = sqlx::query_scalar::<_, String>("PRAGMA integrity_check")
-            .fetch_all(self.pool())
-            .await
-            .map_err(&err)?;
-        if health.integrity != ["ok"] {
-            health.problems.push(problem(
-                "integrity",
-                CATALOG_FILE.into(),
-                health.integrity.join("; "),
-                false,
-            ));
-        }
         let broken =
             sqlx::query("PRAGMA foreign_key_check").fetch_all(self.pool()).await.map_err(&err)?;
         for row in broken {
@@ -293,6 +367,7 @@ impl Workspace {
                             false,
                         ));
                     }
+                    self.check_run_files(id, &dir, health).await?;
                 }
                 _ => {}
             }
@@ -330,7 +405,182 @@ impl Workspace {
                 }
             }
         }
-        Ok(health)
+        Ok(())
+    }
+
+    /// Checks run `id`'s files in `dir`: those the catalog recorded against their size and
+    /// SHA-256, the Parquet files it did not (a run recorded before dfr kept them) against their
+    /// pages' checksums.
+    async fn check_run_files(
+        &self,
+        id: i64,
+        dir: &Path,
+        health: &mut Health,
+    ) -> Result<(), StoreError> {
+        let recorded = self.run_files(id).await?;
+        let mut seen = BTreeSet::new();
+        for (file, digest) in &recorded {
+            health.run_files_checked += 1;
+            let path = self.root().join(file);
+            seen.insert(path.clone());
+            let found = match std::fs::metadata(&path) {
+                Err(e) => Err(format!("cannot read the file: {e}")),
+                Ok(m) if m.len() != digest.bytes => {
+                    Err(format!("{} bytes, the catalog recorded {}", m.len(), digest.bytes))
+                }
+                Ok(_) => match dfr_core::plugin_host::file_sha256(&path) {
+                    Ok(sha) if sha == digest.sha256 => Ok(()),
+                    Ok(sha) => {
+                        Err(format!("SHA-256 {sha}, the catalog recorded {}", digest.sha256))
+                    }
+                    Err(e) => Err(format!("cannot read the file: {e}")),
+                },
+            };
+            if let Err(detail) = found {
+                health.problems.push(Problem {
+                    kind: "file_mismatch",
+                    subject: format!("run {id} ({file})"),
+                    detail,
+                    fixable: false,
+                });
+            }
+        }
+        for path in files_in(dir) {
+            let name = file_name(&path);
+            if seen.contains(&path) || !name.ends_with(".parquet") {
+                continue;
+            }
+            health.run_files_checked += 1;
+            let pages = open_checked(&path, Default::default()).and_then(|(file, _)| {
+                file.check_all()
+                    .map_err(|source| StoreError::Parquet { path: path.clone(), source })
+            });
+            if let Err(e) = pages {
+                health.problems.push(Problem {
+                    kind: "file_mismatch",
+                    subject: format!("run {id} ({})", relative(self.root(), &path)),
+                    detail: e.to_string(),
+                    fixable: false,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuses to write to a catalog that fails SQLite's `PRAGMA quick_check` (run once per
+    /// process, before its first write): writing to a damaged database can only spread the
+    /// damage, and `dfr doctor` should see it as it was found.
+    pub async fn ensure_writable(&self) -> Result<(), StoreError> {
+        let answer = match self.write_check.get() {
+            Some(answer) => answer.clone(),
+            None => {
+                let answer = match sqlx::query_scalar::<_, String>("PRAGMA quick_check")
+                    .fetch_all(self.pool())
+                    .await
+                {
+                    Ok(lines) if lines == ["ok"] => Ok(()),
+                    Ok(lines) => Err(lines.join("; ")),
+                    Err(e) => Err(e.to_string()),
+                };
+                let _ = self.write_check.set(answer.clone());
+                answer
+            }
+        };
+        answer.map_err(|detail| StoreError::CatalogDamaged {
+            path: self.root().join(CATALOG_FILE),
+            detail,
+        })
+    }
+
+    /// Checks that dataset `name`'s file `path` has the size the catalog recorded.
+    pub(crate) async fn check_dataset_size(
+        &self,
+        name: &str,
+        path: &Path,
+    ) -> Result<(), StoreError> {
+        let bytes: Option<i64> =
+            sqlx::query_scalar("SELECT file_bytes FROM datasets WHERE name = ?")
+                .bind(name)
+                .fetch_optional(self.pool())
+                .await
+                .map_err(self.catalog_error())?;
+        match bytes {
+            Some(bytes) => check_size(path, bytes as u64),
+            None => Ok(()),
+        }
+    }
+
+    /// The files the catalog recorded for run `id`, relative to the workspace, with their digests.
+    pub(crate) async fn run_files(&self, id: i64) -> Result<Vec<(String, FileDigest)>, StoreError> {
+        let rows =
+            sqlx::query("SELECT file, sha256, bytes FROM run_files WHERE run_id = ? ORDER BY file")
+                .bind(id)
+                .fetch_all(self.pool())
+                .await
+                .map_err(self.catalog_error())?;
+        rows.iter()
+            .map(|r| {
+                let bytes: i64 = r.try_get("bytes")?;
+                Ok((
+                    r.try_get("file")?,
+                    FileDigest { sha256: r.try_get("sha256")?, bytes: bytes as u64 },
+                ))
+            })
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(self.catalog_error())
+    }
+
+    /// Checks that run `id`'s recorded files have the sizes the catalog recorded.
+    pub(crate) async fn check_run_file_sizes(&self, id: i64) -> Result<(), StoreError> {
+        for (file, digest) in self.run_files(id).await? {
+            check_size(&self.root().join(file), digest.bytes)?;
+        }
+        Ok(())
+    }
+
+    /// The SHA-256 and size of every file in run `id`'s folder (temporary files aside), for
+    /// the catalog: what reading the run's files and `dfr doctor` check them against.
+    pub(crate) fn digest_run_files(
+        &self,
+        id: i64,
+    ) -> Result<Vec<(String, FileDigest)>, StoreError> {
+        let dir = self.root().join(RUNS_DIR).join(id.to_string());
+        let mut out = Vec::new();
+        for path in files_in(&dir) {
+            let name = file_name(&path);
+            if !path.is_file() || temporary_owner(&name).is_some() || legacy_temporary(&name) {
+                continue;
+            }
+            let io = |source| StoreError::Io { path: path.clone(), source };
+            let bytes = std::fs::metadata(&path).map_err(io)?.len();
+            let sha256 = dfr_core::plugin_host::file_sha256(&path).map_err(io)?;
+            out.push((relative(self.root(), &path), FileDigest { sha256, bytes }));
+        }
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(out)
+    }
+
+    /// Records `files` (from [`digest_run_files`](Self::digest_run_files)) as run `id`'s, in
+    /// the transaction `tx`.
+    pub(crate) async fn record_run_files(
+        &self,
+        tx: &mut sqlx::SqliteConnection,
+        id: i64,
+        files: &[(String, FileDigest)],
+    ) -> Result<(), StoreError> {
+        for (file, digest) in files {
+            sqlx::query(
+                "INSERT OR IGNORE INTO run_files (run_id, file, sha256, bytes) VALUES (?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(file)
+            .bind(&digest.sha256)
+            .bind(digest.bytes as i64)
+            .execute(&mut *tx)
+            .await
+            .map_err(self.catalog_error())?;
+        }
+        Ok(())
     }
 
     /// Repairs what `check` found fixable: interrupted runs marked failed, temporary files of

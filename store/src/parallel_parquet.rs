@@ -226,8 +226,9 @@ mod tests {
         assert_eq!(read_schema, schema, "the Arrow schema, metadata included, is kept");
         let read = arrow::compute::concat_batches(&schema, &read).expect("concat");
         assert_eq!(read, batch(&schema, 0, 57));
-        let plain = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap())
-            .expect("any reader reads it");
+        let plain =
+            ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).expect("open"))
+                .expect("any reader reads it");
         assert!(plain.schema().metadata().contains_key(CHECKSUMS_KEY));
     }
 
@@ -262,7 +263,7 @@ mod tests {
     impl ParquetMetaDataLike {
         fn of(path: &std::path::Path) -> Self {
             let builder =
-                ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap())
+                ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).expect("open"))
                     .expect("parquet");
             let ranges = builder
                 .metadata()

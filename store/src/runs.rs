@@ -65,6 +65,7 @@ fn json(text: Option<String>) -> Value {
 impl Workspace {
     /// Records a run as `running`; returns its id.
     pub async fn start_run(&self, run: &NewRun<'_>) -> Result<i64, StoreError> {
+        self.ensure_writable().await?;
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO runs (kind, dataset, dataset_hash, parameters, plugins, pipeline, seed, \
              status, pid, host) VALUES (?, ?, ?, ?, ?, ?, ?, 'running', ?, ?) RETURNING id",
@@ -85,7 +86,8 @@ impl Workspace {
         Ok(id)
     }
 
-    /// Completes a run: `done` with its timings, outputs and metrics.
+    /// Completes a run: `done` with its timings, outputs and metrics, and the SHA-256 and size
+    /// of every file in its folder (taken now, as the files become the run's).
     pub async fn finish_run(
         &self,
         id: i64,
@@ -95,8 +97,11 @@ impl Workspace {
     ) -> Result<(), StoreError> {
         // The run's files are written; its row does not say so yet.
         dfr_core::fault::point("run:finishing");
+        self.ensure_writable().await?;
+        let files = self.digest_run_files(id)?;
         let err = self.catalog_error();
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+        self.record_run_files(&mut tx, id, &files).await?;
         sqlx::query(
             "UPDATE runs SET status = 'done', timings = ?, outputs = ?, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?",
@@ -215,8 +220,17 @@ impl Workspace {
             (_, None) => return Err(no_trends("without a trends table".into())),
         };
         if !run.summaries_file.is_file() {
+            self.check_run_file_sizes(id).await?;
             self.summarise_trends_file(id, &run.trends_file, &run.summaries_file).await?;
+            let files = self.digest_run_files(id)?;
+            let err = self.catalog_error();
+            let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+            self.record_run_files(&mut tx, id, &files).await?;
+            tx.commit().await.map_err(&err)?;
         }
+        // The cheap check of every read: the files are the size the catalog recorded (their
+        // pages' checksums are checked as they are read).
+        self.check_run_file_sizes(id).await?;
         Ok(run)
     }
 

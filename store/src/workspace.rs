@@ -91,6 +91,8 @@ pub enum ImportOutcome {
 pub struct Workspace {
     root: PathBuf,
     pool: SqlitePool,
+    /// The catalog's quick check, run before the first write (`Workspace::ensure_writable`).
+    pub(crate) write_check: std::sync::OnceLock<Result<(), String>>,
 }
 
 /// Checks that `name` can name a dataset: it becomes part of a file name, so it may hold only
@@ -177,7 +179,7 @@ impl Workspace {
             .run(&pool)
             .await
             .map_err(|source| StoreError::Migrate { path: path.clone(), source })?;
-        Ok(Workspace { root: root.to_path_buf(), pool })
+        Ok(Workspace { root: root.to_path_buf(), pool, write_check: Default::default() })
     }
 
     /// The workspace folder.
@@ -226,6 +228,7 @@ impl Workspace {
         progress: &mut dyn FnMut(u64),
     ) -> Result<ImportOutcome, StoreError> {
         check_dataset_name(name)?;
+        self.ensure_writable().await?;
         let origin = source.origin();
         let sensors = source.sensors().to_vec();
         let datasets_dir = self.root.join(DATASETS_DIR);
@@ -469,9 +472,13 @@ impl Workspace {
             .collect())
     }
 
-    /// The dataset's Parquet file (absolute).
+    /// The dataset's Parquet file (absolute), once its size is the one the catalog recorded: the
+    /// cheap check of every read (its pages' checksums are checked as they are read, its
+    /// SHA-256 by `dfr doctor`).
     pub async fn dataset_file(&self, name: &str) -> Result<PathBuf, StoreError> {
-        Ok(self.root.join(self.require(name).await?.file))
+        let file = self.root.join(self.require(name).await?.file);
+        self.check_dataset_size(name, &file).await?;
+        Ok(file)
     }
 
     /// The dataset's panel as Arrow record batches, straight from its Parquet file.

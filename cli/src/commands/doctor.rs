@@ -1,10 +1,13 @@
-//! `dfr doctor`: checks a workspace — the catalog's integrity, every dataset file against the
-//! size and SHA-256 the catalog recorded, every finished run's outputs, runs left `running` by
-//! a killed process, files nothing names, leftover temporary files — and reports. With `--fix`
-//! it repairs what is safe to repair. Exits non-zero while a problem remains.
+//! `dfr doctor`: checks a workspace — the catalog's integrity (a catalog too damaged to open is
+//! reported like any problem, `--json` included), every dataset file against the size and
+//! SHA-256 the catalog recorded, every finished run's files against theirs (and their pages'
+//! checksums), runs left `running` by a killed process, files nothing names, leftover temporary
+//! files — and reports. With `--fix` it repairs what is safe to repair. Exits non-zero while a
+//! problem remains.
 
 use anyhow::bail;
 use clap::Args;
+use dfr_store::{Health, Workspace};
 use serde_json::json;
 
 use super::Context;
@@ -24,19 +27,28 @@ pub struct DoctorArgs {
 
 /// Runs `dfr doctor`.
 pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
-    let Some(ws) = ctx.existing_workspace().await? else {
-        bail!("workspace {} has no catalog: nothing to check", ctx.workspace.display());
+    let (health, repaired) = match Workspace::open_existing(&ctx.workspace).await {
+        Ok(None) => {
+            bail!("workspace {} has no catalog: nothing to check", ctx.workspace.display())
+        }
+        Ok(Some(ws)) => {
+            let mut health = ws.check().await;
+            let mut repaired = Vec::new();
+            if args.fix
+                && let Ok(h) = &health
+            {
+                repaired = ws.repair(h).await?;
+                health = ws.check().await;
+            }
+            ws.close().await;
+            (health?, repaired)
+        }
+        // A catalog too damaged to open is what doctor is for: reported, in JSON too.
+        Err(e) => match Health::of_unopenable_catalog(&e) {
+            Some(health) => (health, Vec::new()),
+            None => return Err(e.into()),
+        },
     };
-    let mut health = ws.check().await;
-    let mut repaired = Vec::new();
-    if args.fix
-        && let Ok(h) = &health
-    {
-        repaired = ws.repair(h).await?;
-        health = ws.check().await;
-    }
-    ws.close().await;
-    let health = health?;
     let problems = health.problems.len();
     if args.json {
         output::json(&json!({
@@ -44,6 +56,7 @@ pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
             "healthy": problems == 0,
             "integrity": health.integrity,
             "datasets_checked": health.datasets_checked,
+            "run_files_checked": health.run_files_checked,
             "runs_checked": health.runs_checked,
             "problems": health.problems,
             "in_progress": health.in_progress,
@@ -51,11 +64,13 @@ pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
         }))?;
     } else {
         println!(
-            "workspace {}: catalog integrity {}; {} dataset file(s) and {} run(s) checked",
+            "workspace {}: catalog integrity {}; {} dataset file(s), {} run(s) and {} run file(s) \
+             checked",
             ctx.workspace.display(),
             health.integrity.join("; "),
             health.datasets_checked,
-            health.runs_checked
+            health.runs_checked,
+            health.run_files_checked
         );
         for line in &repaired {
             println!("repaired: {line}");
