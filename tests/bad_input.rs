@@ -657,10 +657,11 @@ fn a_constant_sensor_normalises_to_zero_and_the_experiment_runs() {
     for row in &rows[1..] {
         assert_eq!(row[c].parse::<f64>().ok(), Some(0.0), "constant c maps to 0: {row:?}");
     }
+    // Objects of 3 readings: T is at most 3.
     let report = t
         .dfr()
         .args(["experiment", "flat", "--reps", "2", "--features", "raw,dfr", "--epochs", "5"])
-        .arg("--json")
+        .args(["--timepoints", "3", "--json"])
         .json();
     for set in ["raw", "dfr"] {
         let accuracy = report["results"][set]["accuracy_mean"].as_f64().expect("a number");
@@ -686,6 +687,7 @@ fn negative_readings_normalise_into_the_unit_range() {
     let report = t
         .dfr()
         .args(["experiment", "neg", "--reps", "2", "--features", "raw", "--epochs", "5", "--json"])
+        .args(["--timepoints", "3"])
         .json();
     assert!(report["results"]["raw"]["accuracy_mean"].is_number(), "{report}");
 }
