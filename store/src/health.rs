@@ -530,11 +530,35 @@ impl Workspace {
             .map_err(self.catalog_error())
     }
 
-    /// Checks that run `id`'s recorded files have the sizes the catalog recorded.
-    pub(crate) async fn check_run_file_sizes(&self, id: i64) -> Result<(), StoreError> {
+    /// Checks that run `id`'s recorded files (or only `only`, if recorded) have the sizes the
+    /// catalog recorded.
+    pub(crate) async fn check_run_file_sizes(
+        &self,
+        id: i64,
+        only: Option<&Path>,
+    ) -> Result<(), StoreError> {
         for (file, digest) in self.run_files(id).await? {
-            check_size(&self.root().join(file), digest.bytes)?;
+            let path = self.root().join(file);
+            if only.is_none_or(|only| only == path) {
+                check_size(&path, digest.bytes)?;
+            }
         }
+        Ok(())
+    }
+
+    /// Forgets the digest recorded for run `id`'s file `path` (a file built again), in `tx`.
+    pub(crate) async fn forget_run_file(
+        &self,
+        tx: &mut sqlx::SqliteConnection,
+        id: i64,
+        path: &Path,
+    ) -> Result<(), StoreError> {
+        sqlx::query("DELETE FROM run_files WHERE run_id = ? AND file = ?")
+            .bind(id)
+            .bind(relative(self.root(), path))
+            .execute(&mut *tx)
+            .await
+            .map_err(self.catalog_error())?;
         Ok(())
     }
 
@@ -561,7 +585,7 @@ impl Workspace {
     }
 
     /// Records `files` (from [`digest_run_files`](Self::digest_run_files)) as run `id`'s, in
-    /// the transaction `tx`.
+    /// the transaction `tx`; a file recorded already keeps the digest it was recorded with.
     pub(crate) async fn record_run_files(
         &self,
         tx: &mut sqlx::SqliteConnection,

@@ -220,17 +220,20 @@ impl Workspace {
             (_, None) => return Err(no_trends("without a trends table".into())),
         };
         if !run.summaries_file.is_file() {
-            self.check_run_file_sizes(id).await?;
+            // The summaries are derived from the trends: missing, they are built again (and
+            // their new digest recorded), from trends checked first.
+            self.check_run_file_sizes(id, Some(&run.trends_file)).await?;
             self.summarise_trends_file(id, &run.trends_file, &run.summaries_file).await?;
             let files = self.digest_run_files(id)?;
             let err = self.catalog_error();
             let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+            self.forget_run_file(&mut tx, id, &run.summaries_file).await?;
             self.record_run_files(&mut tx, id, &files).await?;
             tx.commit().await.map_err(&err)?;
         }
         // The cheap check of every read: the files are the size the catalog recorded (their
         // pages' checksums are checked as they are read).
-        self.check_run_file_sizes(id).await?;
+        self.check_run_file_sizes(id, None).await?;
         Ok(run)
     }
 
