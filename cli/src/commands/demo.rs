@@ -107,26 +107,11 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
         let file = out(&format!("{class}.png"));
         plot::run(ctx, parsed(&[&id, "--class", class, "--top", "5", "--out", &file])?).await?;
     }
-    let first = {
-        let ws = ctx.existing_workspace().await?.context("the workspace vanished")?;
-        let rows = ws
-            .class_trends(
-                run,
-                &dfr_store::TrendQuery {
-                    class: Some("lift".into()),
-                    top: Some(1),
-                    ..Default::default()
-                },
-            )
-            .await;
-        ws.close().await;
-        rows?.into_iter().next()
-    };
-    if let Some(t) = first {
-        let pair = format!("{},{}", t.a, t.b);
-        let file = out("lift-objects.png");
-        plot::run(ctx, parsed(&[&id, "--pair", &pair, "--class", "lift", "--out", &file])?).await?;
-    }
+    // The paper's Fig. 3: every lift recording's (lift_m, gripper) trend and their mean,
+    // peaking at t = 6 where the robot grips the object and raises it.
+    let file = out("lift-objects.png");
+    plot::run(ctx, parsed(&[&id, "--pair", "lift_m,gripper", "--class", "lift", "--out", &file])?)
+        .await?;
 
     step(
         5,
