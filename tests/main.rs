@@ -7,6 +7,7 @@ mod bounds;
 mod demo;
 mod feedback;
 mod import;
+mod import_once;
 mod integrity;
 mod isolation;
 mod mine;

@@ -61,7 +61,9 @@ fn an_import_killed_at_any_step_leaves_no_half_dataset_and_can_be_redone() {
             .filter(|n| n.starts_with(".dfr-") && n.ends_with(".tmp"))
             .collect();
         if point == "import:written" {
-            assert_eq!(hidden.len(), 1, "killed while its temporary file existed: {hidden:?}");
+            // The dataset's temporary file, and the copy of the input the import reads.
+            assert_eq!(hidden.len(), 2, "killed while its temporary files existed: {hidden:?}");
+            assert!(hidden.iter().any(|n| n.contains("-spool-")), "{hidden:?}");
         }
         assert_eq!(dataset_names(&t), ["mira"], "{point}: no half dataset is listed");
         assert_sound(&t, point);

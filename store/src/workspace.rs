@@ -86,6 +86,19 @@ pub enum ImportOutcome {
     Replaced(DatasetSummary),
 }
 
+/// What the catalog transaction of an import decided.
+enum Committed {
+    /// The name was free.
+    New,
+    /// The name holds this very content: nothing was written.
+    Unchanged,
+    /// The name held other content; `old_file` is the file its row named.
+    Replaced {
+        /// The replaced row's file, relative to the workspace.
+        old_file: String,
+    },
+}
+
 /// An open workspace.
 #[derive(Debug)]
 pub struct Workspace {
@@ -214,11 +227,21 @@ impl Workspace {
         Ok(dir)
     }
 
+    /// The folder where an import copies its input before reading it (see
+    /// [`dfr_core::sources::open_once`]): the workspace's datasets folder, where every temporary
+    /// file of an import lives, so that `dfr doctor` and the next process see a killed one's.
+    pub fn spool_folder(root: &Path) -> PathBuf {
+        root.join(DATASETS_DIR)
+    }
+
     /// Imports every object of `source` as dataset `name`.
     ///
     /// The source has validated its input already, so what can fail here is the disk or the
     /// catalog; either way nothing becomes visible: the temporary file is removed and the
-    /// transaction rolled back.
+    /// transaction rolled back. Whether the name is free, holds the same content or is to be
+    /// replaced is decided inside the catalog transaction that swaps the row, so two imports of
+    /// one name at once cannot both replace the same old row (which left the first one's file
+    /// named by nothing).
     pub async fn import(
         &self,
         source: &mut dyn PanelSource,
@@ -234,37 +257,60 @@ impl Workspace {
         let datasets_dir = self.root.join(DATASETS_DIR);
         let written = write_temp(&datasets_dir, source, progress)?;
         dfr_core::fault::point("import:written");
+        if written.objects.is_empty() {
+            // The importers refuse an input without objects; this keeps it so for any source.
+            return Err(StoreError::Source(dfr_core::SourceError::invalid(
+                dfr_core::Location::file(&origin),
+                "holds no objects: there is nothing to import",
+            )));
+        }
 
-        let existing = self.summary(name).await?;
-        if let Some(existing) = &existing {
-            if existing.content_hash == written.content_hash {
-                return Ok(ImportOutcome::Unchanged(existing.clone()));
-            }
-            if !replace {
-                return Err(StoreError::NameTaken {
-                    name: name.to_string(),
-                    origin: existing.origin.clone(),
-                });
-            }
-        }
-        let file = format!("{DATASETS_DIR}/{name}-{}.parquet", &written.content_hash[..16]);
-        self.commit_dataset(name, format, &origin, &sensors, written, &file).await?;
-        if let Some(old) = &existing
-            && old.file != file
+        let replaced = match self
+            .commit_dataset(name, format, &origin, &sensors, written, replace)
+            .await?
         {
-            // The old file is no longer named by the catalog; a failure here leaves an orphan.
-            let _ = std::fs::remove_file(self.root.join(&old.file));
+            Committed::Unchanged => return Ok(ImportOutcome::Unchanged(self.require(name).await?)),
+            Committed::New => None,
+            Committed::Replaced { old_file } => Some(old_file),
+        };
+        if let Some(old_file) = &replaced {
+            self.remove_unnamed_file(old_file).await;
         }
-        let summary = self.summary(name).await?.ok_or_else(|| StoreError::UnknownDataset {
-            name: name.to_string(),
-            workspace: self.root.clone(),
-            known: String::new(),
-        })?;
-        Ok(if existing.is_some() {
+        let summary = self.require(name).await?;
+        Ok(if replaced.is_some() {
             ImportOutcome::Replaced(summary)
         } else {
             ImportOutcome::Imported(summary)
         })
+    }
+
+    /// Removes the dataset file `file` (relative to the workspace) if no catalog row names it,
+    /// deciding under the catalog's write lock: no import can commit a row naming it meanwhile
+    /// (an import renames its file into place inside its own write transaction), so a file
+    /// another import has just given the same name is never removed. A failure leaves an
+    /// orphan, which `dfr doctor` reports.
+    async fn remove_unnamed_file(&self, file: &str) {
+        let attempt = async {
+            let err = self.catalog_err();
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+            let named: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM datasets WHERE file = ?")
+                .bind(file)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(&err)?;
+            if named == 0 {
+                let path = self.root.join(file);
+                match std::fs::remove_file(&path) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(source) => return Err(StoreError::Io { path, source }),
+                }
+            }
+            tx.rollback().await.map_err(&err)
+        };
+        if let Err(e) = attempt.await {
+            tracing::warn!("could not remove the replaced dataset file {file}: {e}");
+        }
     }
 
     async fn commit_dataset(
@@ -274,10 +320,26 @@ impl Workspace {
         origin: &str,
         sensors: &[SensorMeta],
         written: WrittenDataset,
-        file: &str,
-    ) -> Result<(), StoreError> {
+        replace: bool,
+    ) -> Result<Committed, StoreError> {
+        let file = &format!("{DATASETS_DIR}/{name}-{}.parquet", &written.content_hash[..16]);
         let err = self.catalog_err();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+        let existing: Option<(String, String, String)> =
+            sqlx::query_as("SELECT content_hash, file, origin FROM datasets WHERE name = ?")
+                .bind(name)
+                .fetch_optional(&mut *tx)
+                .await
+                .map_err(&err)?;
+        let outcome = match existing {
+            None => Committed::New,
+            // Dropping the transaction rolls it back, and `written` removes its file.
+            Some((hash, _, _)) if hash == written.content_hash => return Ok(Committed::Unchanged),
+            Some((_, _, origin)) if !replace => {
+                return Err(StoreError::NameTaken { name: name.to_string(), origin });
+            }
+            Some((_, old_file, _)) => Committed::Replaced { old_file },
+        };
         sqlx::query("DELETE FROM datasets WHERE name = ?")
             .bind(name)
             .execute(&mut *tx)
@@ -347,7 +409,8 @@ impl Workspace {
             let _ = std::fs::remove_file(&final_path);
             return Err(err(e));
         }
-        sync_dir(&self.root.join(DATASETS_DIR))
+        sync_dir(&self.root.join(DATASETS_DIR))?;
+        Ok(outcome)
     }
 
     /// Every dataset, by name.

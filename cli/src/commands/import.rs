@@ -36,7 +36,8 @@ impl From<FormatArg> for Format {
 /// Options of `dfr import`.
 #[derive(Debug, Args)]
 pub struct ImportArgs {
-    /// The file to import.
+    /// The file to import; `-` reads standard input (then --format is needed). The input is
+    /// read once, so a pipe, a FIFO or `<(command)` imports as a file does.
     file: PathBuf,
     /// The dataset's name (default: the file name without its extension).
     #[arg(long)]
@@ -64,7 +65,7 @@ pub struct ImportArgs {
     split_column: String,
 }
 
-/// Validates the file, then imports it.
+/// Reads the input once into the workspace, validates that copy, then imports it.
 pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
     let name = match &args.name {
         Some(n) => n.clone(),
@@ -80,26 +81,36 @@ pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
         split_column: args.split_column,
         discrete: args.discrete,
     };
-    let format = args.format.map(Format::from).or_else(|| Format::from_path(&args.file));
-    let format_name = format.map_or("csv", Format::name);
-    tracing::info!("reading {} ({format_name})", args.file.display());
+    // Before anything is read: standard input has no extension to tell the format by.
+    let format = sources::format_of(&args.file, args.format.map(Format::from))?;
+    let shown = shown_name(&args.file);
+    tracing::info!("reading {shown} ({})", format.name());
     let started = std::time::Instant::now();
-    let spinner = progress::spinner(format!("checking {}", args.file.display()));
-    let opened = sources::open(&args.file, format, &options);
+    let spinner = progress::spinner(format!("checking {shown}"));
+    let spool_dir = Workspace::spool_folder(&ctx.workspace);
+    let opened = sources::open_once(&args.file, Some(format), &options, &spool_dir);
     spinner.finish_and_clear();
     let mut source = opened?;
     tracing::info!(
-        "validated {}: {} objects, {} sensors in {:.2} s",
-        args.file.display(),
+        "validated {shown}: {} objects, {} sensors in {:.2} s",
         source.object_count().map_or("?".to_string(), |n| n.to_string()),
         source.sensors().len(),
         started.elapsed().as_secs_f64()
     );
     let ws = ctx.workspace_for_writing().await?;
-    let outcome = import_into(&ws, source.as_mut(), &name, format_name, args.replace).await;
+    let outcome = import_into(&ws, source.as_mut(), &name, format.name(), args.replace).await;
     ws.close().await;
     report(&outcome?);
     Ok(())
+}
+
+/// How messages name the input: `stdin` for `-`.
+fn shown_name(file: &Path) -> String {
+    if file == Path::new(sources::spool::STDIN) {
+        "stdin".to_string()
+    } else {
+        file.display().to_string()
+    }
 }
 
 /// Imports a validated source with a progress bar.
@@ -145,6 +156,11 @@ pub fn report(outcome: &ImportOutcome) {
 }
 
 fn default_name(file: &Path) -> anyhow::Result<String> {
+    if file == Path::new(sources::spool::STDIN) {
+        anyhow::bail!(
+            "standard input has no file name to make a dataset name from; pass --name NAME"
+        );
+    }
     let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
     if check_dataset_name(stem).is_err() {
         anyhow::bail!(

@@ -15,6 +15,7 @@ pub mod conform;
 pub mod csv;
 mod long;
 pub mod parquet;
+pub mod spool;
 pub mod ts;
 
 /// A panel read object by object.
@@ -170,20 +171,63 @@ impl ImportOptions {
 }
 
 /// Opens `path` as a panel source, validating all of it first.
+///
+/// The source reads `path` twice (a validating pass, then a streaming one), so `path` must be a
+/// regular file: a pipe or a device is refused, as it would be empty the second time. `dfr
+/// import` reads its input once instead, through [`open_once`].
 pub fn open(
     path: &Path,
     format: Option<Format>,
     options: &ImportOptions,
 ) -> Result<Box<dyn PanelSource>, SourceError> {
-    let format = match format.or_else(|| Format::from_path(path)) {
-        Some(f) => f,
-        None => {
-            return Err(SourceError::invalid(
-                Location::file(path),
-                "cannot tell the format from the file name; pass --format csv|parquet|ts|arff",
-            ));
-        }
+    let format = format_of(path, format)?;
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+        return Err(SourceError::invalid(
+            Location::file(path),
+            "is not a regular file (a pipe, a device or a folder?): it would be read twice; \
+             save it to a file first",
+        ));
+    }
+    open_format(path, format, options)
+}
+
+/// Reads `input` (a path, or `-` for standard input: anything, a pipe or a FIFO too) exactly
+/// once into a temporary copy in `spool_dir` (a folder of the workspace), then opens that copy
+/// as a panel source, validating all of it: both passes of the importer read the same bytes,
+/// whatever happens to the input meanwhile. The copy goes when the source is dropped.
+///
+/// The format must be known before anything is read: from `format`, else from `input`'s
+/// extension (standard input has none, so `--format` is needed).
+pub fn open_once(
+    input: &Path,
+    format: Option<Format>,
+    options: &ImportOptions,
+    spool_dir: &Path,
+) -> Result<Box<dyn PanelSource>, SourceError> {
+    let format = format_of(input, format)?;
+    Ok(Box::new(spool::SpooledSource::open(input, format, options, spool_dir)?))
+}
+
+/// The format `format` names, else the one `path`'s extension names, else an error asking for
+/// `--format`.
+pub fn format_of(path: &Path, format: Option<Format>) -> Result<Format, SourceError> {
+    if let Some(f) = format.or_else(|| Format::from_path(path)) {
+        return Ok(f);
+    }
+    let (location, what) = if path == Path::new(spool::STDIN) {
+        (Location::file("stdin"), "standard input has no file name to tell the format by")
+    } else {
+        (Location::file(path), "cannot tell the format from the file name")
     };
+    Err(SourceError::invalid(location, format!("{what}; pass --format csv|parquet|ts|arff")))
+}
+
+/// Opens the regular file `path` as a panel source of `format`, validating all of it.
+pub(crate) fn open_format(
+    path: &Path,
+    format: Format,
+    options: &ImportOptions,
+) -> Result<Box<dyn PanelSource>, SourceError> {
     Ok(match format {
         Format::Csv => Box::new(csv::CsvSource::open(path, options)?),
         Format::Parquet => Box::new(parquet::ParquetSource::open(path, options)?),
