@@ -172,16 +172,18 @@ fn run_once(
 /// A named generated input: its batches and their schema.
 type InputCase = (&'static str, Vec<RecordBatch>, SchemaRef);
 
-/// Small inputs of a kind: typical, empty, one object, with nulls, with variable lengths.
+/// Small inputs of a kind: typical, empty, one object, with nulls, with variable lengths. The
+/// typical objects have 12 readings, so that stages resampling to the default T = 10 (which
+/// refuse a T above the longest object) accept them.
 fn inputs(kind: TableKind) -> Result<Vec<InputCase>, String> {
-    let typical = generate(kind, &[6, 6, 6, 6], false)?;
+    let typical = generate(kind, &[12, 12, 12, 12], false)?;
     let schema = typical.schema();
     Ok(vec![
         ("typical input", vec![typical], schema.clone()),
         ("empty input", Vec::new(), schema.clone()),
-        ("one object", vec![generate(kind, &[6], false)?], schema.clone()),
-        ("null readings", vec![generate(kind, &[6, 6, 6, 6], true)?], schema.clone()),
-        ("variable-length objects", vec![generate(kind, &[3, 9, 1, 6], false)?], schema),
+        ("one object", vec![generate(kind, &[12], false)?], schema.clone()),
+        ("null readings", vec![generate(kind, &[12, 12, 12, 12], true)?], schema.clone()),
+        ("variable-length objects", vec![generate(kind, &[3, 12, 1, 6], false)?], schema),
     ])
 }
 
