@@ -321,7 +321,7 @@ fn parquet_malformed() {
 
 #[test]
 fn parquet_empty() {
-    refused("zero.parquet", b"", &["zero.parquet", "not a readable Parquet file"]);
+    refused("zero.parquet", b"", &["zero.parquet", "is empty"]);
     let empty = long_parquet(&[], &[], &[], &[]);
     refused("norows.parquet", &empty, &["norows.parquet", "no data rows"]);
 }
@@ -411,7 +411,7 @@ fn ts_truncated() {
 
 #[test]
 fn ts_empty() {
-    refused("zero.ts", b"", &["zero.ts:1", "without an @data line"]);
+    refused("zero.ts", b"", &["zero.ts", "is empty"]);
     let text = format!("{TS_HEAD}\n# no objects\n");
     refused("header.ts", text.as_bytes(), &["header.ts:4", "no data lines after @data"]);
     let text = format!("{TS_HEAD}1,2:3,4:a\n::b\n");
@@ -506,7 +506,7 @@ fn arff_truncated() {
 
 #[test]
 fn arff_empty() {
-    refused("zero.arff", b"", &["zero.arff:1", "without an @data line"]);
+    refused("zero.arff", b"", &["zero.arff", "is empty"]);
     let text = format!("{ARFF_FLAT}% no rows\n\n");
     refused("header.arff", text.as_bytes(), &["header.arff:6", "no data rows after @data"]);
     let text = format!("{ARFF_FLAT}1,2,3,a\n?,?,?,b\n");
