@@ -117,7 +117,7 @@ fn main() -> ExitCode {
     memory::bound_malloc_arenas();
     quiet_broken_pipe();
     if let Ok(program) = std::env::current_exe() {
-        dfr_core::plugin_host::isolated::set_worker(dfr_core::plugin_host::isolated::Worker {
+        dfr_host::plugin_host::isolated::set_worker(dfr_host::plugin_host::isolated::Worker {
             program,
             args: vec!["plugin-worker".into()],
         });
@@ -162,7 +162,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Completions(args) => commands::completions::completions(Cli::command(), &args),
         Command::Man => commands::completions::man(Cli::command()),
         Command::PluginWorker => {
-            Ok(dfr_core::plugin_host::isolated::serve(std::io::stdin(), std::io::stdout().lock())?)
+            Ok(dfr_host::plugin_host::isolated::serve(std::io::stdin(), std::io::stdout().lock())?)
         }
     }
 }

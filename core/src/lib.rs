@@ -4,14 +4,10 @@
 //! that each piece is unit-tested on its own.
 
 pub mod atomic;
+pub mod digest;
 pub mod error;
-pub mod evaluation;
 pub mod fault;
 pub mod panel;
-pub mod pipeline;
-pub mod pipeline_file;
-pub mod plugin_host;
-pub mod protocol;
 pub mod resample;
 pub mod simulator;
 pub mod sources;

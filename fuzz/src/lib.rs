@@ -177,7 +177,7 @@ pub fn parquet(data: &[u8]) {
 /// Parses `data` as a pipeline file (the parsing layer: the stages are not looked up among
 /// plugins, which `resolve` does) and checks that an error names the file and a line of it.
 pub fn pipeline(data: &[u8]) {
-    use dfr_core::pipeline_file::PipelineFile;
+    use dfr_host::pipeline_file::PipelineFile;
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };

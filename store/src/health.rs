@@ -286,7 +286,7 @@ impl Workspace {
                     format!("{} bytes, the catalog recorded {bytes}", m.len()),
                     false,
                 )),
-                Ok(_) => match dfr_core::plugin_host::file_sha256(&path) {
+                Ok(_) => match dfr_core::digest::file_sha256(&path) {
                     Ok(found) if found == sha => {}
                     Ok(found) => health.problems.push(problem(
                         "file_mismatch",
@@ -428,7 +428,7 @@ impl Workspace {
                 Ok(m) if m.len() != digest.bytes => {
                     Err(format!("{} bytes, the catalog recorded {}", m.len(), digest.bytes))
                 }
-                Ok(_) => match dfr_core::plugin_host::file_sha256(&path) {
+                Ok(_) => match dfr_core::digest::file_sha256(&path) {
                     Ok(sha) if sha == digest.sha256 => Ok(()),
                     Ok(sha) => {
                         Err(format!("SHA-256 {sha}, the catalog recorded {}", digest.sha256))
@@ -577,7 +577,7 @@ impl Workspace {
             }
             let io = |source| StoreError::Io { path: path.clone(), source };
             let bytes = std::fs::metadata(&path).map_err(io)?.len();
-            let sha256 = dfr_core::plugin_host::file_sha256(&path).map_err(io)?;
+            let sha256 = dfr_core::digest::file_sha256(&path).map_err(io)?;
             out.push((relative(self.root(), &path), FileDigest { sha256, bytes }));
         }
         out.sort_by(|a, b| a.0.cmp(&b.0));

@@ -11,7 +11,7 @@ use arrow::datatypes::SchemaRef;
 use arrow::error::ArrowError;
 use clap::Args;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series};
-use dfr_core::pipeline::{FittedChain, StageSpec, plan};
+use dfr_host::pipeline::{FittedChain, StageSpec, plan};
 use dfr_core::resample::{Resampler, present_counts};
 use dfr_core::sources::PanelSource;
 use dfr_core::sources::parquet::ParquetSource;
@@ -545,7 +545,7 @@ fn file_size(path: &Path) -> String {
 /// Seconds per dFr value of the miner plugin on this machine, measured on a generated panel
 /// with as many sensors as the dataset (for `--dry-run`'s estimate).
 fn calibrate(
-    miner: &Arc<dfr_core::plugin_host::PluginLibrary>,
+    miner: &Arc<dfr_host::plugin_host::PluginLibrary>,
     sensors: usize,
 ) -> anyhow::Result<f64> {
     let sensors = sensors.max(2);

@@ -10,13 +10,13 @@ use arrow::datatypes::{Float64Type, SchemaRef};
 use clap::{Args, ValueEnum};
 use dfr_core::PanelSource;
 use dfr_core::atomic::AtomicFile;
-use dfr_core::evaluation::{Evaluation, Scored, evaluate};
+use dfr_host::evaluation::{Evaluation, Scored, evaluate};
 use dfr_core::panel::{PanelBatchBuilder, panel_schema, sensors_from_schema};
-use dfr_core::pipeline::{
+use dfr_host::pipeline::{
     FittedChain, MODEL_FORMAT, ModelSchema, SavedModel, StageSpec, Step, concat, plan,
 };
-use dfr_core::plugin_host::Discovery;
-use dfr_core::protocol::{WithSplit, stratified_split};
+use dfr_host::plugin_host::Discovery;
+use dfr_host::protocol::{WithSplit, stratified_split};
 use dfr_core::sources::conform::Conformed;
 use dfr_core::sources::{self, DiscreteDeclaration, ImportOptions};
 use dfr_plugin_sdk::{BatchReader, TableKind};

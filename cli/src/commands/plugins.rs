@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use arrow::array::RecordBatchReader;
 use clap::{Args, Subcommand};
-use dfr_core::plugin_host::{Discovery, check_plugin, search_path};
+use dfr_host::plugin_host::{Discovery, check_plugin, search_path};
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
 use serde_json::{Map, Value, json};
 

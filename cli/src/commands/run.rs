@@ -20,10 +20,10 @@ use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use arrow::error::ArrowError;
 use clap::Args;
 use dfr_core::Split;
-use dfr_core::evaluation::{Evaluation, evaluate};
-use dfr_core::pipeline::{ChainObserver, FittedChain, Step};
-use dfr_core::pipeline_file::{PipelineFile, ResolvedPipeline, SplitSpec};
-use dfr_core::protocol::{PivotKind, WithSplit};
+use dfr_host::evaluation::{Evaluation, evaluate};
+use dfr_host::pipeline::{ChainObserver, FittedChain, Step};
+use dfr_host::pipeline_file::{PipelineFile, ResolvedPipeline, SplitSpec};
+use dfr_host::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::{
     NewRun, OutputFormat, PIPELINE_OUTPUT, RUN_SUMMARIES, TrendSummariser, Workspace,

@@ -16,7 +16,7 @@ use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
-use crate::panel::SensorMeta;
+use dfr_core::panel::SensorMeta;
 use crate::plugin_host::{Discovery, HostError, IsolatedStage, PluginLibrary, StageInstance};
 use crate::protocol::{ConcatFeatures, Pivot, PivotKind};
 
@@ -568,7 +568,7 @@ impl SavedModel {
     /// and classified wrong without a word.
     ///
     /// Its T is read from a file, so it is bounded here before anything is sized by it: 0
-    /// (every reading) or 2 to [`MAX_TIMEPOINTS`](crate::resample::MAX_TIMEPOINTS).
+    /// (every reading) or 2 to [`MAX_TIMEPOINTS`](dfr_core::resample::MAX_TIMEPOINTS).
     pub fn schema(&self) -> Result<&ModelSchema, PipelineError> {
         let schema = self.schema.as_ref().ok_or_else(|| {
             PipelineError::Source(format!(
@@ -578,7 +578,7 @@ impl SavedModel {
             ))
         })?;
         let t = schema.timepoints;
-        let limit = crate::resample::MAX_TIMEPOINTS;
+        let limit = dfr_core::resample::MAX_TIMEPOINTS;
         if t != 0 && !usize::try_from(t).is_ok_and(|t| (2..=limit).contains(&t)) {
             return Err(PipelineError::Source(format!(
                 "the model's schema has timepoints {t}; a model's T is 0 (every reading) or 2 \

@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use crate::panel::Split;
+use dfr_core::panel::Split;
 
 /// Why a split cannot be made.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

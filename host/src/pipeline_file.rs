@@ -18,8 +18,8 @@ use serde::Deserialize;
 use serde_json::{Map, Value, json};
 use toml::Spanned;
 
-use crate::Location;
-use crate::panel::Split;
+use dfr_core::Location;
+use dfr_core::panel::Split;
 use crate::pipeline::{PipelineError, StageSpec, Step, plan};
 use crate::plugin_host::{Discovery, HostError, PluginLibrary};
 use crate::protocol::stratified_split;

@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dfr_core::pipeline_file::PipelineFile;
+use dfr_host::pipeline_file::PipelineFile;
 use dfr_core::sources::{self, Format, ImportOptions};
 use dfr_core::{SensorKind, Series, SourceError};
 

@@ -6,7 +6,6 @@
 
 use std::collections::HashMap;
 use std::ffi::{CStr, CString, c_void};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -22,7 +21,8 @@ use dfr_plugin_sdk::export::PanicSafeReader;
 use dfr_plugin_sdk::{BatchReader, PluginMetadata};
 use libloading::Library;
 use serde_json::{Map, Value};
-use sha2::{Digest, Sha256};
+
+pub use dfr_core::digest::file_sha256;
 
 use super::HostError;
 
@@ -56,21 +56,6 @@ impl std::fmt::Debug for PluginLibrary {
             .field("version", &self.metadata.version)
             .finish()
     }
-}
-
-/// The SHA-256 of a file, as hex.
-pub fn file_sha256(path: &Path) -> std::io::Result<String> {
-    let mut file = std::fs::File::open(path)?;
-    let mut hasher = Sha256::new();
-    let mut buf = vec![0u8; 1 << 16];
-    loop {
-        let n = file.read(&mut buf)?;
-        if n == 0 {
-            break;
-        }
-        hasher.update(&buf[..n]);
-    }
-    Ok(hex::encode(hasher.finalize()))
 }
 
 impl PluginLibrary {
