@@ -9,11 +9,9 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use dfr_core::SourceError;
-use dfr_core::panel::{RecordedObject, SensorMeta, Series, Split};
-use dfr_core::resample::{ResampleMode, Resampler};
-use dfr_core::sources::PanelSource;
 use dfr_plugin_normalise::Normaliser;
+use dfr_plugin_sdk::panel::{RecordedObject, SensorMeta, Series, Split};
+use dfr_plugin_sdk::resample::{ResampleMode, Resampler};
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{Params, Stage};
 
@@ -53,29 +51,6 @@ fn objects() -> Vec<RecordedObject> {
         .collect()
 }
 
-/// The objects as a panel source, handed out by clone (the clone is part of every variant).
-struct Objects<'a> {
-    objects: &'a [RecordedObject],
-    sensors: Vec<SensorMeta>,
-    next: usize,
-}
-
-impl PanelSource for Objects<'_> {
-    fn sensors(&self) -> &[SensorMeta] {
-        &self.sensors
-    }
-    fn object_count(&self) -> Option<usize> {
-        Some(self.objects.len())
-    }
-    fn next_object(&mut self) -> Result<Option<RecordedObject>, SourceError> {
-        self.next += 1;
-        Ok(self.objects.get(self.next - 1).cloned())
-    }
-    fn origin(&self) -> String {
-        "bench".into()
-    }
-}
-
 fn resample(c: &mut Criterion) {
     let objects = objects();
     let mut group = c.benchmark_group("resample");
@@ -101,11 +76,10 @@ fn normalise(c: &mut Criterion) {
         b.iter(|| {
             let params = json!({"timepoints": 10, "resample": "pick", "mode": "train"});
             let mut n =
-                Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default()))
-                    .expect("valid");
-            let mut source = Objects { objects: &objects, sensors: sensors(), next: 0 };
-            n.fit_objects(&mut source).expect("fits");
+                Normaliser::new(Params::of::<Normaliser>(params).expect("valid")).expect("valid");
             let sensors = sensors();
+            // The clone is part of every variant.
+            n.fit_objects(&sensors, objects.iter().cloned().map(Ok)).expect("fits");
             for o in &objects {
                 black_box(n.normalise(&sensors, o.clone()).expect("normalises"));
             }

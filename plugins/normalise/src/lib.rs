@@ -3,22 +3,20 @@
 //! the minimum and maximum fitted on the training rows (or on all rows in `whole` mode), applied
 //! with clipping; a constant sensor maps to 0. Its fitted state is the per-sensor range.
 
-use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series, Split};
-use dfr_core::resample::{MAX_TIMEPOINTS, ResampleMode, Resampler};
-use dfr_core::sources::PanelSource;
-use dfr_core::sources::parquet::ParquetSource;
 use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
 use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
 use dfr_plugin_sdk::arrow::error::ArrowError;
+use dfr_plugin_sdk::output::BATCH_ROWS;
+use dfr_plugin_sdk::panel::{
+    PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series, Split,
+};
+use dfr_plugin_sdk::resample::{MAX_TIMEPOINTS, ResampleMode, Resampler};
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind,
+    BatchReader, FromParams, PanelObjects, ParamSpec, ParamType, Params, PluginMetadata, Stage,
+    StageError, StageKind, TableKind,
 };
 use serde::{Deserialize, Serialize};
-
-/// Rows per output batch.
-const BATCH_ROWS: usize = 64 * 1024;
 
 /// The range of one continuous sensor (None for discrete sensors, which are encoded instead).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -74,31 +72,70 @@ pub struct Normaliser {
     state: Option<NormaliserState>,
 }
 
-fn objects(input: BatchReader) -> Result<ParquetSource, StageError> {
-    ParquetSource::from_batches(input, "normalise input")
-        .map_err(|e| StageError::Input(e.to_string()))
+/// The normaliser's parameters, each declared once (see [`FromParams`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormaliseParams {
+    /// The resampler (`None`: `timepoints = 0`, every reading kept).
+    pub resampler: Option<Resampler>,
+    /// Where the ranges are fitted.
+    pub fit_on: FitOn,
+}
+
+impl FromParams for NormaliseParams {
+    fn specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new(
+                "timepoints",
+                ParamType::Int,
+                json!(10),
+                &format!(
+                    "T, points per object: 2 to the longest object's readings, at most \
+                     {MAX_TIMEPOINTS} (0: keep every reading)"
+                ),
+            )
+            .range(Some(0.0), Some(MAX_TIMEPOINTS as f64)),
+            ParamSpec::new("resample", ParamType::String, json!("pick"), "how the T points are taken")
+                .choices(&["pick", "interpolate", "mean"]),
+            ParamSpec::new(
+                "mode",
+                ParamType::String,
+                json!("train"),
+                "fit the ranges on the train rows or on all rows",
+            )
+            .choices(&["train", "whole"]),
+        ]
+    }
+
+    fn from_params(params: &Params) -> Result<Self, StageError> {
+        let mode: ResampleMode = params.parse("resample")?;
+        let resampler = match params.usize("timepoints")? {
+            0 => None,
+            t => Some(Resampler::new(t, mode)?),
+        };
+        let fit_on = if params.str("mode")? == "whole" { FitOn::Whole } else { FitOn::Train };
+        Ok(NormaliseParams { resampler, fit_on })
+    }
 }
 
 impl Normaliser {
     fn resample(&self, object: RecordedObject) -> Result<RecordedObject, StageError> {
         match &self.resampler {
-            Some(r) => r.resample(&object).map_err(|e| StageError::Input(e.to_string())),
+            Some(r) => r.resample(&object),
             None => Ok(object),
         }
     }
 
-    /// Fits the ranges on the objects of a stream.
+    /// Fits the ranges on `objects`, a panel's objects with these sensors.
     pub fn fit_objects(
         &mut self,
-        source: &mut dyn PanelSource,
+        sensors: &[SensorMeta],
+        objects: impl IntoIterator<Item = Result<RecordedObject, StageError>>,
     ) -> Result<NormaliserState, StageError> {
-        let sensors = source.sensors().to_vec();
         let mut ranges: Vec<Option<Range>> = vec![None; sensors.len()];
         let mut any = false;
         let mut longest = 0;
-        while let Some(object) =
-            source.next_object().map_err(|e| StageError::Input(e.to_string()))?
-        {
+        for object in objects {
+            let object = object?;
             longest = longest.max(object.len());
             if self.fit_on == FitOn::Train && object.split != Some(Split::Train) {
                 continue;
@@ -120,8 +157,7 @@ impl Normaliser {
         if let Some(r) = &self.resampler
             && any
         {
-            r.check_longest(longest, "the input")
-                .map_err(|e| StageError::InvalidArgument(e.to_string()))?;
+            r.check_longest(longest, "the input")?;
         }
         if !any {
             return Err(StageError::Input(match self.fit_on {
@@ -197,58 +233,19 @@ impl Stage for Normaliser {
             input: TableKind::Panel,
             output: TableKind::Panel,
             fitted: true,
-            parameters: vec![
-                ParamSpec::new(
-                    "timepoints",
-                    ParamType::Int,
-                    json!(10),
-                    &format!(
-                        "T, points per object: 2 to the longest object's readings, at most \
-                         {MAX_TIMEPOINTS} (0: keep every reading)"
-                    ),
-                )
-                .range(Some(0.0), Some(MAX_TIMEPOINTS as f64)),
-                ParamSpec::new(
-                    "resample",
-                    ParamType::String,
-                    json!("pick"),
-                    "how the T points are taken",
-                )
-                .choices(&["pick", "interpolate", "mean"]),
-                ParamSpec::new(
-                    "mode",
-                    ParamType::String,
-                    json!("train"),
-                    "fit the ranges on the train rows or on all rows",
-                )
-                .choices(&["train", "whole"]),
-            ],
+            parameters: NormaliseParams::specs(),
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        let timepoints = params.i64("timepoints")?;
-        let mode: ResampleMode =
-            params.str("resample")?.parse().map_err(StageError::InvalidArgument)?;
-        let resampler = match timepoints {
-            0 => None,
-            t => {
-                let t = usize::try_from(t).map_err(|_| {
-                    StageError::InvalidArgument(format!("timepoints is {t}, below 0"))
-                })?;
-                Some(
-                    Resampler::new(t, mode)
-                        .map_err(|e| StageError::InvalidArgument(e.to_string()))?,
-                )
-            }
-        };
-        let fit_on = if params.str("mode")? == "whole" { FitOn::Whole } else { FitOn::Train };
+        let NormaliseParams { resampler, fit_on } = params.read()?;
         Ok(Normaliser { resampler, fit_on, state: None })
     }
 
     fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
-        let mut source = objects(input)?;
-        let state = self.fit_objects(&mut source)?;
+        let objects = PanelObjects::new(input)?;
+        let sensors = objects.sensors().to_vec();
+        let state = self.fit_objects(&sensors, objects)?;
         serde_json::to_vec(&state).map_err(|e| StageError::InvalidArgument(e.to_string()))
     }
 
@@ -260,7 +257,7 @@ impl Stage for Normaliser {
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
-        let source = objects(input)?;
+        let source = PanelObjects::new(input)?;
         let sensors = source.sensors().to_vec();
         let state = self.state.as_ref().ok_or_else(|| {
             StageError::InvalidArgument(
@@ -296,7 +293,7 @@ impl Stage for Normaliser {
 
 struct NormalisedStream {
     normaliser: Normaliser,
-    source: ParquetSource,
+    source: PanelObjects,
     sensors: Vec<SensorMeta>,
     builder: PanelBatchBuilder,
     schema: SchemaRef,
@@ -308,18 +305,15 @@ impl Iterator for NormalisedStream {
 
     fn next(&mut self) -> Option<Self::Item> {
         while !self.done && self.builder.rows() < BATCH_ROWS {
-            match self.source.next_object() {
-                Ok(Some(object)) => match self.normaliser.normalise(&self.sensors, object) {
-                    Ok(o) => self.builder.push(&o),
-                    Err(e) => {
-                        self.done = true;
-                        return Some(Err(ArrowError::ExternalError(Box::new(e))));
-                    }
-                },
+            let object = self.source.next().transpose().and_then(|object| {
+                object.map(|o| self.normaliser.normalise(&self.sensors, o)).transpose()
+            });
+            match object {
+                Ok(Some(o)) => self.builder.push(&o),
                 Ok(None) => self.done = true,
                 Err(e) => {
                     self.done = true;
-                    return Some(Err(ArrowError::ExternalError(Box::new(e))));
+                    return Some(Err(e.into()));
                 }
             }
         }
@@ -368,26 +362,14 @@ mod tests {
         }
     }
 
-    struct Objects(Vec<RecordedObject>, Vec<SensorMeta>);
-    impl PanelSource for Objects {
-        fn sensors(&self) -> &[SensorMeta] {
-            &self.1
-        }
-        fn object_count(&self) -> Option<usize> {
-            Some(self.0.len())
-        }
-        fn next_object(&mut self) -> Result<Option<RecordedObject>, dfr_core::SourceError> {
-            Ok(if self.0.is_empty() { None } else { Some(self.0.remove(0)) })
-        }
-        fn origin(&self) -> String {
-            String::new()
-        }
+    /// Objects as the normaliser reads them.
+    fn each(objects: Vec<RecordedObject>) -> impl Iterator<Item = Result<RecordedObject, StageError>> {
+        objects.into_iter().map(Ok)
     }
 
     fn normaliser(mode: &str) -> Normaliser {
-        let params = json!({"timepoints": 0, "resample": "pick", "mode": mode});
-        Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default()))
-            .expect("valid")
+        let params = json!({"timepoints": 0, "mode": mode});
+        Normaliser::new(Params::of::<Normaliser>(params).expect("valid")).expect("valid")
     }
 
     #[test]
@@ -395,8 +377,7 @@ mod tests {
         let mut n = normaliser("train");
         let train = object("a", Split::Train, vec![-2.0, 2.0], vec![Some(0), Some(2)]);
         let test = object("b", Split::Test, vec![-10.0, 0.0], vec![Some(1), None]);
-        let mut src = Objects(vec![train.clone(), test.clone()], sensors());
-        let state = n.fit_objects(&mut src).expect("fits");
+        let state = n.fit_objects(&sensors(), each(vec![train.clone(), test.clone()])).expect("fits");
         assert_eq!(
             state.sensors[0].1,
             Some(Range { min: -2.0, max: 2.0 }),
@@ -427,8 +408,7 @@ mod tests {
         let mut n = normaliser("whole");
         let a = object("a", Split::Train, vec![3.0, 3.0], vec![Some(0), Some(0)]);
         let b = object("b", Split::Test, vec![3.0, 3.0], vec![Some(0), Some(0)]);
-        let mut src = Objects(vec![a, b.clone()], sensors());
-        n.fit_objects(&mut src).expect("fits");
+        n.fit_objects(&sensors(), each(vec![a, b.clone()])).expect("fits");
         let out = n.normalise(&sensors(), b).expect("normalises");
         assert_eq!(out.series[0], Series::Continuous(vec![0.0, 0.0]));
     }
@@ -436,32 +416,62 @@ mod tests {
     #[test]
     fn t_beyond_the_longest_object_or_the_limit_is_refused() {
         let with = |t: i64| {
-            let params = json!({"timepoints": t, "resample": "pick", "mode": "whole"});
-            Normaliser::new(Params::new(params.as_object().cloned().unwrap_or_default()))
+            let params = json!({"timepoints": t, "mode": "whole"});
+            Normaliser::new(Params::of::<Normaliser>(params)?)
         };
         let e = with(10_000_000_000).expect_err("above the limit").to_string();
-        assert!(e.contains("above the limit of 1000000"), "{e}");
+        assert!(e.contains("above its maximum 1000000"), "{e}");
         assert!(with(-3).is_err());
         // Objects of 2 and 3 readings: T = 3 fits, T = 4 only repeats readings.
         let objects = || {
-            Objects(
-                vec![
-                    object("a", Split::Train, vec![1.0, 2.0], vec![Some(0), Some(1)]),
-                    object("b", Split::Test, vec![1.0, 2.0, 3.0], vec![None, None, None]),
-                ],
-                sensors(),
-            )
+            each(vec![
+                object("a", Split::Train, vec![1.0, 2.0], vec![Some(0), Some(1)]),
+                object("b", Split::Test, vec![1.0, 2.0, 3.0], vec![None, None, None]),
+            ])
         };
-        with(3).expect("valid").fit_objects(&mut objects()).expect("T = 3 fits");
-        let e = with(4).expect("valid").fit_objects(&mut objects()).expect_err("T = 4").to_string();
+        with(3).expect("valid").fit_objects(&sensors(), objects()).expect("T = 3 fits");
+        let e = with(4)
+            .expect("valid")
+            .fit_objects(&sensors(), objects())
+            .expect_err("T = 4")
+            .to_string();
         assert!(e.contains("timepoints is 4") && e.contains("has 3 readings"), "{e}");
+    }
+
+    #[test]
+    fn fit_and_apply_read_and_write_panel_batches() {
+        use dfr_plugin_sdk::arrow::array::{Array, AsArray, RecordBatchIterator};
+        use dfr_plugin_sdk::arrow::datatypes::Float64Type;
+        let objects = vec![
+            object("a", Split::Train, vec![-2.0, 0.0, 2.0], vec![Some(0), None, Some(2)]),
+            object("b", Split::Test, vec![4.0, 1.0, -8.0], vec![Some(1), Some(1), Some(1)]),
+        ];
+        let batch = || {
+            let mut builder = PanelBatchBuilder::new(&sensors());
+            objects.iter().for_each(|o| builder.push(o));
+            let batch = builder.finish();
+            let schema = batch.schema();
+            Box::new(RecordBatchIterator::new([Ok(batch)], schema)) as BatchReader
+        };
+        let mut n = normaliser("train");
+        let state = n.fit(batch()).expect("fits");
+        let mut restored = normaliser("train");
+        restored.load_state(&state).expect("loads");
+        let out: Vec<RecordBatch> =
+            restored.apply(batch()).expect("applies").collect::<Result<_, _>>().expect("reads");
+        assert_eq!(out.len(), 1);
+        TableKind::Panel.check_schema(&out[0].schema()).expect("a panel");
+        let v: Vec<f64> = out[0].column(4).as_primitive::<Float64Type>().values().to_vec();
+        assert_eq!(v, vec![0.0, 0.5, 1.0, 1.0, 0.75, 0.0], "fitted on a, clipped for b");
+        let g = out[0].column(5).as_primitive::<Float64Type>();
+        assert_eq!((g.value(0), g.is_null(1), g.value(3)), (0.5 / 3.0, true, 1.5 / 3.0));
     }
 
     #[test]
     fn no_train_rows_is_an_error() {
         let mut n = normaliser("train");
-        let mut src = Objects(vec![object("b", Split::Test, vec![1.0], vec![None])], sensors());
-        let e = n.fit_objects(&mut src).expect_err("nothing to fit on");
+        let objects = each(vec![object("b", Split::Test, vec![1.0], vec![None])]);
+        let e = n.fit_objects(&sensors(), objects).expect_err("nothing to fit on");
         assert!(e.to_string().contains("split = train"), "{e}");
     }
 }

@@ -122,13 +122,24 @@ fn guard(err: *mut DfrError, body: impl FnOnce() -> Result<(), StageError>) -> i
 /// Called by the host through the table; `cell` is the library's own static.
 pub unsafe fn metadata_json<S: Stage>(cell: &'static OnceLock<CString>) -> *const c_char {
     cell.get_or_init(|| {
-        let json = catch_unwind(|| serde_json::to_string(&S::metadata()))
+        let json = catch_unwind(metadata_value::<S>)
             .ok()
             .and_then(Result::ok)
+            .and_then(|v| serde_json::to_string(&v).ok())
             .unwrap_or_else(|| "{}".to_string());
         CString::new(json).unwrap_or_default()
     })
     .as_ptr()
+}
+
+/// The metadata JSON of stage `S`: its [`PluginMetadata`](crate::PluginMetadata) with the
+/// [`value_column`](crate::VALUE_COLUMN_KEY) it names, if any.
+pub fn metadata_value<S: Stage>() -> Result<Value, serde_json::Error> {
+    let mut value = serde_json::to_value(S::metadata())?;
+    if let (Some(name), Value::Object(map)) = (S::value_column(), &mut value) {
+        map.insert(crate::VALUE_COLUMN_KEY.to_string(), Value::String(name.to_string()));
+    }
+    Ok(value)
 }
 
 /// `create` for stage `S`.

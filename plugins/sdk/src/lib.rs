@@ -1,6 +1,11 @@
-//! The dfr plugin SDK: the C ABI ([`abi`]), plugin metadata and parameter schemas
-//! ([`metadata`]), the [`Stage`] trait a plugin author implements, and [`export_plugin!`],
-//! which turns a `Stage` into a shared library's one C entry point.
+//! The dfr plugin SDK: the C ABI ([`abi`], also as the C header `include/dfr_plugin.h`), plugin
+//! metadata and parameter schemas ([`metadata`]) read typed through [`FromParams`], the
+//! [`Stage`] trait a plugin author implements, and [`export_plugin!`], which turns a `Stage`
+//! into a shared library's one C entry point. Beside them, what stages share: the panel model
+//! ([`panel`]) and resampler ([`resample`]), the one reader of objects from batches
+//! ([`ObjectReader`], [`PanelObjects`], [`TrendObjects`]), sensor pairs ([`pairs`]), the
+//! builders of trends and features tables ([`output`]), and the crate template of
+//! `dfr plugins new` ([`template`]).
 //!
 //! ```ignore
 //! struct MyMiner { /* … */ }
@@ -16,16 +21,27 @@ pub mod evaluation;
 pub mod export;
 pub mod metadata;
 mod objects;
+pub mod output;
+pub mod pairs;
+pub mod panel;
+pub mod resample;
 mod stage;
+pub mod template;
 mod trend_summary;
 
 pub use arrow;
 pub use metadata::{
-    ParamSpec, ParamType, PluginMetadata, StageKind, TableKind, features_schema, trends_schema,
+    DEFAULT_VALUE_COLUMN, ParamSpec, ParamType, PluginMetadata, StageKind, TableKind,
+    VALUE_COLUMN_KEY, features_schema, trends_schema, value_column,
 };
-pub use objects::{WholeObjects, object_ranges};
+pub use objects::{
+    ObjectReader, ObjectRows, ObjectTrends, PanelObjects, Trend, TrendObjects, WholeObjects,
+    object_ranges,
+};
+pub use output::{FeaturesBuilder, Keys, TrendsBuilder};
+pub use pairs::{SensorPairs, parse_pair, parse_pairs};
 pub use serde_json;
-pub use stage::{BatchReader, Params, Stage, StageError, train_rows};
+pub use stage::{BatchReader, FromParams, Params, Stage, StageError, train_rows};
 pub use trend_summary::TrendSummary;
 
 /// The prefix of every plugin library's file name, after the platform's `lib`.

@@ -155,7 +155,8 @@ pub fn features_schema(names: &[String]) -> arrow::datatypes::SchemaRef {
 }
 
 /// The schema of a trends table, as every miner writes it: `object_id, label, split, a, b, t,
-/// dfr` (t 1-based, dfr nullable), tagged `dfr.table = trends`.
+/// dfr` (t 1-based, dfr nullable), tagged `dfr.table = trends` (docs/plugins.md, "The trends
+/// layout").
 pub fn trends_schema() -> arrow::datatypes::SchemaRef {
     use arrow::datatypes::Field;
     let fields = vec![
@@ -308,6 +309,31 @@ pub struct PluginMetadata {
     pub parameters: Vec<ParamSpec>,
 }
 
+/// The value column of a miner that does not name one.
+pub const DEFAULT_VALUE_COLUMN: &str = "dfr";
+
+/// The key of the metadata JSON by which a miner names its value column: what the values of
+/// its trends are called, the label of counts, tables and plots (`lagdiff`, `corr`). Optional;
+/// without it the name is [`DEFAULT_VALUE_COLUMN`]. The trends table's column keeps the name
+/// `dfr` whatever it says (docs/plugins.md, "The trends layout"). A Rust stage sets it with
+/// [`Stage::value_column`](crate::Stage::value_column); the SDK adds it to the JSON.
+pub const VALUE_COLUMN_KEY: &str = "value_column";
+
+/// The value column named by a plugin's metadata JSON ([`VALUE_COLUMN_KEY`], default `dfr`).
+pub fn value_column(metadata_json: &Value) -> &str {
+    metadata_json.get(VALUE_COLUMN_KEY).and_then(Value::as_str).unwrap_or(DEFAULT_VALUE_COLUMN)
+}
+
+/// Checks a value column's name: non-empty letters, digits, `_` or `-`.
+pub fn check_value_column(name: &str) -> Result<(), String> {
+    let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-'));
+    if ok {
+        Ok(())
+    } else {
+        Err(format!("value_column '{name}' must be non-empty letters, digits, '_' or '-'"))
+    }
+}
+
 impl PluginMetadata {
     /// Checks the metadata itself: a usable name, a version, unique parameters whose defaults
     /// satisfy their own specs.
@@ -342,31 +368,40 @@ impl PluginMetadata {
     /// The parameters a stage runs with: `given` checked against the schema (an unknown name,
     /// a wrong type or a value out of range is an error naming it), with defaults filled in.
     pub fn resolve_params(&self, given: &Map<String, Value>) -> Result<Map<String, Value>, String> {
-        for name in given.keys() {
-            if !self.parameters.iter().any(|p| &p.name == name) {
-                let known: Vec<&str> = self.parameters.iter().map(|p| p.name.as_str()).collect();
-                return Err(format!(
-                    "plugin '{}' has no parameter '{name}' (parameters: {})",
-                    self.name,
-                    if known.is_empty() { "none".to_string() } else { known.join(", ") }
-                ));
-            }
-        }
-        let mut resolved = Map::new();
-        for p in &self.parameters {
-            match given.get(&p.name) {
-                Some(v) => {
-                    p.check(v).map_err(|e| format!("plugin '{}': {e}", self.name))?;
-                    resolved.insert(p.name.clone(), v.clone());
-                }
-                None if !p.default.is_null() => {
-                    resolved.insert(p.name.clone(), p.default.clone());
-                }
-                None => {}
-            }
-        }
-        Ok(resolved)
+        resolve(&self.name, &self.parameters, given)
     }
+}
+
+/// The one check of parameters against a schema (see [`PluginMetadata::resolve_params`]);
+/// `plugin` names the plugin in messages.
+pub fn resolve(
+    plugin: &str,
+    specs: &[ParamSpec],
+    given: &Map<String, Value>,
+) -> Result<Map<String, Value>, String> {
+    for name in given.keys() {
+        if !specs.iter().any(|p| &p.name == name) {
+            let known: Vec<&str> = specs.iter().map(|p| p.name.as_str()).collect();
+            return Err(format!(
+                "plugin '{plugin}' has no parameter '{name}' (parameters: {})",
+                if known.is_empty() { "none".to_string() } else { known.join(", ") }
+            ));
+        }
+    }
+    let mut resolved = Map::new();
+    for p in specs {
+        match given.get(&p.name) {
+            Some(v) => {
+                p.check(v).map_err(|e| format!("plugin '{plugin}': {e}"))?;
+                resolved.insert(p.name.clone(), v.clone());
+            }
+            None if !p.default.is_null() => {
+                resolved.insert(p.name.clone(), p.default.clone());
+            }
+            None => {}
+        }
+    }
+    Ok(resolved)
 }
 
 #[cfg(test)]

@@ -1,13 +1,29 @@
-//! Re-grouping a stream of long tables (panel or trends rows, sorted by object) so that every
-//! batch holds whole objects: stages that work per object (miners, filters) can then process a
-//! batch's objects independently — in parallel — without state across batches.
+//! The one batches-to-objects reader, for every table kind: a stream of long tables (panel,
+//! trends, features or predictions rows, grouped by object) read object by object.
+//!
+//! - [`WholeObjects`] re-groups the stream so that every batch holds whole objects, for stages
+//!   that process a batch's objects together (in parallel, as the dFr miner does); with
+//!   [`object_ranges`] a batch is cut into its objects.
+//! - [`ObjectReader`] hands out one object at a time as an [`ObjectRows`] (its rows, id, label
+//!   and split), checking what every kind promises: an `object_id` and a label on every row, one
+//!   label and one split per object, and the rows of an object together.
+//! - [`PanelObjects`] decodes a panel's objects into [`RecordedObject`]s (readings in time
+//!   order, discrete sensors as state indices); [`TrendObjects`] gives each object's trends
+//!   ([`ObjectTrends`]: per pair the values by t and the rows they came from).
+//!
+//! Memory holds at most one input batch plus one object, whatever the number of objects.
 
-use arrow::array::{AsArray, RecordBatch};
+use std::collections::{HashMap, HashSet, VecDeque};
+
+use arrow::array::{Array, AsArray, RecordBatch, StringArray};
 use arrow::compute::{cast, concat_batches};
-use arrow::datatypes::DataType;
+use arrow::datatypes::{DataType, Float64Type, Int64Type, SchemaRef};
 use arrow::error::ArrowError;
 
 use crate::BatchReader;
+use crate::metadata::TableKind;
+use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, Series, Split};
+use crate::stage::StageError;
 
 /// Batches of whole objects from a stream whose first column is `object_id` and whose rows are
 /// grouped by object. An object split across input batches is joined; memory holds at most one
@@ -89,6 +105,388 @@ pub fn object_ranges(batch: &RecordBatch) -> Result<Vec<(usize, usize)>, ArrowEr
         start = end;
     }
     Ok(ranges)
+}
+
+
+/// Column `i` of `batch` as Utf8 (any text type reads the same).
+fn text(batch: &RecordBatch, i: usize) -> Result<StringArray, StageError> {
+    let column = cast(batch.column(i), &DataType::Utf8)?;
+    column.as_string_opt::<i32>().cloned().ok_or_else(|| {
+        StageError::Input(format!("column '{}' is not text", batch.schema().field(i).name()))
+    })
+}
+
+/// The rows of one object, with its keys: what [`ObjectReader`] hands out.
+#[derive(Debug, Clone)]
+pub struct ObjectRows {
+    /// The object's identifier.
+    pub id: String,
+    /// Its class label.
+    pub label: String,
+    /// Its split (`train`, `test`), if it has one.
+    pub split: Option<String>,
+    /// Its rows (a slice of an input batch, in input order).
+    pub batch: RecordBatch,
+}
+
+impl ObjectRows {
+    /// Whether the object's split is `train` (the rows a fitted stage learns from).
+    pub fn is_train(&self) -> bool {
+        self.split.as_deref() == Some("train")
+    }
+}
+
+/// One object at a time from a stream whose first three columns are `object_id, label, split`
+/// and whose rows are grouped by object (every table kind). Errors name the object: a missing
+/// `object_id` or label, a label or split that changes within an object, an object whose rows
+/// come back after another object's.
+pub struct ObjectReader {
+    whole: WholeObjects,
+    schema: SchemaRef,
+    /// The batch being cut and its objects not yet handed out.
+    current: Option<(RecordBatch, VecDeque<(usize, usize)>)>,
+    seen: HashSet<String>,
+    failed: bool,
+}
+
+impl std::fmt::Debug for ObjectReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ObjectReader").field("objects", &self.seen.len()).finish()
+    }
+}
+
+impl ObjectReader {
+    /// Reads the objects of `input`.
+    pub fn new(input: BatchReader) -> Self {
+        let schema = input.schema();
+        ObjectReader {
+            whole: WholeObjects::new(input),
+            schema,
+            current: None,
+            seen: HashSet::new(),
+            failed: false,
+        }
+    }
+
+    /// The input's schema.
+    pub fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+
+    fn object(&mut self, batch: &RecordBatch, start: usize, end: usize) -> Result<ObjectRows, StageError> {
+        let rows = batch.slice(start, end - start);
+        let (ids, labels, splits) = (text(&rows, 0)?, text(&rows, 1)?, text(&rows, 2)?);
+        if ids.null_count() > 0 {
+            return Err(StageError::Input("a row has no object_id".into()));
+        }
+        let id = ids.value(0).to_string();
+        if labels.null_count() > 0 {
+            return Err(StageError::Input(format!("object '{id}' has no label")));
+        }
+        let label = labels.value(0);
+        if (1..rows.num_rows()).any(|r| labels.value(r) != label) {
+            return Err(StageError::Input(format!("object '{id}' changes label within its rows")));
+        }
+        let split = |r: usize| (!splits.is_null(r)).then(|| splits.value(r));
+        let first = split(0);
+        if (1..rows.num_rows()).any(|r| split(r) != first) {
+            return Err(StageError::Input(format!("object '{id}' changes split within its rows")));
+        }
+        let first = first.map(str::to_string);
+        if !self.seen.insert(id.clone()) {
+            return Err(StageError::Input(format!(
+                "object '{id}' appears again after other objects; the rows of one object must be \
+                 together"
+            )));
+        }
+        Ok(ObjectRows { id, label: label.to_string(), split: first, batch: rows })
+    }
+
+    fn next_object(&mut self) -> Option<Result<ObjectRows, StageError>> {
+        loop {
+            if let Some((batch, ranges)) = self.current.as_mut() {
+                if let Some((start, end)) = ranges.pop_front() {
+                    let batch = batch.clone();
+                    return Some(self.object(&batch, start, end));
+                }
+                self.current = None;
+            }
+            let batch = match self.whole.next()? {
+                Ok(b) => b,
+                Err(e) => return Some(Err(e.into())),
+            };
+            match object_ranges(&batch) {
+                Ok(ranges) => self.current = Some((batch, ranges.into())),
+                Err(e) => return Some(Err(e.into())),
+            }
+        }
+    }
+}
+
+impl Iterator for ObjectReader {
+    type Item = Result<ObjectRows, StageError>;
+
+    /// The next object; after an error the reader ends.
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let item = self.next_object();
+        if matches!(item, Some(Err(_))) {
+            self.failed = true;
+        }
+        item
+    }
+}
+
+/// The objects of a panel stream as [`RecordedObject`]s: readings in time order (a `t` that
+/// goes back within an object is an error), continuous sensors as `f64` (null and non-finite
+/// readings are NaN, missing), discrete (text) sensors as indices into the states declared in
+/// their `dfr.states` field metadata (a value not among them is an error naming the object and
+/// the sensor).
+pub struct PanelObjects {
+    objects: ObjectReader,
+    sensors: Vec<SensorMeta>,
+    /// For each discrete sensor, its states' indices by name.
+    states: Vec<Option<HashMap<String, u32>>>,
+}
+
+impl std::fmt::Debug for PanelObjects {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PanelObjects").field("sensors", &self.sensors).finish()
+    }
+}
+
+impl PanelObjects {
+    /// Reads a panel stream; its schema must be a panel's, and every discrete sensor must
+    /// declare its states (as every panel dfr writes does).
+    pub fn new(input: BatchReader) -> Result<Self, StageError> {
+        let schema = input.schema();
+        TableKind::Panel.check_schema(&schema).map_err(StageError::Input)?;
+        let sensors = crate::panel::sensors_from_schema(&schema).map_err(StageError::Input)?;
+        let mut states = Vec::with_capacity(sensors.len());
+        for s in &sensors {
+            states.push(match &s.kind {
+                SensorKind::Continuous => None,
+                SensorKind::Discrete { states } if states.is_empty() => {
+                    return Err(StageError::Input(format!(
+                        "discrete sensor '{}' has no {META_STATES} metadata",
+                        s.name
+                    )));
+                }
+                SensorKind::Discrete { states } => Some(
+                    states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect(),
+                ),
+            });
+        }
+        Ok(PanelObjects { objects: ObjectReader::new(input), sensors, states })
+    }
+
+    /// The panel's sensors, in column order.
+    pub fn sensors(&self) -> &[SensorMeta] {
+        &self.sensors
+    }
+
+    fn decode(&self, rows: ObjectRows) -> Result<RecordedObject, StageError> {
+        let batch = &rows.batch;
+        let id = &rows.id;
+        let t = cast(batch.column(3), &DataType::Float64)?;
+        let t = t.as_primitive::<Float64Type>();
+        let mut times = Vec::with_capacity(t.len());
+        for r in 0..t.len() {
+            if t.is_null(r) || !t.value(r).is_finite() {
+                return Err(StageError::Input(format!(
+                    "object '{id}': reading {} has no time t",
+                    r + 1
+                )));
+            }
+            let x = t.value(r);
+            if let Some(&last) = times.last()
+                && x < last
+            {
+                return Err(StageError::Input(format!(
+                    "object '{id}': t goes back from {last} to {x} at reading {}; the panel must \
+                     be sorted by object and then t",
+                    r + 1
+                )));
+            }
+            times.push(x);
+        }
+        let mut series = Vec::with_capacity(self.sensors.len());
+        for (k, (sensor, states)) in self.sensors.iter().zip(&self.states).enumerate() {
+            let column = batch.column(4 + k);
+            series.push(match states {
+                None => {
+                    let v = cast(column, &DataType::Float64)?;
+                    let v = v.as_primitive::<Float64Type>();
+                    Series::Continuous(
+                        (0..v.len())
+                            .map(|r| {
+                                let x = if v.is_null(r) { f64::NAN } else { v.value(r) };
+                                if x.is_finite() { x } else { f64::NAN }
+                            })
+                            .collect(),
+                    )
+                }
+                Some(states) => {
+                    let v = text(batch, 4 + k)?;
+                    let mut out = Vec::with_capacity(v.len());
+                    for r in 0..v.len() {
+                        if v.is_null(r) || v.value(r).is_empty() {
+                            out.push(None);
+                            continue;
+                        }
+                        let value = v.value(r);
+                        let i = states.get(value).ok_or_else(|| {
+                            StageError::Input(format!(
+                                "object '{id}': sensor '{}' holds '{value}', which is not one of \
+                                 its declared states",
+                                sensor.name
+                            ))
+                        })?;
+                        out.push(Some(*i));
+                    }
+                    Series::Discrete(out)
+                }
+            });
+        }
+        let split = match rows.split.as_deref() {
+            None => None,
+            Some(s) => Some(Split::parse(s).ok_or_else(|| {
+                StageError::Input(format!("object '{id}': split is '{s}'; it must be train, test or null"))
+            })?),
+        };
+        Ok(RecordedObject { id: rows.id, label: rows.label, split, t: times, series })
+    }
+}
+
+impl Iterator for PanelObjects {
+    type Item = Result<RecordedObject, StageError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let rows = match self.objects.next()? {
+            Ok(rows) => rows,
+            Err(e) => return Some(Err(e)),
+        };
+        let object = self.decode(rows);
+        if object.is_err() {
+            self.objects.failed = true;
+        }
+        Some(object)
+    }
+}
+
+/// One trend of an object: a pair's values by t and the rows of the object they came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trend {
+    /// The first sensor.
+    pub a: String,
+    /// The second sensor.
+    pub b: String,
+    /// The values at t = 1, 2, … (index t − 1); `None` where missing (null, NaN, or a t the
+    /// trend does not have).
+    pub values: Vec<Option<f64>>,
+    /// The trend's rows within the object's batch, in input order.
+    pub rows: Vec<usize>,
+}
+
+/// The trends of one object, as [`TrendObjects`] hands them out.
+#[derive(Debug, Clone)]
+pub struct ObjectTrends {
+    /// The object's rows and keys.
+    pub object: ObjectRows,
+    /// Its trends, one per pair, in the order the pairs first appear.
+    pub trends: Vec<Trend>,
+}
+
+/// The objects of a trends stream, each with its trends. Within an object the rows may come in
+/// any order of pair and t (the dFr miner writes t by t, other miners pair by pair); a `t`
+/// below 1 or a (pair, t) given twice is an error naming the object.
+#[derive(Debug)]
+pub struct TrendObjects {
+    objects: ObjectReader,
+}
+
+impl TrendObjects {
+    /// Reads a trends stream; its schema must be a trends table's.
+    pub fn new(input: BatchReader) -> Result<Self, StageError> {
+        TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
+        Ok(TrendObjects { objects: ObjectReader::new(input) })
+    }
+
+    /// The input's schema.
+    pub fn schema(&self) -> SchemaRef {
+        self.objects.schema()
+    }
+
+    fn decode(object: ObjectRows) -> Result<ObjectTrends, StageError> {
+        let batch = &object.batch;
+        let (a, b) = (text(batch, 3)?, text(batch, 4)?);
+        let t = cast(batch.column(5), &DataType::Int64)?;
+        let t = t.as_primitive::<Int64Type>();
+        let v = cast(batch.column(6), &DataType::Float64)?;
+        let v = v.as_primitive::<Float64Type>();
+        let mut index: HashMap<(&str, &str), usize> = HashMap::new();
+        let mut trends: Vec<Trend> = Vec::new();
+        let mut present: Vec<Vec<bool>> = Vec::new();
+        for r in 0..batch.num_rows() {
+            if a.is_null(r) || b.is_null(r) || t.is_null(r) {
+                return Err(StageError::Input(format!(
+                    "object '{}': a trends row has no a, b or t",
+                    object.id
+                )));
+            }
+            let key = (a.value(r), b.value(r));
+            let slot = *index.entry(key).or_insert_with(|| {
+                trends.push(Trend {
+                    a: key.0.to_string(),
+                    b: key.1.to_string(),
+                    values: Vec::new(),
+                    rows: Vec::new(),
+                });
+                present.push(Vec::new());
+                trends.len() - 1
+            });
+            let step = t.value(r);
+            let i = usize::try_from(step).ok().filter(|&s| s >= 1).ok_or_else(|| {
+                StageError::Input(format!(
+                    "object '{}': pair {},{} has t = {step}; t is 1-based",
+                    object.id, key.0, key.1
+                ))
+            })? - 1;
+            let (trend, seen) = (&mut trends[slot], &mut present[slot]);
+            if trend.values.len() <= i {
+                trend.values.resize(i + 1, None);
+                seen.resize(i + 1, false);
+            }
+            if seen[i] {
+                return Err(StageError::Input(format!(
+                    "object '{}': pair {},{} has two rows at t = {step}",
+                    object.id, key.0, key.1
+                )));
+            }
+            seen[i] = true;
+            trend.values[i] = (!v.is_null(r)).then(|| v.value(r)).filter(|x| x.is_finite());
+            trend.rows.push(r);
+        }
+        Ok(ObjectTrends { object, trends })
+    }
+}
+
+impl Iterator for TrendObjects {
+    type Item = Result<ObjectTrends, StageError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let object = match self.objects.next()? {
+            Ok(o) => o,
+            Err(e) => return Some(Err(e)),
+        };
+        let trends = Self::decode(object);
+        if trends.is_err() {
+            self.objects.failed = true;
+        }
+        Some(trends)
+    }
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use arrow::compute::filter_record_batch;
 use arrow::error::ArrowError;
 use serde_json::{Map, Value};
 
-use crate::metadata::PluginMetadata;
+use crate::metadata::{ParamSpec, PluginMetadata};
 
 /// A stream of record batches, as a stage reads and writes them.
 pub type BatchReader = Box<dyn RecordBatchReader + Send>;
@@ -25,6 +25,42 @@ pub enum StageError {
     Arrow(#[from] ArrowError),
 }
 
+/// A stage's stream error as the Arrow error a stream returns: an Arrow error as it is, a
+/// stage's own error wrapped (the host shows its message).
+impl From<StageError> for ArrowError {
+    fn from(e: StageError) -> Self {
+        match e {
+            StageError::Arrow(e) => e,
+            other => ArrowError::ExternalError(Box::new(other)),
+        }
+    }
+}
+
+/// Parameters read into a typed struct: a plugin declares each parameter once, in
+/// [`specs`](FromParams::specs) (name, type, default, range, description: the schema its
+/// metadata publishes and the host checks), and reads the checked, defaulted values typed in
+/// [`from_params`](FromParams::from_params), with no check or default of its own.
+///
+/// ```ignore
+/// struct Knobs { lag: usize }
+/// impl FromParams for Knobs {
+///     fn specs() -> Vec<ParamSpec> {
+///         vec![ParamSpec::new("lag", ParamType::Int, json!(1), "readings apart").range(Some(1.0), None)]
+///     }
+///     fn from_params(p: &Params) -> Result<Self, StageError> {
+///         Ok(Knobs { lag: p.usize("lag")? })
+///     }
+/// }
+/// ```
+pub trait FromParams: Sized {
+    /// The parameters' schema, each parameter once.
+    fn specs() -> Vec<ParamSpec>;
+
+    /// The typed parameters from resolved ones (checked against [`specs`](Self::specs), with
+    /// the defaults filled in).
+    fn from_params(params: &Params) -> Result<Self, StageError>;
+}
+
 /// The resolved parameters a stage is created with (checked against its schema, with defaults).
 #[derive(Debug, Clone, Default)]
 pub struct Params {
@@ -35,6 +71,28 @@ impl Params {
     /// Parameters from a JSON object.
     pub fn new(values: Map<String, Value>) -> Self {
         Params { values }
+    }
+
+    /// `given` resolved as the host resolves them for stage `S`: checked against its schema,
+    /// defaults filled in (an unknown name, a wrong type, a value out of range is an
+    /// `InvalidArgument`). For callers that create a stage directly, as unit tests do.
+    pub fn of<S: Stage>(given: Value) -> Result<Params, StageError> {
+        let given = match given {
+            Value::Object(map) => map,
+            Value::Null => Map::new(),
+            other => {
+                return Err(StageError::InvalidArgument(format!(
+                    "parameters must be a JSON object, got {other}"
+                )));
+            }
+        };
+        let values = S::metadata().resolve_params(&given).map_err(StageError::InvalidArgument)?;
+        Ok(Params { values })
+    }
+
+    /// The parameters read into `T` (see [`FromParams`]).
+    pub fn read<T: FromParams>(&self) -> Result<T, StageError> {
+        T::from_params(self)
     }
 
     /// All of them.
@@ -78,6 +136,27 @@ impl Params {
         self.get(name, "a text", Value::as_str)
     }
 
+    /// A whole number that is not negative (an `int` parameter with `min` 0 or more).
+    pub fn usize(&self, name: &str) -> Result<usize, StageError> {
+        self.get(name, "a whole number ≥ 0", |v| v.as_u64().and_then(|n| usize::try_from(n).ok()))
+    }
+
+    /// A text parsed by `FromStr` (a `string` parameter with `choices`, read as an enum).
+    pub fn parse<T>(&self, name: &str) -> Result<T, StageError>
+    where
+        T: std::str::FromStr,
+        T::Err: std::fmt::Display,
+    {
+        let text = self.str(name)?;
+        text.parse()
+            .map_err(|e| StageError::InvalidArgument(format!("parameter '{name}': {e}")))
+    }
+
+    /// A `pairs` list parsed by [`parse_pairs`](crate::pairs::parse_pairs), if given.
+    pub fn pairs(&self, name: &str) -> Result<Option<Vec<(String, String)>>, StageError> {
+        self.list(name).map(|list| crate::pairs::parse_pairs(name, &list)).transpose()
+    }
+
     /// A list of texts, if given.
     pub fn list(&self, name: &str) -> Option<Vec<String>> {
         self.values
@@ -96,6 +175,13 @@ impl Params {
 pub trait Stage: Send + Sized + 'static {
     /// What the stage is, its table kinds and parameters.
     fn metadata() -> PluginMetadata;
+
+    /// What the values of this miner's trends are called (the metadata JSON's `value_column`,
+    /// the label of counts, tables and plots); `None`, the default, means `dfr`. Letters,
+    /// digits, `_` or `-`.
+    fn value_column() -> Option<&'static str> {
+        None
+    }
 
     /// Creates the stage from resolved parameters.
     fn new(params: Params) -> Result<Self, StageError>;

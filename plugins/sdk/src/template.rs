@@ -1,0 +1,1 @@
+//! The crate template of `dfr plugins new` (being written).
