@@ -94,8 +94,13 @@ impl FromParams for NormaliseParams {
                 ),
             )
             .range(Some(0.0), Some(MAX_TIMEPOINTS as f64)),
-            ParamSpec::new("resample", ParamType::String, json!("pick"), "how the T points are taken")
-                .choices(&["pick", "interpolate", "mean"]),
+            ParamSpec::new(
+                "resample",
+                ParamType::String,
+                json!("pick"),
+                "how the T points are taken",
+            )
+            .choices(&["pick", "interpolate", "mean"]),
             ParamSpec::new(
                 "mode",
                 ParamType::String,
@@ -363,7 +368,9 @@ mod tests {
     }
 
     /// Objects as the normaliser reads them.
-    fn each(objects: Vec<RecordedObject>) -> impl Iterator<Item = Result<RecordedObject, StageError>> {
+    fn each(
+        objects: Vec<RecordedObject>,
+    ) -> impl Iterator<Item = Result<RecordedObject, StageError>> {
         objects.into_iter().map(Ok)
     }
 
@@ -377,7 +384,8 @@ mod tests {
         let mut n = normaliser("train");
         let train = object("a", Split::Train, vec![-2.0, 2.0], vec![Some(0), Some(2)]);
         let test = object("b", Split::Test, vec![-10.0, 0.0], vec![Some(1), None]);
-        let state = n.fit_objects(&sensors(), each(vec![train.clone(), test.clone()])).expect("fits");
+        let state =
+            n.fit_objects(&sensors(), each(vec![train.clone(), test.clone()])).expect("fits");
         assert_eq!(
             state.sensors[0].1,
             Some(Range { min: -2.0, max: 2.0 }),

@@ -326,7 +326,8 @@ pub fn value_column(metadata_json: &Value) -> &str {
 
 /// Checks a value column's name: non-empty letters, digits, `_` or `-`.
 pub fn check_value_column(name: &str) -> Result<(), String> {
-    let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-'));
+    let ok = !name.is_empty()
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-'));
     if ok {
         Ok(())
     } else {

@@ -107,7 +107,6 @@ pub fn object_ranges(batch: &RecordBatch) -> Result<Vec<(usize, usize)>, ArrowEr
     Ok(ranges)
 }
 
-
 /// Column `i` of `batch` as Utf8 (any text type reads the same).
 fn text(batch: &RecordBatch, i: usize) -> Result<StringArray, StageError> {
     let column = cast(batch.column(i), &DataType::Utf8)?;
@@ -173,7 +172,12 @@ impl ObjectReader {
         self.schema.clone()
     }
 
-    fn object(&mut self, batch: &RecordBatch, start: usize, end: usize) -> Result<ObjectRows, StageError> {
+    fn object(
+        &mut self,
+        batch: &RecordBatch,
+        start: usize,
+        end: usize,
+    ) -> Result<ObjectRows, StageError> {
         let rows = batch.slice(start, end - start);
         let (ids, labels, splits) = (text(&rows, 0)?, text(&rows, 1)?, text(&rows, 2)?);
         if ids.null_count() > 0 {
@@ -274,9 +278,9 @@ impl PanelObjects {
                         s.name
                     )));
                 }
-                SensorKind::Discrete { states } => Some(
-                    states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect(),
-                ),
+                SensorKind::Discrete { states } => {
+                    Some(states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect())
+                }
             });
         }
         Ok(PanelObjects { objects: ObjectReader::new(input), sensors, states })
@@ -353,7 +357,9 @@ impl PanelObjects {
         let split = match rows.split.as_deref() {
             None => None,
             Some(s) => Some(Split::parse(s).ok_or_else(|| {
-                StageError::Input(format!("object '{id}': split is '{s}'; it must be train, test or null"))
+                StageError::Input(format!(
+                    "object '{id}': split is '{s}'; it must be train, test or null"
+                ))
             })?),
         };
         Ok(RecordedObject { id: rows.id, label: rows.label, split, t: times, series })
@@ -526,5 +532,118 @@ mod tests {
         let sizes: Vec<usize> = out.iter().map(RecordBatch::num_rows).collect();
         assert_eq!(sizes, vec![2, 4, 1], "a | b b b b | c");
         assert_eq!(object_ranges(&out[1]).expect("ranges"), vec![(0, 4)]);
+    }
+
+    fn panel_reader(batches: Vec<RecordBatch>) -> BatchReader {
+        let schema = batches[0].schema();
+        Box::new(RecordBatchIterator::new(batches.into_iter().map(Ok), schema))
+    }
+
+    fn panel(objects: &[crate::panel::RecordedObject]) -> RecordBatch {
+        let sensors = [SensorMeta::continuous("x"), SensorMeta::discrete("g", ["open", "shut"])];
+        let mut b = crate::panel::PanelBatchBuilder::new(&sensors);
+        objects.iter().for_each(|o| b.push(o));
+        b.finish()
+    }
+
+    fn object(id: &str, t: Vec<f64>) -> crate::panel::RecordedObject {
+        let n = t.len();
+        crate::panel::RecordedObject {
+            id: id.into(),
+            label: "lift".into(),
+            split: Some(Split::Test),
+            t,
+            series: vec![
+                Series::Continuous((0..n).map(|i| i as f64).collect()),
+                Series::Discrete((0..n).map(|i| (i % 2 == 0).then_some(1)).collect()),
+            ],
+        }
+    }
+
+    #[test]
+    fn panel_objects_come_back_whole_across_batches() {
+        let objects = vec![object("a", vec![0.0, 1.0, 1.0]), object("b", vec![0.0, 2.0])];
+        let batch = panel(&objects);
+        let reader = panel_reader(vec![batch.slice(0, 2), batch.slice(2, 0), batch.slice(2, 3)]);
+        let got: Vec<_> =
+            PanelObjects::new(reader).expect("a panel").collect::<Result<_, _>>().expect("reads");
+        assert_eq!(got, objects, "readings, missing states and splits survive the round trip");
+    }
+
+    #[test]
+    fn panel_errors_name_the_object() {
+        let err = |batch: RecordBatch| {
+            PanelObjects::new(panel_reader(vec![batch]))
+                .expect("a panel")
+                .find_map(Result::err)
+                .expect("an error")
+                .to_string()
+        };
+        let e = err(panel(&[object("a", vec![0.0, 2.0, 1.0])]));
+        assert!(e.contains("object 'a': t goes back from 2 to 1"), "{e}");
+        let e =
+            err(panel(&[object("a", vec![0.0]), object("b", vec![0.0]), object("a", vec![1.0])]));
+        assert!(e.contains("object 'a' appears again"), "{e}");
+        // A state the sensor does not declare.
+        let batch = panel(&[object("a", vec![0.0])]);
+        let mut columns = batch.columns().to_vec();
+        columns[5] = Arc::new(StringArray::from(vec!["ajar"]));
+        let e = err(RecordBatch::try_new(batch.schema(), columns).expect("batch"));
+        assert!(e.contains("object 'a': sensor 'g' holds 'ajar'"), "{e}");
+    }
+
+    #[test]
+    fn trend_objects_take_any_row_order_and_refuse_repeats() {
+        let schema = crate::metadata::trends_schema();
+        let trends = |rows: &[(&str, &str, i64, Option<f64>)]| {
+            let col = |f: &dyn Fn(&(&str, &str, i64, Option<f64>)) -> String| {
+                Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
+                    as arrow::array::ArrayRef
+            };
+            RecordBatch::try_new(
+                schema.clone(),
+                vec![
+                    col(&|r| r.0.to_string()),
+                    col(&|_| "c".into()),
+                    col(&|_| "train".into()),
+                    col(&|r| r.1.split(',').next().unwrap_or("").to_string()),
+                    col(&|r| r.1.split(',').nth(1).unwrap_or("").to_string()),
+                    Arc::new(Int64Array::from(rows.iter().map(|r| r.2).collect::<Vec<_>>())),
+                    Arc::new(arrow::array::Float64Array::from(
+                        rows.iter().map(|r| r.3).collect::<Vec<_>>(),
+                    )),
+                ],
+            )
+            .expect("batch")
+        };
+        // t by t (the dFr miner's order), one value missing.
+        let batch = trends(&[
+            ("o", "x,y", 1, Some(0.5)),
+            ("o", "x,z", 1, None),
+            ("o", "x,y", 2, Some(-1.0)),
+            ("o", "x,z", 2, Some(2.0)),
+            ("p", "x,y", 2, Some(3.0)),
+        ]);
+        let got: Vec<ObjectTrends> = TrendObjects::new(panel_reader(vec![batch]))
+            .expect("trends")
+            .collect::<Result<_, _>>()
+            .expect("reads");
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[0].trends[0].values, vec![Some(0.5), Some(-1.0)]);
+        assert_eq!(got[0].trends[1].values, vec![None, Some(2.0)]);
+        assert_eq!(got[0].trends[1].rows, vec![1, 3]);
+        assert_eq!(got[1].trends[0].values, vec![None, Some(3.0)], "a t it lacks is missing");
+        assert!(got[0].object.is_train());
+        let err = |rows: &[(&str, &str, i64, Option<f64>)]| {
+            TrendObjects::new(panel_reader(vec![trends(rows)]))
+                .expect("trends")
+                .find_map(Result::err)
+                .expect("an error")
+                .to_string()
+        };
+        let e = err(&[("o", "x,y", 1, None), ("o", "x,y", 1, Some(1.0))]);
+        assert!(e.contains("object 'o': pair x,y has two rows at t = 1"), "{e}");
+        let e = err(&[("o", "x,y", 0, None)]);
+        assert!(e.contains("t = 0; t is 1-based"), "{e}");
     }
 }

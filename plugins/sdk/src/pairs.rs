@@ -24,7 +24,9 @@ pub fn parse_pair(entry: &str) -> Result<(String, String), String> {
     let parts: Vec<&str> = entry.split(',').map(str::trim).collect();
     match parts.as_slice() {
         [a, b] if !a.is_empty() && !b.is_empty() && a != b => Ok((a.to_string(), b.to_string())),
-        [a, b] if a == b && !a.is_empty() => Err(format!("'{entry}' pairs sensor '{a}' with itself")),
+        [a, b] if a == b && !a.is_empty() => {
+            Err(format!("'{entry}' pairs sensor '{a}' with itself"))
+        }
         _ => Err(format!("'{entry}' is not of the form \"a,b\" (two sensor names)")),
     }
 }
@@ -93,7 +95,8 @@ impl SensorPairs {
             .collect();
         let mut pairs: Vec<(usize, usize)> = match restrict {
             None => {
-                let numeric: Vec<usize> = (0..sensors.len()).filter(|&i| sensors[i].numeric).collect();
+                let numeric: Vec<usize> =
+                    (0..sensors.len()).filter(|&i| sensors[i].numeric).collect();
                 numeric
                     .iter()
                     .enumerate()
@@ -213,6 +216,9 @@ mod tests {
         assert!(e.contains("unknown sensor 'nope' (sensors: x, gripper, y, z)"), "{e}");
         assert!(resolve(&["t,x"]).contains("unknown sensor 't'"), "key columns are no sensors");
         let e = resolve(&["x,gripper"]);
-        assert!(e.contains("sensor 'gripper' is discrete (text)") && e.contains("normalise"), "{e}");
+        assert!(
+            e.contains("sensor 'gripper' is discrete (text)") && e.contains("normalise"),
+            "{e}"
+        );
     }
 }

@@ -148,8 +148,7 @@ impl Params {
         T::Err: std::fmt::Display,
     {
         let text = self.str(name)?;
-        text.parse()
-            .map_err(|e| StageError::InvalidArgument(format!("parameter '{name}': {e}")))
+        text.parse().map_err(|e| StageError::InvalidArgument(format!("parameter '{name}': {e}")))
     }
 
     /// A `pairs` list parsed by [`parse_pairs`](crate::pairs::parse_pairs), if given.
