@@ -249,6 +249,7 @@ impl Stage for Normaliser {
 
     fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
         let objects = PanelObjects::new(input)?;
+        objects.require_declared_states()?;
         let sensors = objects.sensors().to_vec();
         let state = self.fit_objects(&sensors, objects)?;
         serde_json::to_vec(&state).map_err(|e| StageError::InvalidArgument(e.to_string()))
@@ -263,6 +264,7 @@ impl Stage for Normaliser {
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
         let source = PanelObjects::new(input)?;
+        source.require_declared_states()?;
         let sensors = source.sensors().to_vec();
         let state = self.state.as_ref().ok_or_else(|| {
             StageError::InvalidArgument(

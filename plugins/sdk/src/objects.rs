@@ -253,6 +253,8 @@ pub struct PanelObjects {
     sensors: Vec<SensorMeta>,
     /// For each discrete sensor, its states' indices by name.
     states: Vec<Option<HashMap<String, u32>>>,
+    /// Whether each sensor's field declares its states (else they are taken as seen).
+    declared: Vec<bool>,
 }
 
 impl std::fmt::Debug for PanelObjects {
@@ -262,28 +264,24 @@ impl std::fmt::Debug for PanelObjects {
 }
 
 impl PanelObjects {
-    /// Reads a panel stream; its schema must be a panel's, and every discrete sensor must
-    /// declare its states (as every panel dfr writes does).
+    /// Reads a panel stream; its schema must be a panel's. A discrete sensor whose field
+    /// declares no states (`dfr.states`; every panel dfr writes declares them) takes its states
+    /// in the order they are first seen, and [`sensors`](Self::sensors) lists those seen so far.
     pub fn new(input: BatchReader) -> Result<Self, StageError> {
         let schema = input.schema();
         TableKind::Panel.check_schema(&schema).map_err(StageError::Input)?;
         let sensors = crate::panel::sensors_from_schema(&schema).map_err(StageError::Input)?;
-        let mut states = Vec::with_capacity(sensors.len());
-        for s in &sensors {
-            states.push(match &s.kind {
-                SensorKind::Continuous => None,
-                SensorKind::Discrete { states } if states.is_empty() => {
-                    return Err(StageError::Input(format!(
-                        "discrete sensor '{}' has no {META_STATES} metadata",
-                        s.name
-                    )));
-                }
-                SensorKind::Discrete { states } => {
-                    Some(states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect())
-                }
-            });
-        }
-        Ok(PanelObjects { objects: ObjectReader::new(input), sensors, states })
+        let states = sensors
+            .iter()
+            .map(|s| {
+                s.kind.states().map(|states| {
+                    states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect()
+                })
+            })
+            .collect();
+        let declared =
+            sensors.iter().map(|s| s.kind.states().is_some_and(|s| !s.is_empty())).collect();
+        Ok(PanelObjects { objects: ObjectReader::new(input), sensors, states, declared })
     }
 
     /// The panel's sensors, in column order.
@@ -291,7 +289,19 @@ impl PanelObjects {
         &self.sensors
     }
 
-    fn decode(&self, rows: ObjectRows) -> Result<RecordedObject, StageError> {
+    /// Refuses a discrete sensor that declares no states (a stage whose encoding depends on the
+    /// number of states, like the normaliser's, needs them before the first object).
+    pub fn require_declared_states(&self) -> Result<(), StageError> {
+        match self.sensors.iter().find(|s| s.kind.states().is_some_and(<[String]>::is_empty)) {
+            Some(s) => Err(StageError::Input(format!(
+                "discrete sensor '{}' has no {META_STATES} metadata",
+                s.name
+            ))),
+            None => Ok(()),
+        }
+    }
+
+    fn decode(&mut self, rows: ObjectRows) -> Result<RecordedObject, StageError> {
         let batch = &rows.batch;
         let id = &rows.id;
         let t = cast(batch.column(3), &DataType::Float64)?;
@@ -317,7 +327,8 @@ impl PanelObjects {
             times.push(x);
         }
         let mut series = Vec::with_capacity(self.sensors.len());
-        for (k, (sensor, states)) in self.sensors.iter().zip(&self.states).enumerate() {
+        let declared = self.declared.clone();
+        for (k, (sensor, states)) in self.sensors.iter_mut().zip(&mut self.states).enumerate() {
             let column = batch.column(4 + k);
             series.push(match states {
                 None => {
@@ -341,14 +352,23 @@ impl PanelObjects {
                             continue;
                         }
                         let value = v.value(r);
-                        let i = states.get(value).ok_or_else(|| {
-                            StageError::Input(format!(
-                                "object '{id}': sensor '{}' holds '{value}', which is not one of \
-                                 its declared states",
-                                sensor.name
-                            ))
-                        })?;
-                        out.push(Some(*i));
+                        let i = match (states.get(value), &mut sensor.kind) {
+                            (Some(&i), _) => i,
+                            (None, SensorKind::Discrete { states: seen }) if !declared[k] => {
+                                seen.push(value.to_string());
+                                let i = (seen.len() - 1) as u32;
+                                states.insert(value.to_string(), i);
+                                i
+                            }
+                            (None, _) => {
+                                return Err(StageError::Input(format!(
+                                    "object '{id}': sensor '{}' holds '{value}', which is not one \
+                                     of its declared states",
+                                    sensor.name
+                                )));
+                            }
+                        };
+                        out.push(Some(i));
                     }
                     Series::Discrete(out)
                 }

@@ -12,82 +12,81 @@
 //! non-finite reading at either end makes the value null (so does an overflow); an object with
 //! at most `lag` readings contributes no rows. Discrete (text) sensors are skipped.
 //!
-//! The miner streams: it reads one input batch at a time, keeps only the current object's
-//! readings (objects are contiguous runs of one `object_id`, the input being sorted by object
-//! and then `t`), and emits output batches as objects complete.
+//! The miner streams: it reads its input one object at a time with the SDK's object reader
+//! ([`PanelObjects`]: memory holds one input batch and one object), mines the pairs the SDK
+//! enumerates ([`SensorPairs`]) and writes rows with the SDK's [`TrendsBuilder`], cutting a
+//! batch of each object's rows. Its parameters are declared once
+//! ([`LagDiffParams`], a [`FromParams`]).
 //!
 //! The algorithm is a plain Rust [`Stage`]; the last line of this file exports it through the
 //! dfr plugin ABI, so the same crate is unit-tested as an `rlib` and loaded as a `cdylib`.
 
 use std::collections::VecDeque;
-use std::sync::Arc;
 
 use dfr_plugin_sdk::abi::ABI_VERSION;
-use dfr_plugin_sdk::arrow::array::{
-    Array, ArrayRef, AsArray, Float64Array, Float64Builder, Int64Builder, RecordBatch,
-    RecordBatchReader, StringArray, StringBuilder,
-};
-use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, Schema, SchemaRef};
+use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
+use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
 use dfr_plugin_sdk::arrow::error::ArrowError;
+use dfr_plugin_sdk::panel::{RecordedObject, Series, Split};
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind,
+    BatchReader, FromParams, Keys, PanelObjects, ParamSpec, ParamType, Params, PluginMetadata,
+    SensorPairs, Stage, StageError, StageKind, TableKind, TrendsBuilder,
 };
 
 /// The stage's name, by which pipelines and `dfr plugins run` name it.
 pub const NAME: &str = "lagdiff";
 
-/// Output rows gathered before a batch is cut (a batch may exceed it by one object's rows).
-const TARGET_ROWS: usize = 64 * 1024;
-
-/// The first sensor column of a panel (after `object_id, label, split, t`).
-const FIRST_SENSOR: usize = 4;
-
 /// The lagged-difference miner.
 #[derive(Debug, Clone)]
 pub struct LagDiff {
-    lag: usize,
-    /// The `pairs` restriction as given (names, normalised only once the input's columns are
-    /// known), or `None` for every pair.
-    pairs: Option<Vec<(String, String)>>,
+    params: LagDiffParams,
+}
+
+/// lagdiff's parameters, each declared once: the schema the host checks and the typed values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LagDiffParams {
+    /// Readings between the two ends of each change (at least 1).
+    pub lag: usize,
+    /// The `pairs` restriction as given (checked against the input's columns in `apply`), or
+    /// `None` for every pair.
+    pub pairs: Option<Vec<(String, String)>>,
+}
+
+impl FromParams for LagDiffParams {
+    fn specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new(
+                "lag",
+                ParamType::Int,
+                json!(1),
+                "readings between the two ends of each change",
+            )
+            .range(Some(1.0), None),
+            ParamSpec::new(
+                "pairs",
+                ParamType::List,
+                Value::Null,
+                "restrict to these sensor pairs, each \"a,b\" (default: every pair of \
+                 continuous sensors)",
+            ),
+        ]
+    }
+
+    fn from_params(params: &Params) -> Result<Self, StageError> {
+        Ok(LagDiffParams { lag: params.usize("lag")?, pairs: params.pairs("pairs")? })
+    }
 }
 
 impl LagDiff {
     /// The lag, in readings.
     pub fn lag(&self) -> usize {
-        self.lag
+        self.params.lag
     }
 }
 
 /// The schema of the trends table this miner writes (the SDK's, shared by every miner).
 pub use dfr_plugin_sdk::trends_schema;
-
-/// Parses the `pairs` parameter: each entry `"a,b"` with two different, non-empty names.
-fn parse_pairs(list: &[String]) -> Result<Vec<(String, String)>, StageError> {
-    if list.is_empty() {
-        return Err(StageError::InvalidArgument(
-            "parameter 'pairs' is an empty list; leave it out to mine every pair".into(),
-        ));
-    }
-    list.iter()
-        .map(|entry| {
-            let parts: Vec<&str> = entry.split(',').map(str::trim).collect();
-            match parts.as_slice() {
-                [a, b] if !a.is_empty() && !b.is_empty() && a != b => {
-                    Ok((a.to_string(), b.to_string()))
-                }
-                [a, b] if a == b && !a.is_empty() => Err(StageError::InvalidArgument(format!(
-                    "parameter 'pairs': '{entry}' pairs sensor '{a}' with itself"
-                ))),
-                _ => Err(StageError::InvalidArgument(format!(
-                    "parameter 'pairs': '{entry}' is not of the form \"a,b\" (two sensor names)"
-                ))),
-            }
-        })
-        .collect()
-}
 
 impl Stage for LagDiff {
     fn metadata() -> PluginMetadata {
@@ -102,332 +101,97 @@ impl Stage for LagDiff {
             input: TableKind::Panel,
             output: TableKind::Trends,
             fitted: false,
-            parameters: vec![
-                ParamSpec::new(
-                    "lag",
-                    ParamType::Int,
-                    json!(1),
-                    "readings between the two ends of each change",
-                )
-                .range(Some(1.0), None),
-                ParamSpec::new(
-                    "pairs",
-                    ParamType::List,
-                    Value::Null,
-                    "restrict to these sensor pairs, each \"a,b\" (default: every pair of \
-                     continuous sensors)",
-                ),
-            ],
+            parameters: LagDiffParams::specs(),
         }
     }
 
+    fn value_column() -> Option<&'static str> {
+        Some(NAME)
+    }
+
     fn new(params: Params) -> Result<Self, StageError> {
-        // The host has resolved the parameters already; resolving again costs nothing and makes
-        // a direct call (a unit test, another Rust program) get the same defaults and checks.
-        let resolved = Self::metadata()
-            .resolve_params(params.values())
-            .map_err(StageError::InvalidArgument)?;
-        let params = Params::new(resolved);
-        let lag = params
-            .values()
-            .get("lag")
-            .and_then(Value::as_u64)
-            .and_then(|n| usize::try_from(n).ok())
-            .filter(|&n| n >= 1)
-            .ok_or_else(|| {
-                StageError::InvalidArgument("parameter 'lag' must be a whole number ≥ 1".into())
-            })?;
-        let pairs = params.list("pairs").map(|list| parse_pairs(&list)).transpose()?;
-        Ok(LagDiff { lag, pairs })
+        Ok(LagDiff { params: params.read()? })
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
-        let plan = Plan::new(&input.schema(), self.pairs.as_deref())?;
-        Ok(Box::new(LagDiffReader::new(input, plan, self.lag)))
-    }
-}
-
-/// A sensor whose readings the miner keeps for the current object.
-#[derive(Debug, Clone)]
-struct Sensor {
-    /// Its column in the input.
-    column: usize,
-    /// Its name.
-    name: String,
-}
-
-/// What to mine from an input schema: the sensors to buffer and the pairs over them.
-#[derive(Debug, Clone)]
-struct Plan {
-    /// The sensors some pair uses, in column order.
-    sensors: Vec<Sensor>,
-    /// Pairs as indices into `sensors`, a before b, in column order.
-    pairs: Vec<(usize, usize)>,
-}
-
-impl Plan {
-    fn new(schema: &Schema, restrict: Option<&[(String, String)]>) -> Result<Plan, StageError> {
+        // The schema and the `pairs` names are checked now, so that an error comes back from
+        // `apply` (with STATUS_INVALID_ARGUMENT) rather than from the first batch.
+        let schema = input.schema();
         TableKind::Panel
-            .check_schema(schema)
+            .check_schema(&schema)
             .map_err(|e| StageError::Input(format!("{NAME} reads a panel: {e}")))?;
-        let fields = schema.fields();
-        let is_text =
-            |d: &DataType| matches!(d, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View);
-        // Every continuous (numeric) sensor column, in column order.
-        let continuous: Vec<usize> =
-            (FIRST_SENSOR..fields.len()).filter(|&i| !is_text(fields[i].data_type())).collect();
-        let mut pairs: Vec<(usize, usize)> = match restrict {
-            None => (0..continuous.len())
-                .flat_map(|i| (i + 1..continuous.len()).map(move |j| (i, j)))
-                .collect(),
-            Some(restrict) => {
-                let position = |name: &str| -> Result<usize, StageError> {
-                    let column = (FIRST_SENSOR..fields.len())
-                        .find(|&i| fields[i].name() == name)
-                        .ok_or_else(|| {
-                        let known: Vec<&str> =
-                            fields[FIRST_SENSOR..].iter().map(|f| f.name().as_str()).collect();
-                        StageError::InvalidArgument(format!(
-                            "parameter 'pairs': unknown sensor '{name}' (sensors: {})",
-                            known.join(", ")
-                        ))
-                    })?;
-                    continuous.iter().position(|&c| c == column).ok_or_else(|| {
-                        StageError::InvalidArgument(format!(
-                            "parameter 'pairs': sensor '{name}' is discrete (text); {NAME} works \
-                             on continuous sensors"
-                        ))
-                    })
-                };
-                restrict
-                    .iter()
-                    .map(|(a, b)| {
-                        let (i, j) = (position(a)?, position(b)?);
-                        Ok((i.min(j), i.max(j)))
-                    })
-                    .collect::<Result<_, StageError>>()?
-            }
-        };
-        pairs.sort_unstable();
-        pairs.dedup();
-        // Buffer only the sensors some pair uses.
-        let mut used: Vec<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
-        used.sort_unstable();
-        used.dedup();
-        let slot = |i: usize| used.binary_search(&i).unwrap_or(0);
-        let pairs = pairs.iter().map(|&(i, j)| (slot(i), slot(j))).collect();
-        let sensors = used
-            .iter()
-            .map(|&i| Sensor { column: continuous[i], name: fields[continuous[i]].name().clone() })
-            .collect();
-        Ok(Plan { sensors, pairs })
+        let pairs = SensorPairs::resolve(&schema, "pairs", self.params.pairs.as_deref())?;
+        let objects = PanelObjects::new(input)?;
+        Ok(Box::new(LagDiffReader {
+            objects: Some(objects),
+            pairs,
+            lag: self.params.lag,
+            out: TrendsBuilder::new(),
+            ready: VecDeque::new(),
+        }))
     }
 }
 
-/// An input error as the Arrow error a stream returns.
-fn input_error(message: String) -> ArrowError {
-    ArrowError::ExternalError(Box::new(StageError::Input(message)))
-}
-
-/// Column `i` of `batch` as Utf8.
-fn text_column(batch: &RecordBatch, i: usize) -> Result<StringArray, ArrowError> {
-    let column = cast(batch.column(i), &DataType::Utf8)?;
-    column.as_string_opt::<i32>().cloned().ok_or_else(|| {
-        input_error(format!("column '{}' is not text", batch.schema().field(i).name()))
-    })
-}
-
-/// Column `i` of `batch` as Float64.
-fn float_column(batch: &RecordBatch, i: usize) -> Result<Float64Array, ArrowError> {
-    let column = cast(batch.column(i), &DataType::Float64)?;
-    column.as_primitive_opt::<Float64Type>().cloned().ok_or_else(|| {
-        input_error(format!("column '{}' is not numeric", batch.schema().field(i).name()))
-    })
-}
-
-/// The object being read: its keys and its readings so far, one vector per buffered sensor
-/// (`NaN` for a missing reading).
-#[derive(Debug, Default)]
-struct Current {
-    id: String,
-    label: String,
-    split: Option<String>,
-    last_t: f64,
-    len: usize,
-    values: Vec<Vec<f64>>,
-}
-
-/// The output columns being built.
-#[derive(Debug, Default)]
-struct Output {
-    object_id: StringBuilder,
-    label: StringBuilder,
-    split: StringBuilder,
-    a: StringBuilder,
-    b: StringBuilder,
-    t: Int64Builder,
-    value: Float64Builder,
-    rows: usize,
-}
-
-impl Output {
-    fn finish(&mut self, schema: &SchemaRef) -> Result<RecordBatch, ArrowError> {
-        let columns: Vec<ArrayRef> = vec![
-            Arc::new(self.object_id.finish()),
-            Arc::new(self.label.finish()),
-            Arc::new(self.split.finish()),
-            Arc::new(self.a.finish()),
-            Arc::new(self.b.finish()),
-            Arc::new(self.t.finish()),
-            Arc::new(self.value.finish()),
-        ];
-        self.rows = 0;
-        RecordBatch::try_new(schema.clone(), columns)
-    }
-}
-
-/// The output stream: pulls input batches as it is read.
+/// The output stream: reads the input one object at a time (the SDK's [`PanelObjects`]) as it
+/// is read, and hands out each object's rows as a batch.
 struct LagDiffReader {
-    input: Option<BatchReader>,
-    plan: Plan,
+    objects: Option<PanelObjects>,
+    pairs: SensorPairs,
     lag: usize,
-    schema: SchemaRef,
-    /// The object being read, if any row has been read.
-    current: Option<Current>,
-    out: Output,
+    out: TrendsBuilder,
     ready: VecDeque<RecordBatch>,
 }
 
 impl std::fmt::Debug for LagDiffReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LagDiffReader").field("plan", &self.plan).field("lag", &self.lag).finish()
+        f.debug_struct("LagDiffReader").field("pairs", &self.pairs).field("lag", &self.lag).finish()
     }
 }
 
 impl LagDiffReader {
-    fn new(input: BatchReader, plan: Plan, lag: usize) -> Self {
-        LagDiffReader {
-            input: Some(input),
-            plan,
-            lag,
-            schema: trends_schema(),
-            current: None,
-            out: Output::default(),
-            ready: VecDeque::new(),
-        }
-    }
-
-    /// Reads one input batch (or the end of the input) and queues what it completes.
+    /// Reads one object (or the end of the input) and queues the batch it completes.
     fn step(&mut self) -> Result<(), ArrowError> {
-        let Some(input) = self.input.as_mut() else { return Ok(()) };
-        match input.next() {
-            Some(batch) => self.read(&batch?)?,
+        let Some(objects) = self.objects.as_mut() else { return Ok(()) };
+        match objects.next() {
+            Some(object) => {
+                // A batch per object: rows reach the host as soon as their object is complete.
+                self.emit(&object?);
+                if self.out.rows() > 0 {
+                    self.ready.push_back(self.out.finish()?);
+                }
+            }
             None => {
-                self.input = None;
-                if let Some(current) = self.current.take() {
-                    self.emit(&current);
+                self.objects = None;
+                if self.out.rows() > 0 {
+                    self.ready.push_back(self.out.finish()?);
                 }
-            }
-        }
-        if self.out.rows > 0 {
-            let batch = self.out.finish(&self.schema)?;
-            self.ready.push_back(batch);
-        }
-        Ok(())
-    }
-
-    /// Adds a batch's rows to the current object, emitting each object that ends.
-    fn read(&mut self, batch: &RecordBatch) -> Result<(), ArrowError> {
-        let ids = text_column(batch, 0)?;
-        let labels = text_column(batch, 1)?;
-        let splits = text_column(batch, 2)?;
-        let times = float_column(batch, 3)?;
-        let columns = self
-            .plan
-            .sensors
-            .iter()
-            .map(|s| float_column(batch, s.column))
-            .collect::<Result<Vec<_>, _>>()?;
-        for row in 0..batch.num_rows() {
-            if ids.is_null(row) {
-                return Err(input_error("a row has no object_id".into()));
-            }
-            let id = ids.value(row);
-            let t = if times.is_null(row) { f64::NAN } else { times.value(row) };
-            let same = self.current.as_ref().is_some_and(|c| c.id == id);
-            if !same {
-                let mut next = match self.current.take() {
-                    Some(done) => {
-                        self.emit(&done);
-                        if self.out.rows >= TARGET_ROWS {
-                            let batch = self.out.finish(&self.schema)?;
-                            self.ready.push_back(batch);
-                        }
-                        done
-                    }
-                    None => Current::default(),
-                };
-                if labels.is_null(row) {
-                    return Err(input_error(format!("object '{id}' has no label")));
-                }
-                next.id.clear();
-                next.id.push_str(id);
-                next.label.clear();
-                next.label.push_str(labels.value(row));
-                next.split = (!splits.is_null(row)).then(|| splits.value(row).to_string());
-                next.len = 0;
-                next.values.resize_with(columns.len(), Vec::new);
-                next.values.iter_mut().for_each(Vec::clear);
-                next.last_t = f64::NEG_INFINITY;
-                self.current = Some(next);
-            }
-            let Some(current) = self.current.as_mut() else { continue };
-            if t.is_nan() {
-                return Err(input_error(format!(
-                    "object '{id}': reading {} has no time t",
-                    current.len + 1
-                )));
-            }
-            if t < current.last_t {
-                return Err(input_error(format!(
-                    "object '{id}': t goes back from {} to {t} at reading {}; the panel must be \
-                     sorted by object and then t",
-                    current.last_t,
-                    current.len + 1
-                )));
-            }
-            current.last_t = t;
-            current.len += 1;
-            for (values, column) in current.values.iter_mut().zip(&columns) {
-                values.push(if column.is_null(row) { f64::NAN } else { column.value(row) });
             }
         }
         Ok(())
     }
 
-    /// Appends a completed object's rows to the output.
-    fn emit(&mut self, object: &Current) {
+    /// Appends an object's rows: pair by pair, t = 1 … L − lag.
+    fn emit(&mut self, object: &RecordedObject) {
         let lag = self.lag;
-        if object.len <= lag {
+        if object.len() <= lag {
             return;
         }
-        let steps = object.len - lag;
-        let out = &mut self.out;
-        for &(i, j) in &self.plan.pairs {
-            let (x, y) = (&object.values[i], &object.values[j]);
-            let (a, b) = (&self.plan.sensors[i].name, &self.plan.sensors[j].name);
-            for t in 0..steps {
-                let d = (x[t + lag] - x[t]) - (y[t + lag] - y[t]);
-                out.object_id.append_value(&object.id);
-                out.label.append_value(&object.label);
-                out.split.append_option(object.split.as_deref());
-                out.a.append_value(a);
-                out.b.append_value(b);
-                out.t.append_value(t as i64 + 1);
-                // NaN (a missing reading) and ±inf (a non-finite reading, an overflow) → null.
-                out.value.append_option(d.is_finite().then_some(d));
-            }
-            out.rows += steps;
+        let keys =
+            Keys { id: &object.id, label: &object.label, split: object.split.map(Split::as_str) };
+        let mut values = Vec::with_capacity(object.len() - lag);
+        for p in 0..self.pairs.pairs.len() {
+            let (i, j) = self.pairs.pairs[p];
+            let (Series::Continuous(x), Series::Continuous(y)) =
+                (&object.series[i], &object.series[j])
+            else {
+                continue; // text sensors are in no pair
+            };
+            values.clear();
+            // NaN (a missing reading) and ±inf (an overflow) become null in the builder.
+            values
+                .extend((0..object.len() - lag).map(|t| (x[t + lag] - x[t]) - (y[t + lag] - y[t])));
+            let (a, b) = self.pairs.names(p);
+            self.out.trend(keys, a, b, &values);
         }
     }
 }
@@ -440,11 +204,10 @@ impl Iterator for LagDiffReader {
             if let Some(batch) = self.ready.pop_front() {
                 return Some(Ok(batch));
             }
-            self.input.as_ref()?;
+            self.objects.as_ref()?;
             if let Err(e) = self.step() {
                 // After an error the stream ends.
-                self.input = None;
-                self.current = None;
+                self.objects = None;
                 self.ready.clear();
                 return Some(Err(e));
             }
@@ -454,7 +217,7 @@ impl Iterator for LagDiffReader {
 
 impl RecordBatchReader for LagDiffReader {
     fn schema(&self) -> SchemaRef {
-        self.schema.clone()
+        trends_schema()
     }
 }
 
@@ -462,8 +225,12 @@ impl RecordBatchReader for LagDiffReader {
 mod tests {
     use std::sync::atomic::{AtomicUsize, Ordering};
 
-    use dfr_plugin_sdk::arrow::array::{Int64Array, RecordBatchIterator};
-    use dfr_plugin_sdk::arrow::datatypes::Field;
+    use std::sync::Arc;
+
+    use dfr_plugin_sdk::arrow::array::{
+        Array, ArrayRef, AsArray, Float64Array, Int64Array, RecordBatchIterator, StringArray,
+    };
+    use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Float64Type, Schema};
     use dfr_plugin_sdk::serde_json::Map;
 
     use super::*;
@@ -523,8 +290,7 @@ mod tests {
     }
 
     fn stage(params: Value) -> Result<LagDiff, StageError> {
-        let map: Map<String, Value> = params.as_object().cloned().unwrap_or_default();
-        LagDiff::new(Params::new(map))
+        LagDiff::new(Params::of::<LagDiff>(params)?)
     }
 
     /// A trends row: object, split, a, b, t, value.
