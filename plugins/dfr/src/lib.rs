@@ -26,8 +26,8 @@ use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind, WholeObjects, object_ranges,
+    BatchReader, FromParams, ParamSpec, ParamType, Params, PluginMetadata, SensorPairs, Stage,
+    StageError, StageKind, TableKind, WholeObjects, object_ranges,
 };
 use rayon::prelude::*;
 
@@ -37,7 +37,40 @@ use crate::miner::{ObjectScratch, Pairs};
 #[derive(Debug)]
 pub struct DfrMiner {
     epsilon: f64,
-    pairs: Option<Vec<String>>,
+    pairs: Option<Vec<(String, String)>>,
+}
+
+/// The miner's parameters, each declared once (see [`FromParams`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DfrParams {
+    /// ε, added to both values of a ratio.
+    pub epsilon: f64,
+    /// The pairs to mine, as parsed (`None`: every pair).
+    pub pairs: Option<Vec<(String, String)>>,
+}
+
+impl FromParams for DfrParams {
+    fn specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new(
+                "epsilon",
+                ParamType::Float,
+                json!(0.01),
+                "ε, added to both values of a ratio",
+            )
+            .range(Some(1e-12), None),
+            ParamSpec::new(
+                "pairs",
+                ParamType::List,
+                Value::Null,
+                "mine only these pairs, each \"a,b\" (default: every pair, a before b)",
+            ),
+        ]
+    }
+
+    fn from_params(params: &Params) -> Result<Self, StageError> {
+        Ok(DfrParams { epsilon: params.f64("epsilon")?, pairs: params.pairs("pairs")? })
+    }
 }
 
 /// The schema of the trends table this miner writes (the SDK's, shared by every miner).
@@ -56,26 +89,13 @@ impl Stage for DfrMiner {
             input: TableKind::Panel,
             output: TableKind::Trends,
             fitted: false,
-            parameters: vec![
-                ParamSpec::new(
-                    "epsilon",
-                    ParamType::Float,
-                    json!(0.01),
-                    "ε, added to both values of a ratio",
-                )
-                .range(Some(1e-12), None),
-                ParamSpec::new(
-                    "pairs",
-                    ParamType::List,
-                    Value::Null,
-                    "mine only these pairs, each \"a,b\" (default: every pair, a before b)",
-                ),
-            ],
+            parameters: DfrParams::specs(),
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        Ok(DfrMiner { epsilon: params.f64("epsilon")?, pairs: params.list("pairs") })
+        let DfrParams { epsilon, pairs } = params.read()?;
+        Ok(DfrMiner { epsilon, pairs })
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
@@ -92,39 +112,15 @@ impl Stage for DfrMiner {
                 )));
             }
         }
+        // The SDK's one pair enumeration: a before b in column order, each pair once.
         let pairs = match &self.pairs {
             None => Pairs::all(names.len()),
-            Some(list) => Pairs::from_indices(&resolve_pairs(list, &names)?),
+            Some(list) => {
+                Pairs::from_indices(&SensorPairs::resolve(&schema, "pairs", Some(list))?.pairs)
+            }
         };
         Ok(Box::new(DfrStream::new(input, names, pairs, self.epsilon)))
     }
-}
-
-/// Turns `"a,b"` names into column indices among the sensors.
-pub fn resolve_pairs(list: &[String], names: &[String]) -> Result<Vec<(usize, usize)>, StageError> {
-    let find = |n: &str| {
-        names.iter().position(|s| s == n.trim()).ok_or_else(|| {
-            StageError::InvalidArgument(format!(
-                "pair names sensor '{}', which the panel does not have (sensors: {})",
-                n.trim(),
-                names.join(", ")
-            ))
-        })
-    };
-    list.iter()
-        .map(|p| {
-            let (a, b) = p.split_once(',').ok_or_else(|| {
-                StageError::InvalidArgument(format!("pair '{p}' must be written \"a,b\""))
-            })?;
-            let (a, b) = (find(a)?, find(b)?);
-            if a == b {
-                return Err(StageError::InvalidArgument(format!(
-                    "pair '{p}' pairs a sensor with itself"
-                )));
-            }
-            Ok((a, b))
-        })
-        .collect()
 }
 
 /// The miner's output stream: whole-object input batches, each cut into chunks of objects of
@@ -492,7 +488,7 @@ mod tests {
         if let Some(p) = pairs {
             params["pairs"] = json!(p);
         }
-        let mut miner = DfrMiner::new(Params::new(params.as_object().cloned().unwrap_or_default()))
+        let mut miner = DfrMiner::new(Params::of::<DfrMiner>(params).expect("valid parameters"))
             .expect("valid parameters");
         let schema = batch.schema();
         let input: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
@@ -574,11 +570,11 @@ mod tests {
     }
 
     #[test]
-    fn chosen_pairs_are_mined_in_the_order_given() {
+    fn chosen_pairs_are_mined_in_column_order_once() {
         let batch = panel(&[5, 3, 7], 4);
-        let out =
-            mine(batch.clone(), Some(vec!["sensor3,sensor1".into(), "sensor0,sensor2".into()]));
-        let pairs = Pairs::from_indices(&[(3, 1), (0, 2)]);
+        let chosen = ["sensor3,sensor1", "sensor0, sensor2", "sensor1,sensor3"];
+        let out = mine(batch.clone(), Some(chosen.iter().map(|p| p.to_string()).collect()));
+        let pairs = Pairs::from_indices(&[(0, 2), (1, 3)]);
         assert_eq!(rows(&out), reference(&batch, &pairs));
     }
 

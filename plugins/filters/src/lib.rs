@@ -12,16 +12,14 @@
 
 use std::collections::{BTreeSet, HashMap};
 
-use dfr_plugin_sdk::arrow::array::{
-    Array, AsArray, BooleanArray, RecordBatch, RecordBatchReader, StringArray,
-};
-use dfr_plugin_sdk::arrow::compute::{cast, filter_record_batch};
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
+use dfr_plugin_sdk::arrow::array::{BooleanArray, RecordBatch, RecordBatchReader};
+use dfr_plugin_sdk::arrow::compute::filter_record_batch;
+use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind, WholeObjects,
+    BatchReader, FromParams, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError,
+    StageKind, TableKind, TrendObjects,
 };
 use serde::{Deserialize, Serialize};
 
@@ -97,58 +95,41 @@ pub struct FilterStage {
 /// A sensor pair, by name.
 type Pair = (String, String);
 
-/// One trend of an object: its pair, its rows in the object's batch, and its values.
-type TrendRows = (Pair, Vec<usize>, Vec<Option<f64>>);
-
-/// The rows of one object: a batch and its trends.
-struct ObjectRows {
-    batch: RecordBatch,
-    trends: Vec<TrendRows>,
+/// The filter's parameters, each declared once (see [`FromParams`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterParams {
+    /// How trends are scored and the threshold.
+    pub filter: TrendFilter,
+    /// `mode = "select"`: the share of training objects whose trend must pass.
+    pub select: Option<f64>,
 }
 
-/// Splits a trends batch into its objects (runs of rows with the same id) with their trends.
-fn objects_of(
-    batch: &RecordBatch,
-) -> Result<Vec<(String, Option<String>, ObjectRows)>, ArrowError> {
-    let text = |i: usize| -> Result<StringArray, ArrowError> {
-        Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
-    };
-    let (ids, splits, a, b) = (text(0)?, text(2)?, text(3)?, text(4)?);
-    let dfr = cast(batch.column(6), &DataType::Float64)?;
-    let dfr = dfr.as_primitive::<Float64Type>();
-    let mut out = Vec::new();
-    let mut start = 0;
-    while start < batch.num_rows() {
-        let id = ids.value(start);
-        let mut end = start;
-        while end < batch.num_rows() && ids.value(end) == id {
-            end += 1;
-        }
-        let mut index: HashMap<(String, String), usize> = HashMap::new();
-        let mut trends: Vec<TrendRows> = Vec::new();
-        for r in start..end {
-            let key = (a.value(r).to_string(), b.value(r).to_string());
-            let slot = *index.entry(key.clone()).or_insert_with(|| {
-                trends.push((key, Vec::new(), Vec::new()));
-                trends.len() - 1
-            });
-            trends[slot].1.push(r - start);
-            trends[slot].2.push((!dfr.is_null(r)).then(|| dfr.value(r)));
-        }
-        let split = (!splits.is_null(start)).then(|| splits.value(start).to_string());
-        out.push((
-            id.to_string(),
-            split,
-            ObjectRows { batch: batch.slice(start, end - start), trends },
-        ));
-        start = end;
+impl FromParams for FilterParams {
+    fn specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new("method", ParamType::String, json!("threshold"), "threshold: max_t |dFr| ≥ θ; mean: mean_t |dFr| ≥ θ")
+                .choices(&["threshold", "mean"]),
+            ParamSpec::new("theta", ParamType::Float, json!(0.1), "θ").range(Some(f64::MIN), None),
+            ParamSpec::new("signed", ParamType::Bool, json!(false), "score dFr itself, not its magnitude"),
+            ParamSpec::new("mode", ParamType::String, json!("analysis"), "analysis: drop failing trends; select: keep pairs passing for a share of training objects")
+                .choices(&["analysis", "select"]),
+            ParamSpec::new("share", ParamType::Float, json!(0.5), "select: the share s of training objects whose trend must pass")
+                .range(Some(0.0), Some(1.0)),
+        ]
     }
-    Ok(out)
+
+    fn from_params(params: &Params) -> Result<Self, StageError> {
+        let method = if params.str("method")? == "mean" { Method::Mean } else { Method::Threshold };
+        let filter =
+            TrendFilter { method, theta: params.f64("theta")?, signed: params.bool("signed")? };
+        let select = (params.str("mode")? == "select").then(|| params.f64("share")).transpose()?;
+        Ok(FilterParams { filter, select })
+    }
 }
 
-/// Keeps the rows of trends that `keep` accepts.
+/// Keeps the rows of trends that `keep` accepts (one output batch per object).
 struct Filtered<F> {
-    objects: WholeObjects,
+    objects: TrendObjects,
     schema: SchemaRef,
     keep: F,
 }
@@ -157,27 +138,19 @@ impl<F: FnMut(Option<&str>, &(String, String), &[Option<f64>]) -> bool> Iterator
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let batch = match self.objects.next()? {
-            Ok(b) => b,
-            Err(e) => return Some(Err(e)),
-        };
-        let objects = match objects_of(&batch) {
+        let object = match self.objects.next()? {
             Ok(o) => o,
-            Err(e) => return Some(Err(e)),
+            Err(e) => return Some(Err(e.into())),
         };
+        let batch = &object.object.batch;
         let mut mask = vec![false; batch.num_rows()];
-        let mut offset = 0;
-        for (_, split, rows) in &objects {
-            for (pair, indices, values) in &rows.trends {
-                if (self.keep)(split.as_deref(), pair, values) {
-                    for &i in indices {
-                        mask[offset + i] = true;
-                    }
-                }
+        for trend in &object.trends {
+            let pair = (trend.a.clone(), trend.b.clone());
+            if (self.keep)(object.object.split.as_deref(), &pair, &trend.values) {
+                trend.rows.iter().for_each(|&r| mask[r] = true);
             }
-            offset += rows.batch.num_rows();
         }
-        Some(filter_record_batch(&batch, &BooleanArray::from(mask)))
+        Some(filter_record_batch(batch, &BooleanArray::from(mask)))
     }
 }
 
@@ -202,24 +175,12 @@ impl Stage for FilterStage {
             input: TableKind::Trends,
             output: TableKind::Trends,
             fitted: true,
-            parameters: vec![
-                ParamSpec::new("method", ParamType::String, json!("threshold"), "threshold: max_t |dFr| ≥ θ; mean: mean_t |dFr| ≥ θ")
-                    .choices(&["threshold", "mean"]),
-                ParamSpec::new("theta", ParamType::Float, json!(0.1), "θ").range(Some(f64::MIN), None),
-                ParamSpec::new("signed", ParamType::Bool, json!(false), "score dFr itself, not its magnitude"),
-                ParamSpec::new("mode", ParamType::String, json!("analysis"), "analysis: drop failing trends; select: keep pairs passing for a share of training objects")
-                    .choices(&["analysis", "select"]),
-                ParamSpec::new("share", ParamType::Float, json!(0.5), "select: the share s of training objects whose trend must pass")
-                    .range(Some(0.0), Some(1.0)),
-            ],
+            parameters: FilterParams::specs(),
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        let method = if params.str("method")? == "mean" { Method::Mean } else { Method::Threshold };
-        let filter =
-            TrendFilter { method, theta: params.f64("theta")?, signed: params.bool("signed")? };
-        let select = (params.str("mode")? == "select").then(|| params.f64("share")).transpose()?;
+        let FilterParams { filter, select } = params.read()?;
         Ok(FilterStage { filter, select, selection: None })
     }
 
@@ -228,20 +189,22 @@ impl Stage for FilterStage {
             drop(input);
             return Ok(Vec::new());
         };
-        TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
-        let whole = WholeObjects::new(input);
+        let objects = TrendObjects::new(input)?;
         let mut order: Vec<(String, String)> = Vec::new();
         let mut tally: HashMap<(String, String), (usize, usize)> = HashMap::new();
         let mut train_objects = BTreeSet::new();
         // The largest score of a training trend, for the error when θ keeps no pair.
         let mut best: Option<f64> = None;
-        for batch in whole {
-            for (id, split, rows) in objects_of(&batch?)? {
-                if split.as_deref() != Some("train") {
-                    continue;
-                }
-                train_objects.insert(id);
-                for (pair, _, values) in rows.trends {
+        for object in objects {
+            let object = object?;
+            if !object.object.is_train() {
+                continue;
+            }
+            train_objects.insert(object.object.id);
+            for trend in object.trends {
+                let pair = (trend.a, trend.b);
+                let values = trend.values;
+                {
                     let score = self.filter.score(&values);
                     if let Some(x) = score {
                         best = Some(best.map_or(x, |b| b.max(x)));
@@ -299,9 +262,8 @@ impl Stage for FilterStage {
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
-        let schema = input.schema();
-        TableKind::Trends.check_schema(&schema).map_err(StageError::Input)?;
-        let objects = WholeObjects::new(input);
+        let objects = TrendObjects::new(input)?;
+        let schema = objects.schema();
         match self.select {
             None => {
                 let filter = self.filter;
@@ -338,7 +300,9 @@ dfr_plugin_sdk::export_plugin!(FilterStage);
 mod tests {
     use std::sync::Arc;
 
-    use dfr_plugin_sdk::arrow::array::{Float64Array, Int64Array, RecordBatchIterator};
+    use dfr_plugin_sdk::arrow::array::{
+        AsArray, Float64Array, Int64Array, RecordBatchIterator, StringArray,
+    };
 
     use super::*;
 

@@ -8,28 +8,41 @@
 //! no value gives missing features (a classifier imputes 0, "no change").
 
 use std::collections::HashMap;
-use std::sync::Arc;
 
-use dfr_plugin_sdk::arrow::array::{
-    Array, ArrayRef, AsArray, Float64Builder, RecordBatch, RecordBatchReader, StringArray,
-    StringBuilder,
-};
-use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, Int64Type, SchemaRef};
+use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
+use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind, TrendSummary, WholeObjects, features_schema, object_ranges,
+    BatchReader, FeaturesBuilder, FromParams, Keys, ObjectTrends, ParamSpec, ParamType, Params,
+    PluginMetadata, Stage, StageError, StageKind, TableKind, TrendObjects, TrendSummary,
 };
 
 /// The summary features of one pair, in column order.
 pub const FEATURES: [&str; 4] = ["mean", "max_abs", "std", "peak_t"];
 
+/// Objects summarised per output batch.
+const OBJECTS_PER_BATCH: usize = 4096;
+
 /// The `summary` stage.
-#[derive(Debug)]
+#[derive(Debug, Clone, Copy)]
 pub struct SummaryStage {
     scale_peak_t: bool,
+}
+
+impl FromParams for SummaryStage {
+    fn specs() -> Vec<ParamSpec> {
+        vec![ParamSpec::new(
+            "scale_peak_t",
+            ParamType::Bool,
+            json!(true),
+            "give peak t as (t − 1)/(T − 2) in [0, 1] rather than the 1-based t",
+        )]
+    }
+
+    fn from_params(params: &Params) -> Result<Self, StageError> {
+        Ok(SummaryStage { scale_peak_t: params.bool("scale_peak_t")? })
+    }
 }
 
 impl SummaryStage {
@@ -49,88 +62,61 @@ impl SummaryStage {
     }
 }
 
-/// One object's trends: its pairs in first-seen order, each with its values by t − 1.
-type ObjectTrends = Vec<((String, String), Vec<Option<f64>>)>;
-
-/// The trends of the object in rows `start..end` of a trends batch.
-fn object_trends(
-    a: &StringArray,
-    b: &StringArray,
-    t: &dfr_plugin_sdk::arrow::array::Int64Array,
-    dfr: &dfr_plugin_sdk::arrow::array::Float64Array,
-    start: usize,
-    end: usize,
-) -> ObjectTrends {
-    let mut index: HashMap<(&str, &str), usize> = HashMap::new();
-    let mut trends: ObjectTrends = Vec::new();
-    for r in start..end {
-        let key = (a.value(r), b.value(r));
-        let slot = *index.entry(key).or_insert_with(|| {
-            trends.push(((key.0.to_string(), key.1.to_string()), Vec::new()));
-            trends.len() - 1
-        });
-        let i = (t.value(r).max(1) - 1) as usize;
-        let values = &mut trends[slot].1;
-        if values.len() <= i {
-            values.resize(i + 1, None);
-        }
-        values[i] = (!dfr.is_null(r)).then(|| dfr.value(r)).filter(|v| v.is_finite());
-    }
-    trends
-}
-
-/// Summarises each object of a trends stream into one feature row.
+/// Summarises each object of a trends stream (the SDK's [`TrendObjects`]) into one feature
+/// row, the columns following the first object's pairs.
 struct Summaries {
     stage: SummaryStage,
-    objects: WholeObjects,
-    first: Option<RecordBatch>,
+    objects: TrendObjects,
+    first: Option<ObjectTrends>,
     pairs: Vec<(String, String)>,
-    schema: SchemaRef,
+    out: FeaturesBuilder,
+    done: bool,
 }
 
 impl Summaries {
-    fn summarise(&self, batch: &RecordBatch) -> Result<RecordBatch, ArrowError> {
-        let text = |i: usize| -> Result<StringArray, ArrowError> {
-            Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
-        };
-        let (ids, labels, splits, a, b) = (text(0)?, text(1)?, text(2)?, text(3)?, text(4)?);
-        let t = cast(batch.column(5), &DataType::Int64)?;
-        let t = t.as_primitive::<Int64Type>();
-        let dfr = cast(batch.column(6), &DataType::Float64)?;
-        let dfr = dfr.as_primitive::<Float64Type>();
-        let (mut id_b, mut label_b, mut split_b) =
-            (StringBuilder::new(), StringBuilder::new(), StringBuilder::new());
-        let mut features: Vec<Float64Builder> =
-            (0..self.pairs.len() * FEATURES.len()).map(|_| Float64Builder::new()).collect();
-        for (start, end) in object_ranges(batch)? {
-            let id = ids.value(start);
-            let trends = object_trends(&a, &b, t, dfr, start, end);
-            let by_pair: HashMap<&(String, String), &Vec<Option<f64>>> =
-                trends.iter().map(|(p, v)| (p, v)).collect();
-            if by_pair.len() != self.pairs.len()
-                || self.pairs.iter().any(|p| !by_pair.contains_key(p))
-            {
-                return Err(ArrowError::InvalidArgumentError(format!(
-                    "object '{id}' has trends of {} pairs but the first object has {}: every \
-                     object needs the same pairs",
-                    by_pair.len(),
-                    self.pairs.len()
-                )));
-            }
-            id_b.append_value(id);
-            label_b.append_value(labels.value(start));
-            split_b.append_option((!splits.is_null(start)).then(|| splits.value(start)));
-            for (p, pair) in self.pairs.iter().enumerate() {
-                let values = by_pair.get(pair).map(|v| v.as_slice()).unwrap_or(&[]);
-                for (k, v) in self.stage.features(values).into_iter().enumerate() {
-                    features[p * FEATURES.len() + k].append_option(v);
-                }
-            }
+    fn summarise(&mut self, object: &ObjectTrends) -> Result<(), StageError> {
+        let by_pair: HashMap<(&str, &str), &[Option<f64>]> = object
+            .trends
+            .iter()
+            .map(|t| ((t.a.as_str(), t.b.as_str()), t.values.as_slice()))
+            .collect();
+        let id = &object.object.id;
+        if by_pair.len() != self.pairs.len()
+            || self.pairs.iter().any(|(a, b)| !by_pair.contains_key(&(a.as_str(), b.as_str())))
+        {
+            return Err(StageError::Input(format!(
+                "object '{id}' has trends of {} pairs but the first object has {}: every object \
+                 needs the same pairs",
+                by_pair.len(),
+                self.pairs.len()
+            )));
         }
-        let mut columns: Vec<ArrayRef> =
-            vec![Arc::new(id_b.finish()), Arc::new(label_b.finish()), Arc::new(split_b.finish())];
-        columns.extend(features.iter_mut().map(|f| Arc::new(f.finish()) as ArrayRef));
-        RecordBatch::try_new(self.schema.clone(), columns)
+        let mut row = Vec::with_capacity(self.pairs.len() * FEATURES.len());
+        for (a, b) in &self.pairs {
+            let values = by_pair.get(&(a.as_str(), b.as_str())).copied().unwrap_or(&[]);
+            row.extend(self.stage.features(values));
+        }
+        let o = &object.object;
+        let keys = Keys { id: &o.id, label: &o.label, split: o.split.as_deref() };
+        self.out.row(keys, &row)?;
+        Ok(())
+    }
+
+    fn fill(&mut self) -> Result<(), StageError> {
+        while self.out.rows() < OBJECTS_PER_BATCH {
+            let object = match self.first.take() {
+                Some(o) => o,
+                None => match self.objects.next() {
+                    Some(o) => o?,
+                    None => {
+                        self.done = true;
+                        return Ok(());
+                    }
+                },
+            };
+            self.summarise(&object)?;
+        }
+        Ok(())
     }
 }
 
@@ -138,30 +124,26 @@ impl Iterator for Summaries {
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let batch = match self.first.take() {
-            Some(b) => b,
-            None => match self.objects.next()? {
-                Ok(b) => b,
-                Err(e) => return Some(Err(e)),
-            },
-        };
-        Some(self.summarise(&batch))
+        if self.done && self.out.rows() == 0 {
+            return None;
+        }
+        if let Err(e) = self.fill() {
+            self.done = true;
+            return Some(Err(e.into()));
+        }
+        (self.out.rows() > 0).then(|| self.out.finish())
     }
 }
 
 impl RecordBatchReader for Summaries {
     fn schema(&self) -> SchemaRef {
-        self.schema.clone()
+        self.out.schema()
     }
 }
 
-/// The features schema for these pairs: `a|b|<feature>` for each pair, in order.
-fn schema(pairs: &[(String, String)]) -> SchemaRef {
-    let names: Vec<String> = pairs
-        .iter()
-        .flat_map(|(a, b)| FEATURES.iter().map(move |f| format!("{a}|{b}|{f}")))
-        .collect();
-    features_schema(&names)
+/// The feature names for these pairs: `a|b|<feature>` for each pair, in order.
+fn feature_names(pairs: &[(String, String)]) -> Vec<String> {
+    pairs.iter().flat_map(|(a, b)| FEATURES.iter().map(move |f| format!("{a}|{b}|{f}"))).collect()
 }
 
 impl Stage for SummaryStage {
@@ -177,45 +159,24 @@ impl Stage for SummaryStage {
             input: TableKind::Trends,
             output: TableKind::Features,
             fitted: false,
-            parameters: vec![ParamSpec::new(
-                "scale_peak_t",
-                ParamType::Bool,
-                json!(true),
-                "give peak t as (t − 1)/(T − 2) in [0, 1] rather than the 1-based t",
-            )],
+            parameters: SummaryStage::specs(),
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        Ok(SummaryStage { scale_peak_t: params.bool("scale_peak_t")? })
+        params.read()
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
-        TableKind::Trends.check_schema(&input.schema()).map_err(StageError::Input)?;
-        let stage = SummaryStage { scale_peak_t: self.scale_peak_t };
-        let mut objects = WholeObjects::new(input);
-        // The pairs (and so the columns) are the first object's.
+        let mut objects = TrendObjects::new(input)?;
+        // The pairs (and so the columns) are the first object's, in the order they appear.
         let first = objects.next().transpose()?;
-        let pairs = match &first {
-            Some(batch) => {
-                let (start, end) = object_ranges(batch)?.first().copied().unwrap_or((0, 0));
-                let text = |i: usize| -> Result<StringArray, ArrowError> {
-                    Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
-                };
-                let (a, b) = (text(3)?, text(4)?);
-                let mut pairs: Vec<(String, String)> = Vec::new();
-                for r in start..end {
-                    let pair = (a.value(r).to_string(), b.value(r).to_string());
-                    if !pairs.contains(&pair) {
-                        pairs.push(pair);
-                    }
-                }
-                pairs
-            }
-            None => Vec::new(),
-        };
-        let schema = schema(&pairs);
-        Ok(Box::new(Summaries { stage, objects, first, pairs, schema }))
+        let pairs: Vec<(String, String)> = first
+            .as_ref()
+            .map(|o| o.trends.iter().map(|t| (t.a.clone(), t.b.clone())).collect())
+            .unwrap_or_default();
+        let out = FeaturesBuilder::new(&feature_names(&pairs));
+        Ok(Box::new(Summaries { stage: *self, objects, first, pairs, out, done: false }))
     }
 }
 
@@ -223,8 +184,13 @@ dfr_plugin_sdk::export_plugin!(SummaryStage);
 
 #[cfg(test)]
 mod tests {
-    use dfr_plugin_sdk::arrow::array::{Float64Array, Int64Array, RecordBatchIterator};
+    use std::sync::Arc;
+
+    use dfr_plugin_sdk::arrow::array::{
+        Array, ArrayRef, AsArray, Float64Array, Int64Array, RecordBatchIterator, StringArray,
+    };
     use dfr_plugin_sdk::arrow::compute::concat_batches;
+    use dfr_plugin_sdk::arrow::datatypes::Float64Type;
     use dfr_plugin_sdk::trends_schema;
 
     use super::*;
