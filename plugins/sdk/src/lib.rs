@@ -17,6 +17,7 @@
 //! must start with `dfr_plugin_` (`libdfr_plugin_mine.so`) for the host to consider it.
 
 pub mod abi;
+pub mod classifier_table;
 pub mod evaluation;
 pub mod export;
 pub mod metadata;

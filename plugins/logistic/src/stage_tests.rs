@@ -1,0 +1,1 @@
+//! The stage through its Arrow tables.
