@@ -4,6 +4,7 @@ mod util;
 
 mod bad_input;
 mod bounds;
+mod c_plugin;
 mod demo;
 mod feedback;
 mod import;
@@ -14,6 +15,7 @@ mod mine;
 mod model;
 mod outputs;
 mod plugin_host;
+mod plugins_new;
 mod predict;
 mod reliability;
 mod run;

@@ -1,4 +1,5 @@
-//! `dfr plugins`: list the plugins found, check one for conformance, or run one on a dataset.
+//! `dfr plugins`: list the plugins found, check one for conformance, run one on a dataset, or
+//! write a new plugin crate (`new`, the SDK's template).
 
 use std::path::PathBuf;
 
@@ -24,6 +25,22 @@ pub struct PluginsArgs {
 
 #[derive(Debug, Subcommand)]
 enum PluginsAction {
+    /// Write a new plugin crate (Cargo.toml, src/lib.rs with the stage and one unit test) that
+    /// builds against the SDK out of any workspace and passes `dfr plugins check`.
+    New {
+        /// The plugin's name: lowercase letters, digits and '_' (the library is
+        /// libdfr_plugin_NAME.so).
+        name: String,
+        /// What the stage does.
+        #[arg(long, value_enum)]
+        kind: NewKind,
+        /// The crate's folder (created; must be empty) [default: ./NAME].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// The SDK to depend on by path [default: the SDK this dfr was built from].
+        #[arg(long, value_name = "PATH")]
+        sdk: Option<PathBuf>,
+    },
     /// Run the conformance suite on a plugin library file.
     Check {
         /// The shared library.
@@ -64,10 +81,56 @@ impl Context {
     }
 }
 
+/// The kinds `dfr plugins new` writes.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum NewKind {
+    Miner,
+    Filter,
+    Transform,
+    Classifier,
+}
+
+/// `dfr plugins new`: the SDK's template written out.
+fn new_plugin(
+    name: &str,
+    kind: NewKind,
+    out: Option<PathBuf>,
+    sdk: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    use dfr_plugin_sdk::StageKind;
+    use dfr_plugin_sdk::template::{NewPlugin, sdk_dir};
+    let kind = match kind {
+        NewKind::Miner => StageKind::Miner,
+        NewKind::Filter => StageKind::Filter,
+        NewKind::Transform => StageKind::Transform,
+        NewKind::Classifier => StageKind::Classifier,
+    };
+    let sdk = sdk.unwrap_or_else(sdk_dir);
+    let sdk = std::fs::canonicalize(&sdk)
+        .with_context(|| format!("--sdk {}: no SDK there", sdk.display()))?;
+    anyhow::ensure!(
+        sdk.join("Cargo.toml").is_file(),
+        "--sdk {}: no Cargo.toml there",
+        sdk.display()
+    );
+    let plugin = NewPlugin::new(name, kind, &sdk)?;
+    let dir = out.unwrap_or_else(|| PathBuf::from(name));
+    for file in plugin.write(&dir)? {
+        println!("wrote {}", file.display());
+    }
+    println!(
+        "build it with `cargo build --release` in {}; the plugin is target/release/{}",
+        dir.display(),
+        plugin.library_file()
+    );
+    Ok(())
+}
+
 /// Runs `dfr plugins …`.
 pub async fn run(ctx: &Context, args: PluginsArgs) -> anyhow::Result<()> {
     match args.action {
         None => list(ctx, args.json),
+        Some(PluginsAction::New { name, kind, out, sdk }) => new_plugin(&name, kind, out, sdk),
         Some(PluginsAction::Check { file, json }) => check(&file, json || args.json),
         Some(PluginsAction::Run { name, dataset, set, out, force }) => {
             if let Some(out) = &out {
