@@ -11,6 +11,7 @@ mod import;
 mod import_once;
 mod integrity;
 mod isolation;
+mod linear;
 mod mine;
 mod model;
 mod outputs;
