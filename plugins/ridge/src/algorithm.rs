@@ -137,6 +137,9 @@ pub struct Spectrum {
     /// The right singular vectors (`p × r`) when the SVD route was taken; `None` for the Gram
     /// route, whose coefficients come from `zᵀ` instead.
     v: Option<Array2<f64>>,
+    /// On the Gram route, the eigenvector closest to the constant direction `1/√n` (the null
+    /// direction centring leaves, which the unpenalised intercept fits entirely).
+    intercept_dim: Option<usize>,
 }
 
 impl Spectrum {
@@ -153,7 +156,12 @@ impl Spectrum {
             (q, lambda.into_iter().map(|l| l.max(0.0)).collect(), None)
         };
         let uty = u.t().dot(&yc);
-        Ok(Spectrum { u, s2, uty, v })
+        // As scikit-learn's `_find_smallest_angle`: the column with the largest |Σ_i U_ik|.
+        let intercept_dim = v.is_none().then(|| {
+            let sums: Vec<f64> = u.columns().into_iter().map(|c| c.sum().abs()).collect();
+            (0..sums.len()).max_by(|&a, &b| sums[a].total_cmp(&sums[b])).unwrap_or(0)
+        });
+        Ok(Spectrum { u, s2, uty, v, intercept_dim })
     }
 
     /// Whether the SVD route was taken (n > p).
@@ -164,15 +172,48 @@ impl Spectrum {
     /// The leave-one-out residuals of every object and class for the penalty `alpha`
     /// (`n × K`): `(y − ŷ) / (1 − diag H)`. An object whose leverage rounds to 1 gets an
     /// infinite residual, so that the α is not chosen.
+    ///
+    /// On the Gram route U is a full basis, so `I − H = Σ_k u_k u_kᵀ · α / (s²_k + α)` over
+    /// every direction but the intercept's: both the residuals and `1 − H_ii` are computed as
+    /// such sums of positive terms (as scikit-learn's `_solve_eigen_gram`), not as `1 − H_ii`,
+    /// which loses the digits that matter when n ≤ p and a small α leaves every H_ii near 1.
+    /// On the SVD route (n > p) U spans only z's columns and `H_ii = 1/n + Σ_k U_ik² s²_k /
+    /// (s²_k + α)`.
     pub fn loo_residuals(&self, yc: ArrayView2<'_, f64>, alpha: f64) -> Array2<f64> {
         let n = self.u.nrows();
-        let shrink: Array1<f64> = self.s2.iter().map(|s2| s2 / (s2 + alpha)).collect();
-        let fitted = self.u.dot(&(&self.uty * &shrink.view().insert_axis(Axis(1))));
-        let mut residuals = &yc - &fitted;
-        for (i, mut row) in residuals.axis_iter_mut(Axis(0)).enumerate() {
-            let leverage = 1.0 / n as f64
-                + self.u.row(i).iter().zip(&shrink).map(|(u, d)| u * u * d).sum::<f64>();
-            let denominator = 1.0 - leverage;
+        let (mut residuals, denominators): (Array2<f64>, Vec<f64>) = match self.intercept_dim {
+            Some(k0) => {
+                let keep: Array1<f64> = self
+                    .s2
+                    .iter()
+                    .enumerate()
+                    .map(|(k, s2)| if k == k0 { 0.0 } else { alpha / (s2 + alpha) })
+                    .collect();
+                let residuals = self.u.dot(&(&self.uty * &keep.view().insert_axis(Axis(1))));
+                let denominators = self
+                    .u
+                    .rows()
+                    .into_iter()
+                    .map(|row| row.iter().zip(&keep).map(|(u, d)| u * u * d).sum())
+                    .collect();
+                (residuals, denominators)
+            }
+            None => {
+                let shrink: Array1<f64> = self.s2.iter().map(|s2| s2 / (s2 + alpha)).collect();
+                let fitted = self.u.dot(&(&self.uty * &shrink.view().insert_axis(Axis(1))));
+                let denominators = self
+                    .u
+                    .rows()
+                    .into_iter()
+                    .map(|row| {
+                        1.0 - 1.0 / n as f64
+                            - row.iter().zip(&shrink).map(|(u, d)| u * u * d).sum::<f64>()
+                    })
+                    .collect();
+                (&yc - &fitted, denominators)
+            }
+        };
+        for (mut row, denominator) in residuals.axis_iter_mut(Axis(0)).zip(denominators) {
             if denominator > 0.0 {
                 row.mapv_inplace(|e| e / denominator);
             } else {

@@ -244,3 +244,46 @@ fn shapes_and_overflow_are_refused() {
     let (ridge, _) = Ridge::fit(&p, x.view(), &targets, 3).expect("fit");
     assert!(ridge.decision(x.slice(s![.., ..1])).is_err());
 }
+/// A near-degenerate Gram case (60 objects, 10,000 features: with a small α every leverage is
+/// within 1e-7 of 1): the leave-one-out errors must not lose their digits to `1 − H_ii`.
+/// scikit-learn 1.9.1's mean squared leave-one-out error per α (`cv_results_` averaged over
+/// objects and classes), made by:
+///
+/// ```python
+/// import numpy as np
+/// from sklearn.linear_model import RidgeClassifierCV
+/// from sklearn.preprocessing import StandardScaler
+/// i = np.arange(60)[:, None]; j = np.arange(10000)[None, :]
+/// X = np.sin(1.3 * i + 0.7 * j * j) + np.cos(2.1 * i * j + 0.3) + np.where(i % 3 == j % 3, 0.6, 0.0)
+/// y = np.array([f"c{k % 3}" for k in range(60)])
+/// m = RidgeClassifierCV(alphas=np.logspace(-3, 3, 13), store_cv_results=True)
+/// m.fit(StandardScaler().fit_transform(X), y)
+/// print(m.alpha_, [float(v) for v in m.cv_results_.mean(axis=(0, 1))])
+/// ```
+#[test]
+fn leave_one_out_errors_keep_their_digits_when_every_leverage_is_near_one() {
+    let sklearn = [
+        0.030951258725911195,
+        0.03095128227879393,
+        0.030951356762294165,
+        0.030951592300337533,
+        0.030952337140537453,
+        0.03095469256505932,
+        0.030962141400287562,
+        0.030985699973231858,
+        0.031060231565094184,
+        0.0312962485070068,
+        0.032045839356375706,
+        0.03444760344657596,
+        0.04232499064247692,
+    ];
+    let (x, targets) = data(60, 10_000);
+    let (_, choice) =
+        Ridge::fit(&params(crate::hyperparams::DEFAULT_ALPHAS), x.view(), &targets, 3)
+            .expect("fit");
+    for (k, (sse, expected)) in choice.loo_sse.iter().zip(sklearn).enumerate() {
+        let mean = sse / 180.0;
+        assert!((mean - expected).abs() < 1e-9 * expected, "α #{k}: {mean} vs {expected}");
+    }
+    assert_eq!(choice.alpha, 0.001);
+}
