@@ -2,9 +2,7 @@
 //! ratios (DESIGN.md section 7 is its contract).
 
 mod commands;
-mod figure;
 mod logging;
-mod memory;
 mod output;
 mod progress;
 
@@ -114,7 +112,7 @@ fn quiet_broken_pipe() {
 }
 
 fn main() -> ExitCode {
-    memory::bound_malloc_arenas();
+    dfr_app::memory::bound_malloc_arenas();
     quiet_broken_pipe();
     if let Ok(program) = std::env::current_exe() {
         dfr_host::plugin_host::isolated::set_worker(dfr_host::plugin_host::isolated::Worker {
@@ -154,8 +152,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => commands::run::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,
         Command::Experiment(args) => commands::experiment::run(&ctx, args).await,
-        Command::Train(args) => commands::model::train(&ctx, args).await,
-        Command::Predict(args) => commands::model::predict(&ctx, args).await,
+        Command::Train(args) => commands::model::train_command(&ctx, args).await,
+        Command::Predict(args) => commands::model::predict_command(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
         Command::Doctor(args) => commands::doctor::run(&ctx, args).await,

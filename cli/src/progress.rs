@@ -80,3 +80,46 @@ pub fn objects(message: impl Into<String>, total: Option<usize>) -> ProgressBar 
     bar.set_message(message.into());
     bar
 }
+
+/// The CLI's [`dfr_app::Progress`]: a bar on stderr for the current piece of work (a counter
+/// when its size is known, a spinner otherwise), and each step as an info line of the log.
+#[derive(Debug, Default)]
+pub struct Bars {
+    current: Mutex<Option<ProgressBar>>,
+}
+
+impl dfr_app::Progress for Bars {
+    fn start(&self, what: &str, total: Option<u64>, unit: &str) {
+        let bar = match (total, unit) {
+            (Some(n), "objects") => objects(what, Some(n as usize)),
+            (None, "objects") => objects(what, None),
+            (Some(n), unit) => counter(what, n as usize, unit),
+            (None, _) => spinner(what),
+        };
+        if let Ok(mut current) = self.current.lock()
+            && let Some(old) = current.replace(bar)
+        {
+            old.finish_and_clear();
+        }
+    }
+
+    fn advance(&self, done: u64) {
+        if let Ok(current) = self.current.lock()
+            && let Some(bar) = current.as_ref()
+        {
+            bar.set_position(done);
+        }
+    }
+
+    fn finish(&self) {
+        if let Ok(mut current) = self.current.lock()
+            && let Some(bar) = current.take()
+        {
+            bar.finish_and_clear();
+        }
+    }
+
+    fn step(&self, message: &str) {
+        tracing::info!("{message}");
+    }
+}

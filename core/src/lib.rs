@@ -11,7 +11,6 @@ pub mod panel;
 pub mod resample;
 pub mod simulator;
 pub mod sources;
-pub mod statistics;
 pub mod trends;
 
 pub use error::{Location, SourceError};

@@ -16,9 +16,9 @@ use dfr_plugin_sdk::{BatchReader, TableKind};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
-use dfr_core::panel::SensorMeta;
 use crate::plugin_host::{Discovery, HostError, IsolatedStage, PluginLibrary, StageInstance};
 use crate::protocol::{ConcatFeatures, Pivot, PivotKind};
+use dfr_core::panel::SensorMeta;
 
 /// One stage of a chain: a plugin and the parameters it is given.
 #[derive(Debug, Clone)]

@@ -18,11 +18,11 @@ use serde::Deserialize;
 use serde_json::{Map, Value, json};
 use toml::Spanned;
 
-use dfr_core::Location;
-use dfr_core::panel::Split;
 use crate::pipeline::{PipelineError, StageSpec, Step, plan};
 use crate::plugin_host::{Discovery, HostError, PluginLibrary};
 use crate::protocol::stratified_split;
+use dfr_core::Location;
+use dfr_core::panel::Split;
 
 /// The test share of a stratified split when `[split]` does not give one (the paper's 25 %).
 pub const DEFAULT_TEST_SHARE: f64 = 0.25;
@@ -346,6 +346,22 @@ impl PipelineFile {
 
     /// Parses `text`, the contents of the file `path` (named in errors).
     pub fn parse(path: &Path, text: &str) -> Result<PipelineFile, PipelineFileError> {
+        PipelineFile::parse_as(path, text, false)
+    }
+
+    /// Reads a file of `[[stage]]` tables only — a feature set's stages, which a study runs on
+    /// each of its datasets and splits — refusing a `dataset`, `seed` or `[split]` in it.
+    pub fn read_stages(path: &Path) -> Result<PipelineFile, PipelineFileError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| PipelineFileError::Read { path: path.to_path_buf(), source })?;
+        PipelineFile::parse_as(path, &text, true)
+    }
+
+    fn parse_as(
+        path: &Path,
+        text: &str,
+        stages_only: bool,
+    ) -> Result<PipelineFile, PipelineFileError> {
         let at = |line: u64| Location::line(path, line);
         let line_of = |span: Range<usize>| position(text, span.start).0;
         let invalid = |span: Range<usize>, message: String| PipelineFileError::Invalid {
@@ -361,6 +377,27 @@ impl PipelineFile {
             }
         })?;
 
+        if stages_only {
+            let top = [
+                ("dataset", raw.dataset.as_ref().map(Spanned::span)),
+                ("seed", raw.seed.as_ref().map(Spanned::span)),
+                ("[split]", raw.split.as_ref().map(Spanned::span)),
+            ];
+            if let Some((key, Some(span))) = top.into_iter().find(|(_, span)| span.is_some()) {
+                return Err(invalid(
+                    span,
+                    format!(
+                        "a feature set's file holds [[stage]] tables only (the study gives the \
+                         dataset and the splits), but it has `{key}`"
+                    ),
+                ));
+            }
+        }
+        let raw = if stages_only {
+            RawFile { dataset: Some(Spanned::new(0..0, String::from("-"))), ..raw }
+        } else {
+            raw
+        };
         let Some(dataset) = raw.dataset else {
             return Err(PipelineFileError::Invalid {
                 location: at(1),

@@ -1,15 +1,22 @@
 //! `dfr demo`: the paper's whole study on the embedded MIRA simulator, with no download —
 //! simulate and import MIRA, mine its trends, answer the analysts' example queries, draw the
 //! trend figures for `lift` and `put`, then run the comparative study and print its Table I
-//! analogue beside the paper's own figures. Each step is the real command, run in-process.
+//! analogue beside the paper's own figures. Each step calls the library as the command would
+//! (`dfr_app`), and shows its result as the command does.
 
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
-use clap::{Args, FromArgMatches};
+use clap::Args;
+use dfr_app::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features};
+use dfr_app::mine::{MineRequest, mine};
+use dfr_app::plot::{PlotRequest, plot};
+use dfr_app::study::StudyRequest;
+use serde_json::json;
 
-use super::{Context, experiment, mine, plot, simulate, sql, trends};
+use super::{Context, experiment, simulate, sql, trends};
 use crate::output;
+use crate::progress::Bars;
 
 /// Options of `dfr demo`.
 #[derive(Debug, Args)]
@@ -35,14 +42,6 @@ pub struct DemoArgs {
 
 /// The marker file that says a folder was written by `dfr demo` and may be replaced.
 const MARKER: &str = ".dfr-demo";
-
-/// A command's options parsed from words, as the command line would give them.
-fn parsed<T: Args + FromArgMatches>(words: &[&str]) -> anyhow::Result<T> {
-    let command = T::augment_args(clap::Command::new("dfr"));
-    let matches =
-        command.try_get_matches_from(std::iter::once("dfr").chain(words.iter().copied()))?;
-    Ok(T::from_arg_matches(&matches)?)
-}
 
 fn step(n: usize, what: &str) {
     println!("\n== {n}/5 {what}\n");
@@ -72,46 +71,90 @@ fn prepare(out: &PathBuf) -> anyhow::Result<()> {
 pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     dfr_store::check_output_folder(&args.out, &ctx.workspace)?;
     prepare(&args.out)?;
-    let out = |name: &str| args.out.join(name).display().to_string();
 
     step(1, "simulating the MIRA robot (14 actions × 20 recordings, 12 sensors) and importing it");
-    simulate::run(ctx, parsed(&["mira", "--name", "mira"])?).await?;
+    let simulated = simulate::SimulateArgs {
+        robot: simulate::Robot::Mira,
+        name: "mira".into(),
+        seed: 0,
+        reps: 20,
+        replace: false,
+        out: None,
+        force: false,
+    };
+    simulate::run(ctx, simulated).await?;
 
     step(2, "mining every sensor pair's dFr trends (normalised on the whole dataset, T = 10)");
-    mine::run(ctx, parsed(&["mira", "--normalise", "whole"])?).await?;
-    let run = {
-        let ws =
-            ctx.existing_workspace().await?.context("the workspace vanished while the demo ran")?;
-        let id = ws.latest_run("mine", "mira").await;
-        ws.close().await;
-        id?.context("the mining run was not recorded")?
+    let plugins = ctx.discover_plugins();
+    let ws =
+        ctx.existing_workspace().await?.context("the workspace vanished while the demo ran")?;
+    let mined = mine(&ws, &plugins, &MineRequest::new("mira"), false, &Bars::default()).await;
+    let mined = match mined {
+        Ok(m) => m,
+        Err(e) => {
+            ws.close().await;
+            return Err(e.into());
+        }
     };
+    let run = mined.run.context("the mining run was not recorded")?;
+    println!(
+        "run {run}: mined {} objects × {} pairs × {} time points of 'mira' → {} dFr values ({} ratios) in {:.2} s",
+        mined.objects, mined.pairs, mined.timepoints, mined.values, mined.ratios, mined.seconds
+    );
     let id = run.to_string();
 
     step(3, "asking what was mined");
+    let query = |peak_at: Option<i64>, class: &str, top: Option<usize>| trends::TrendsArgs {
+        run,
+        peak_at,
+        pair: None,
+        class: Some(class.to_string()),
+        top,
+        min_support: None,
+        level: trends::Level::Class,
+        json: false,
+    };
     println!(
         "$ dfr trends {id} --peak-at 6 --class lift   (which pairs peak at t = 6 during lift?)"
     );
-    trends::run(ctx, parsed(&[&id, "--peak-at", "6", "--class", "lift"])?).await?;
+    trends::run(ctx, query(Some(6), "lift", None)).await?;
     println!("\n$ dfr trends {id} --class put --top 5   (the strongest trends of put)");
-    trends::run(ctx, parsed(&[&id, "--class", "put", "--top", "5"])?).await?;
-    let query = format!(
+    trends::run(ctx, query(None, "put", Some(5))).await?;
+    let sql_query = format!(
         "SELECT peak_t, count(*) AS pairs, round(avg(support), 3) AS mean_support FROM \
          class_trends WHERE run_id = {id} GROUP BY peak_t ORDER BY peak_t"
     );
-    println!("\n$ dfr sql \"{query}\"   (where the class-level trends peak)");
-    sql::run(ctx, parsed(&[&query])?).await?;
+    println!("\n$ dfr sql \"{sql_query}\"   (where the class-level trends peak)");
+    sql::run(ctx, sql::SqlArgs { query: sql_query, json: false }).await?;
 
     step(4, "drawing the trends of lift and put, peaks labelled (the paper's Fig. 3 and Fig. 5)");
-    for class in ["lift", "put"] {
-        let file = out(&format!("{class}.png"));
-        plot::run(ctx, parsed(&[&id, "--class", class, "--top", "5", "--out", &file])?).await?;
+    let figure =
+        |pair: Option<(&str, &str)>, class: &str, top: Option<usize>, file: &str| PlotRequest {
+            run,
+            pair: pair.map(|(a, b)| (a.to_string(), b.to_string())),
+            class: Some(class.to_string()),
+            top,
+            out: args.out.join(file),
+            width: 1000,
+            height: 600,
+        };
+    let mut requests = vec![
+        figure(None, "lift", Some(5), "lift.png"),
+        figure(None, "put", Some(5), "put.png"),
+        // The paper's Fig. 3: every lift recording's (lift_m, gripper) trend and their mean,
+        // peaking at t = 6 where the robot grips the object and raises it.
+        figure(Some(("lift_m", "gripper")), "lift", None, "lift-objects.png"),
+    ];
+    for request in requests.drain(..) {
+        match plot(&ws, &request).await {
+            Ok(drawn) => println!("wrote {} ({} lines)", request.out.display(), drawn.lines),
+            Err(e) => {
+                ws.close().await;
+                return Err(e.into());
+            }
+        }
     }
-    // The paper's Fig. 3: every lift recording's (lift_m, gripper) trend and their mean,
-    // peaking at t = 6 where the robot grips the object and raises it.
-    let file = out("lift-objects.png");
-    plot::run(ctx, parsed(&[&id, "--pair", "lift_m,gripper", "--class", "lift", "--out", &file])?)
-        .await?;
+    ws.close().await;
 
     step(
         5,
@@ -128,24 +171,24 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
             }
         ),
     );
-    let reps = args.reps.to_string();
-    let epochs = args.epochs.to_string();
-    let tol = args.tol.to_string();
-    let report_dir = out("report");
-    let study_args: experiment::ExperimentArgs = parsed(&[
-        "mira",
-        "--reps",
-        &reps,
-        "--epochs",
-        &epochs,
-        "--tol",
-        &tol,
-        "--features",
-        &args.features,
-        "--report",
-        &report_dir,
-    ])?;
-    experiment::run(ctx, study_args).await?;
+    let report_dir = args.out.join("report");
+    let features = args.features.split(',').map(Features::parse).collect::<Result<Vec<_>, _>>()?;
+    let mut classifier = Classifier::named(DEFAULT_CLASSIFIER);
+    classifier.params.insert("epochs".into(), json!(args.epochs));
+    classifier.params.insert("tol".into(), json!(args.tol));
+    let study = StudyRequest {
+        datasets: vec!["mira".into()],
+        reps: args.reps,
+        features,
+        classifiers: vec![classifier],
+        keyed_by_classifier: false,
+        hidden: Vec::new(),
+        test_share: 0.25,
+        options: FeatureOptions::default(),
+    };
+    dfr_app::report::check_target(&report_dir)?;
+    experiment::study(ctx, &study, false, Some(&report_dir)).await?;
+    let report_dir = report_dir.display().to_string();
     print_paper();
     print_next_steps(&args, &id, &ctx.workspace, &report_dir);
     Ok(())

@@ -14,7 +14,6 @@ pub mod mine;
 pub mod model;
 pub mod plot;
 pub mod plugins;
-pub mod report;
 pub mod run;
 pub mod runs;
 pub mod simulate;

@@ -24,25 +24,25 @@ pub enum Robot {
 pub struct SimulateArgs {
     /// Which robot.
     #[arg(value_enum)]
-    robot: Robot,
+    pub robot: Robot,
     /// The dataset's name.
     #[arg(long, default_value = "mira")]
-    name: String,
+    pub name: String,
     /// The random seed: the same seed gives the same recordings.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub seed: u64,
     /// Recordings per action.
     #[arg(long, default_value_t = 20)]
-    reps: usize,
+    pub reps: usize,
     /// Replace a dataset of the same name that holds other recordings.
     #[arg(long)]
-    replace: bool,
+    pub replace: bool,
     /// Write the recordings to this long CSV file instead of importing them.
     #[arg(long, value_name = "FILE.csv")]
-    out: Option<PathBuf>,
+    pub out: Option<PathBuf>,
     /// Replace the `--out` file if it exists.
     #[arg(long)]
-    force: bool,
+    pub force: bool,
 }
 
 /// Simulates, then imports (or writes the CSV).

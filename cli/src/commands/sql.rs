@@ -11,10 +11,10 @@ use crate::output;
 #[derive(Debug, Args)]
 pub struct SqlArgs {
     /// One SQL statement (the catalog is opened read-only; a write is refused).
-    query: String,
+    pub query: String,
     /// Print a JSON array of objects instead of a table.
     #[arg(long)]
-    json: bool,
+    pub json: bool,
 }
 
 /// Runs `dfr sql`.

@@ -7,7 +7,8 @@ use std::io::Write as _;
 
 use anyhow::bail;
 use clap::{Args, ValueEnum};
-use dfr_store::{ObjectQuery, TrendQuery, query_object_summaries};
+use dfr_app::trends::TrendRows;
+use dfr_store::{ObjectQuery, TrendQuery};
 
 use super::Context;
 use crate::output;
@@ -25,28 +26,28 @@ pub enum Level {
 #[derive(Debug, Args)]
 pub struct TrendsArgs {
     /// The run's id (as `dfr mine` or `dfr run` printed it; `dfr runs` lists them).
-    run: i64,
+    pub run: i64,
     /// Trends whose peak is at this t (1-based).
     #[arg(long)]
-    peak_at: Option<i64>,
+    pub peak_at: Option<i64>,
     /// Only this pair, `A,B`.
     #[arg(long, value_name = "A,B")]
-    pair: Option<String>,
+    pub pair: Option<String>,
     /// Only this class.
     #[arg(long)]
-    class: Option<String>,
+    pub class: Option<String>,
     /// The K strongest by peak magnitude.
     #[arg(long)]
-    top: Option<usize>,
+    pub top: Option<usize>,
     /// At least this support (class level).
     #[arg(long)]
-    min_support: Option<f64>,
+    pub min_support: Option<f64>,
     /// Class-level (default) or object-level trends.
     #[arg(long, value_enum, default_value = "class")]
-    level: Level,
+    pub level: Level,
     /// Print a JSON array instead of a table.
     #[arg(long)]
-    json: bool,
+    pub json: bool,
 }
 
 /// Runs `dfr trends`.
@@ -68,27 +69,18 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
     };
-    // A class, pair or t the run does not have is an error listing what it has; a valid
-    // question with no answer is an empty list.
-    let rows: anyhow::Result<Rows> = match ws.checked_trends_run(args.run, &query).await {
-        Err(e) => Err(e.into()),
-        Ok(_) if args.level == Level::Class => ws
-            .class_trends(args.run, &query)
-            .await
-            .map(|v| Rows::Class(serde_json::to_value(v).unwrap_or_default()))
-            .map_err(Into::into),
-        // Object level: only the row groups and pages whose statistics can match are read.
-        Ok(found) => query_object_summaries(&found.summaries_file, &query)
-            .map(Rows::Object)
-            .map_err(Into::into),
+    let level = match args.level {
+        Level::Class => dfr_app::trends::Level::Class,
+        Level::Object => dfr_app::trends::Level::Object,
     };
+    let found = dfr_app::trends::trends(&ws, args.run, &query, level).await;
     ws.close().await;
-    let rows = match rows? {
-        Rows::Object(found) if args.json => return print_object_json(&found),
-        Rows::Object(found) => {
+    let rows = match found? {
+        TrendRows::Object(found) if args.json => return print_object_json(&found),
+        TrendRows::Object(found) => {
             serde_json::Value::Array(found.rows().map(|r| serde_json::json!(r)).collect())
         }
-        Rows::Class(rows) => rows,
+        TrendRows::Class(rows) => serde_json::to_value(rows)?,
     };
     if args.json {
         return output::json(&rows);
@@ -117,13 +109,6 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     }
     println!("{table}");
     Ok(())
-}
-
-/// What a trends query found: class-level rows (few: classes × pairs of one run) as JSON, or an
-/// object-level result (up to millions of rows) kept columnar until printed.
-enum Rows {
-    Class(serde_json::Value),
-    Object(ObjectQuery),
 }
 
 /// Prints object-level rows as a pretty JSON array (the layout `output::json` prints), one row

@@ -42,6 +42,10 @@ pub use crate::hyperparams::{
 };
 pub use crate::table::KEY_COLUMNS;
 
+/// The predictions schema's metadata key holding the fitted network's layer sizes as a JSON
+/// array `[inputs, hidden…, classes]` (docs/architecture.md, "Classifiers").
+pub const LAYERS_METADATA: &str = "dfr.classifier.layers";
+
 /// The version of the [`MlpState`] layout.
 pub const STATE_FORMAT: u32 = 1;
 
@@ -224,13 +228,17 @@ impl FittedMlp {
         Ok(FittedMlp { features: state.features, classes: state.classes, net })
     }
 
-    /// The predictions table's schema for an input with these key fields.
+    /// The predictions table's schema for an input with these key fields. Its metadata says
+    /// the network's shape under [`LAYERS_METADATA`], so that a study reports the inputs and
+    /// hidden units without reading the fitted state (which is the plugin's own).
     fn output_schema(&self, input: &Schema) -> SchemaRef {
         let mut fields: Vec<Field> =
             input.fields()[..KEY_COLUMNS.len()].iter().map(|f| f.as_ref().clone()).collect();
         fields.push(Field::new("predicted", DataType::Utf8, false));
         fields.extend(self.classes.iter().map(|c| Field::new(c, DataType::Float64, false)));
-        Arc::new(Schema::new(fields))
+        let layers = serde_json::to_string(&self.net.layer_sizes()).unwrap_or_default();
+        let metadata = std::collections::HashMap::from([(LAYERS_METADATA.to_string(), layers)]);
+        Arc::new(Schema::new(fields).with_metadata(metadata))
     }
 
     /// Predictions for one batch of a features table.

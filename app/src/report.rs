@@ -9,20 +9,18 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context as _, bail};
-use dfr_core::statistics::Friedman;
+use crate::error::{AppError, Context as _, Result, bail};
+use crate::statistics::Friedman;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use serde_json::Value;
 
-use super::experiment::{Repetition, Study, TABLE_HEADER, mean_sd, table_rows};
-use super::model::FeatureSet;
 use crate::figure::{
     blues, cliques, fit_text, needs_light_text, rasterise, series_style, text_width, wrap,
 };
+use crate::study::{Repetition, Studies, Study, TABLE_HEADER, mean_sd, table_rows};
 
 /// Refuses a report folder that exists and is not empty (before any work is done).
-pub fn check_target(dir: &Path) -> anyhow::Result<()> {
+pub fn check_target(dir: &Path) -> Result<()> {
     if let Ok(mut entries) = std::fs::read_dir(dir)
         && entries.next().is_some()
     {
@@ -35,13 +33,9 @@ pub fn check_target(dir: &Path) -> anyhow::Result<()> {
 }
 
 /// Writes the report into a temporary folder beside `dir`, then renames it into place.
-pub fn write(
-    dir: &Path,
-    studies: &[Study],
-    features: &[FeatureSet],
-    ranking: Option<&Friedman>,
-    document: &Value,
-) -> anyhow::Result<()> {
+pub fn write(dir: &Path, all: &Studies) -> Result<()> {
+    let (studies, features, ranking) = (&all.studies[..], &all.methods[..], all.ranking.as_ref());
+    let document = all.to_json();
     check_target(dir)?;
     let parent = match dir.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -54,7 +48,7 @@ pub fn write(
         .tempdir_in(&parent)
         .with_context(|| format!("cannot write in {}", parent.display()))?;
     let root = temp.path();
-    let put = |name: &str, bytes: &[u8]| -> anyhow::Result<()> {
+    let put = |name: &str, bytes: &[u8]| -> Result<()> {
         let path = root.join(name);
         if let Some(p) = path.parent() {
             std::fs::create_dir_all(p)?;
@@ -62,11 +56,11 @@ pub fn write(
         std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))
     };
     // Each figure as SVG (for print) and as a PNG at twice its size (for slides and viewers).
-    let put_figure = |name: &str, svg: &str| -> anyhow::Result<()> {
+    let put_figure = |name: &str, svg: &str| -> Result<()> {
         put(&format!("{name}.svg"), svg.as_bytes())?;
         put(&format!("{name}.png"), &rasterise(svg, 2.0)?)
     };
-    put("results.json", serde_json::to_string_pretty(document)?.as_bytes())?;
+    put("results.json", serde_json::to_string_pretty(&document)?.as_bytes())?;
     put("summary.csv", summary_csv(studies).as_bytes())?;
     put("report.md", markdown(studies, features, ranking).as_bytes())?;
     for study in studies {
@@ -75,13 +69,13 @@ pub fn write(
                 let name = format!(
                     "predictions/{}/{}/testResample{}.csv",
                     study.dataset,
-                    set.name(),
+                    file_key(set),
                     r.seed
                 );
                 put(&name, tsml_results(study, r).as_bytes())?;
             }
-            let name = format!("plots/confusion-{}-{}", study.dataset, set.name());
-            put_figure(&name, &confusion_svg(study, *set, reps)?)?;
+            let name = format!("plots/confusion-{}-{}", study.dataset, file_key(set));
+            put_figure(&name, &confusion_svg(study, set, reps)?)?;
         }
         put_figure(&format!("plots/accuracy-{}", study.dataset), &accuracy_svg(study)?)?;
     }
@@ -99,14 +93,28 @@ pub fn write(
     })
 }
 
-/// One row per (dataset, feature set) with every metric's mean and sd.
+/// A method's key as part of a file name: `FEATURES/CLASSIFIER` becomes `FEATURES-CLASSIFIER`.
+fn file_key(key: &str) -> String {
+    key.replace('/', "-")
+}
+
+/// A method as tsml-eval names the classifier: `MLP-FEATURES` for the stock MLP (as before
+/// classifiers could be chosen), else `CLASSIFIER-FEATURES`.
+fn tsml_name(key: &str) -> String {
+    match key.split_once('/') {
+        Some((features, classifier)) => format!("{}-{features}", classifier.to_uppercase()),
+        None => format!("MLP-{key}"),
+    }
+}
+
+/// One row per (dataset, method) with every metric's mean and sd.
 fn summary_csv(studies: &[Study]) -> String {
     let mut out = String::from(
         "dataset,features,inputs,hidden,reps,accuracy_mean,accuracy_std,boundary_0.1_mean,\
          boundary_0.1_std,boundary_0.2_mean,boundary_0.2_std,mse_mean,mse_std,seconds\n",
     );
     for s in studies {
-        for &set in &s.features {
+        for set in &s.methods {
             let m = |f: fn(&Repetition) -> f64| mean_sd(&s.metric(set, f));
             let size = |i: usize| m_size(s, set, i);
             let (acc, acc_sd) = m(|r| r.eval.accuracy);
@@ -118,7 +126,7 @@ fn summary_csv(studies: &[Study]) -> String {
                 out,
                 "{},{},{:.1},{:.1},{},{acc},{acc_sd},{b1},{b1_sd},{b2},{b2_sd},{mse},{mse_sd},{seconds:.3}",
                 s.dataset,
-                set.name(),
+                set,
                 size(0),
                 size(1),
                 s.reps
@@ -128,7 +136,7 @@ fn summary_csv(studies: &[Study]) -> String {
     out
 }
 
-fn m_size(s: &Study, set: FeatureSet, i: usize) -> f64 {
+fn m_size(s: &Study, set: &str, i: usize) -> f64 {
     mean_sd(&s.metric(set, |r| r.layers.get(i).copied().unwrap_or(0) as f64)).0
 }
 
@@ -141,7 +149,7 @@ fn md_table(header: &[String], rows: &[Vec<String>]) -> String {
     out
 }
 
-fn markdown(studies: &[Study], features: &[FeatureSet], ranking: Option<&Friedman>) -> String {
+fn markdown(studies: &[Study], features: &[String], ranking: Option<&Friedman>) -> String {
     let mut out = String::from("# dfr experiment\n\n");
     for s in studies {
         let _ = writeln!(
@@ -153,9 +161,8 @@ fn markdown(studies: &[Study], features: &[FeatureSet], ranking: Option<&Friedma
         let header: Vec<String> = TABLE_HEADER.iter().map(|h| h.to_string()).collect();
         out.push_str(&md_table(&header, &table_rows(s)));
         let mut header = vec!["class".to_string()];
-        header.extend(s.features.iter().map(|f| f.name().to_string()));
-        let per_set: Vec<Vec<(f64, f64)>> =
-            s.features.iter().map(|&f| s.class_accuracy(f)).collect();
+        header.extend(s.methods.iter().cloned());
+        let per_set: Vec<Vec<(f64, f64)>> = s.methods.iter().map(|f| s.class_accuracy(f)).collect();
         let rows: Vec<Vec<String>> = s
             .classes
             .iter()
@@ -178,7 +185,7 @@ fn markdown(studies: &[Study], features: &[FeatureSet], ranking: Option<&Friedma
             .iter()
             .map(|(a, b, t)| {
                 vec![
-                    format!("{} − {}", a.name(), b.name()),
+                    format!("{a} − {b}"),
                     format!("{:+.1}", 100.0 * t.mean_difference),
                     format!("{:.2}", t.t),
                     format!("{:.4}", t.p),
@@ -199,7 +206,7 @@ fn markdown(studies: &[Study], features: &[FeatureSet], ranking: Option<&Friedma
         let rows: Vec<Vec<String>> = features
             .iter()
             .zip(&f.average_ranks)
-            .map(|(s, r)| vec![s.name().to_string(), format!("{r:.2}")])
+            .map(|(s, r)| vec![s.clone(), format!("{r:.2}")])
             .collect();
         out.push_str(&md_table(&["features".into(), "average rank".into()], &rows));
         let _ = writeln!(
@@ -223,13 +230,13 @@ fn markdown(studies: &[Study], features: &[FeatureSet], ranking: Option<&Friedma
 fn tsml_results(study: &Study, r: &Repetition) -> String {
     let index = |c: &str| study.classes.iter().position(|x| x == c).map_or(-1, |i| i as i64);
     let params = serde_json::json!({
-        "features": r.features.name(), "hidden": r.hidden, "layers": r.layers,
+        "method": r.method, "hidden": r.hidden, "layers": r.layers,
         "classes": study.classes, "stages": r.parameters,
     });
     let mut out = format!(
-        "{},MLP-{},TEST,{},MILLISECONDS,dfr experiment\n{}\n{},{},-1,-1,-1,,-1,-1\n",
+        "{},{},TEST,{},MILLISECONDS,dfr experiment\n{}\n{},{},-1,-1,-1,,-1,-1\n",
         study.dataset,
-        r.features.name(),
+        tsml_name(&r.method),
         r.seed,
         params,
         r.eval.accuracy,
@@ -249,8 +256,8 @@ fn tsml_results(study: &Study, r: &Repetition) -> String {
     out
 }
 
-fn plot_error(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("drawing the report's plots: {e}")
+fn plot_error(e: impl std::fmt::Display) -> AppError {
+    AppError::invalid(format!("drawing the report's plots: {e}"))
 }
 
 /// The face every figure's text is set in (mapped to DejaVu Sans when rasterised).
@@ -264,8 +271,8 @@ fn anchored(size: f64, h: HPos, v: VPos) -> TextStyle<'static> {
 /// Accuracy per feature set: the mean of the repetitions as a bar, ± 1 sd as a whisker with
 /// caps on the bar's centre line, each repetition as a dot spread evenly about that line, and
 /// the mean ± sd written above the whisker.
-fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
-    let sets = &study.features;
+fn accuracy_svg(study: &Study) -> Result<String> {
+    let sets = &study.methods;
     let (width, height) = (130 * sets.len() as u32 + 140, 500);
     let mut svg = String::new();
     {
@@ -293,7 +300,7 @@ fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
             .draw()
             .map_err(plot_error)?;
         let (_, ys) = chart.plotting_area().get_pixel_range();
-        for (i, &set) in sets.iter().enumerate() {
+        for (i, set) in sets.iter().enumerate() {
             let xs = study.metric(set, |r| 100.0 * r.eval.accuracy);
             let (m, sd) = mean_sd(&xs);
             let x = i as f64;
@@ -335,7 +342,7 @@ fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
             let text = if xs.len() > 1 { format!("{m:.1} ± {sd:.1}") } else { format!("{m:.1}") };
             root.draw(&Text::new(text, (px, py - 6), anchored(14.0, HPos::Center, VPos::Bottom)))
                 .map_err(plot_error)?;
-            let name = fit_text(set.name(), 15.0, 124.0);
+            let name = fit_text(set, 15.0, 124.0);
             root.draw(&Text::new(name, (px, ys.end + 8), anchored(15.0, HPos::Center, VPos::Top)))
                 .map_err(plot_error)?;
         }
@@ -355,7 +362,7 @@ fn accuracy_svg(study: &Study) -> anyhow::Result<String> {
 
 /// The confusion matrix summed over the repetitions: each cell's count, coloured by its share
 /// of the true class's objects on the scale drawn beside it.
-fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow::Result<String> {
+fn confusion_svg(study: &Study, set: &str, reps: &[Repetition]) -> Result<String> {
     let k = study.classes.len();
     let mut total = vec![vec![0usize; k]; k];
     for r in reps {
@@ -368,8 +375,7 @@ fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow:
     let font = 14.0;
     let widest = study.classes.iter().map(|c| text_width(c, font)).fold(0.0, f64::max).ceil();
     let cell = 40i32;
-    let title =
-        format!("{} / {}: confusion over {}", study.dataset, set.name(), repetitions(reps.len()));
+    let title = format!("{} / {}: confusion over {}", study.dataset, set, repetitions(reps.len()));
     let (left, top) = (widest as i32 + 44, 78i32);
     let side = cell * k as i32;
     let scale_x = left + side + 28;
@@ -449,18 +455,11 @@ fn confusion_svg(study: &Study, set: FeatureSet, reps: &[Repetition]) -> anyhow:
 /// k, each feature set's rank marked and named (the better half on the left, the rest on the
 /// right), the Nemenyi critical difference as a bar to the same scale above the axis, and the
 /// cliques — feature sets whose ranks differ by less than it — joined by thick lines.
-fn critical_difference_svg(
-    f: &Friedman,
-    features: &[FeatureSet],
-    datasets: usize,
-) -> anyhow::Result<String> {
+fn critical_difference_svg(f: &Friedman, features: &[String], datasets: usize) -> Result<String> {
     let k = features.len().max(2);
     let font = 14.0;
-    let labels: Vec<String> = features
-        .iter()
-        .zip(&f.average_ranks)
-        .map(|(s, r)| format!("{} ({r:.2})", s.name()))
-        .collect();
+    let labels: Vec<String> =
+        features.iter().zip(&f.average_ranks).map(|(s, r)| format!("{s} ({r:.2})")).collect();
     let label_w = labels.iter().map(|l| text_width(l, font)).fold(0.0, f64::max).ceil() as i32;
     let cd = f.critical_difference;
     // The CD bar runs from rank 1 to 1 + CD on the axis's scale; when CD exceeds the axis
@@ -596,7 +595,7 @@ mod tests {
 
     #[test]
     fn the_critical_difference_diagram_draws_cliques_and_the_cd_to_the_axis_scale() {
-        let sets = [FeatureSet::Raw, FeatureSet::Pca, FeatureSet::Summary, FeatureSet::Dfr];
+        let sets = ["raw", "pca", "summary", "dfr"].map(String::from);
         let f = friedman(&[3.92, 3.08, 1.25, 1.75], Some(1.915));
         let svg = critical_difference_svg(&f, &sets, 6).expect("drawn");
         assert!(svg.contains("CD = 1.92") || svg.contains("CD = 1.91"), "{svg}");
@@ -624,7 +623,7 @@ mod tests {
 
     #[test]
     fn a_cd_beyond_the_rank_range_is_drawn_whole_and_said() {
-        let sets = [FeatureSet::Raw, FeatureSet::Pca, FeatureSet::Summary];
+        let sets = ["raw", "pca", "summary"].map(String::from);
         let f = friedman(&[1.5, 2.5, 2.0], Some(2.343));
         let svg = critical_difference_svg(&f, &sets, 2).expect("drawn");
         assert!(svg.contains("the CD exceeds the rank range"), "{svg}");

@@ -6,12 +6,12 @@
 
 use std::sync::{Arc, OnceLock};
 
-use anyhow::Context as _;
+use crate::error::{AppError, Context as _, Result};
 use plotters::style::RGBColor;
 
 /// plotters' drawing errors as the binary's errors.
-pub fn drawing_error(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("drawing the figure: {e}")
+pub fn drawing_error(e: impl std::fmt::Display) -> AppError {
+    AppError::invalid(format!("drawing the figure: {e}"))
 }
 
 /// Okabe and Ito's colour-blind-safe palette (2008) without its yellow, which is too pale on a
@@ -372,9 +372,10 @@ fn fonts() -> Arc<resvg::usvg::fontdb::Database> {
 }
 
 /// The SVG as a PNG of `scale` times its size (text drawn with the system's fonts).
-pub fn rasterise(svg: &str, scale: f32) -> anyhow::Result<Vec<u8>> {
+pub fn rasterise(svg: &str, scale: f32) -> Result<Vec<u8>> {
     let options = resvg::usvg::Options { fontdb: fonts(), ..Default::default() };
-    let tree = resvg::usvg::Tree::from_str(svg, &options).context("rendering the figure")?;
+    let tree = resvg::usvg::Tree::from_str(svg, &options)
+        .map_err(|e| AppError::invalid(format!("rendering the figure: {e}")))?;
     let size = tree.size();
     let (width, height) =
         ((size.width() * scale).round() as u32, (size.height() * scale).round() as u32);
@@ -383,7 +384,7 @@ pub fn rasterise(svg: &str, scale: f32) -> anyhow::Result<Vec<u8>> {
     pixmap.fill(resvg::tiny_skia::Color::WHITE);
     let transform = resvg::tiny_skia::Transform::from_scale(scale, scale);
     resvg::render(&tree, transform, &mut pixmap.as_mut());
-    pixmap.encode_png().context("encoding the PNG")
+    pixmap.encode_png().map_err(|e| AppError::invalid(format!("encoding the PNG: {e}")))
 }
 
 #[cfg(test)]

@@ -1,0 +1,227 @@
+//! Training a model (a feature set and a classifier fitted on a stratified split, scored on
+//! its test part, saved with the sensors it reads) and classifying new recordings with it.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow::array::{RecordBatch, RecordBatchReader};
+use arrow::datatypes::SchemaRef;
+use dfr_core::PanelSource;
+use dfr_core::atomic::AtomicFile;
+use dfr_core::panel::{PanelBatchBuilder, panel_schema, sensors_from_schema};
+use dfr_core::sources::conform::Conformed;
+use dfr_core::sources::{self, Format, ImportOptions};
+use dfr_host::evaluation::{Evaluation, Scored};
+use dfr_host::pipeline::{FittedChain, MODEL_FORMAT, ModelSchema, SavedModel};
+use dfr_host::plugin_host::Discovery;
+use dfr_host::protocol::stratified_split;
+use dfr_plugin_sdk::BatchReader;
+use dfr_store::{Workspace, open_panel_file};
+use serde_json::{Value, json};
+
+use crate::error::{AppError, Context as _, Result, bail};
+use crate::features::{FitSpec, PredictionRow, fit_and_score, read_predictions};
+use crate::progress::Progress;
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainRequest {
+    /// The dataset.
+    pub dataset: String,
+    /// The feature set, classifier and their parameters (`seed` is the split's).
+    pub fit: FitSpec,
+    /// The share of each class held out for testing.
+    pub test_share: f64,
+    /// Where the model is saved (JSON).
+    pub model: PathBuf,
+}
+
+/// A trained and saved model's test scores.
+#[derive(Debug)]
+pub struct Trained {
+    /// Scores on the test part.
+    pub eval: Evaluation,
+    /// What the model file describes (and `--json` prints).
+    pub description: Value,
+}
+
+/// Trains, scores and saves a model.
+pub async fn train(
+    ws: &Workspace,
+    plugins: &Discovery,
+    request: &TrainRequest,
+    progress: &dyn Progress,
+) -> Result<Trained> {
+    let file = ws.dataset_file(&request.dataset).await?;
+    let objects = ws.objects(&request.dataset).await?;
+    // The sensors exactly as the chain reads them, to be saved with the model.
+    let sensors = sensors_from_schema(&open_panel_file(&file)?.schema())
+        .map_err(|m| AppError::invalid(format!("{}: {m}", file.display())))?;
+    let seed = request.fit.seed;
+    let split = Arc::new(
+        stratified_split(&objects, request.test_share, seed)
+            .with_context(|| format!("dataset '{}'", request.dataset))?,
+    );
+    request.fit.classifier.check(plugins)?;
+    progress.step(&format!(
+        "training {} and {} on '{}' (seed {seed}, {:.0} % held out)",
+        request.fit.features,
+        request.fit.classifier.name,
+        request.dataset,
+        100.0 * request.test_share
+    ));
+    progress.start("training", None, "");
+    let fitted = fit_and_score(plugins, &file, split, &request.fit);
+    progress.finish();
+    let fitted = fitted?;
+    progress.step(&format!(
+        "fitted {} stages in {:.2} s; {} test objects scored, accuracy {:.1} %",
+        fitted.chain.records().len(),
+        fitted.seconds,
+        fitted.eval.objects,
+        100.0 * fitted.eval.accuracy
+    ));
+    let timepoints = request.fit.options.timepoints;
+    let description = json!({
+        "features": request.fit.features.name(), "classifier": request.fit.classifier.name,
+        "seed": seed, "test_share": request.test_share, "timepoints": timepoints,
+        "classes": fitted.classes, "test": fitted.eval, "seconds": fitted.seconds,
+    });
+    let schema = ModelSchema { sensors, timepoints };
+    let model = fitted.chain.to_model(&request.dataset, description.clone(), schema);
+    write_model(&request.model, &model)?;
+    progress.step(&format!("saved the model to {}", request.model.display()));
+    Ok(Trained { eval: fitted.eval, description })
+}
+
+fn write_model(path: &Path, model: &SavedModel) -> Result<()> {
+    let cannot = || format!("cannot write {}", path.display());
+    let temp = AtomicFile::create(path).with_context(cannot)?;
+    serde_json::to_writer(std::io::BufWriter::new(temp.file()), model)?;
+    temp.commit().with_context(cannot)
+}
+
+/// What to classify with which model.
+#[derive(Debug, Clone)]
+pub struct PredictRequest {
+    /// A model saved by [`train`].
+    pub model: PathBuf,
+    /// The recordings (any format import reads; the label column optional).
+    pub file: PathBuf,
+    /// Its format (`None`: from its extension).
+    pub format: Option<Format>,
+    /// How its columns are read.
+    pub options: ImportOptions,
+}
+
+/// The classified objects and the class order of their scores.
+#[derive(Debug)]
+pub struct Predicted {
+    /// Each object's id, split and scores.
+    pub rows: Vec<PredictionRow>,
+    /// The classes, in score order.
+    pub classes: Vec<String>,
+}
+
+impl Predicted {
+    /// An object's label, `None` when it is empty (unknown).
+    pub fn label(s: &Scored) -> Option<&str> {
+        (!s.label.trim().is_empty()).then_some(s.label.as_str())
+    }
+}
+
+/// The objects of a panel source as record batches, one object per push.
+struct SourceBatches {
+    source: Box<dyn PanelSource>,
+    builder: PanelBatchBuilder,
+    schema: SchemaRef,
+}
+
+impl Iterator for SourceBatches {
+    type Item = Result<RecordBatch, arrow::error::ArrowError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while self.builder.rows() < 64 * 1024 {
+            match self.source.next_object() {
+                Ok(Some(o)) => self.builder.push(&o),
+                Ok(None) => break,
+                Err(e) => return Some(Err(arrow::error::ArrowError::ExternalError(Box::new(e)))),
+            }
+        }
+        (self.builder.rows() > 0).then(|| Ok(self.builder.finish()))
+    }
+}
+
+impl RecordBatchReader for SourceBatches {
+    fn schema(&self) -> SchemaRef {
+        self.schema.clone()
+    }
+}
+
+/// Classifies the recordings of a file with a saved model: the whole file is checked against
+/// the model's sensors first, so a reading the model cannot take is refused before any output.
+pub fn predict(
+    plugins: &Discovery,
+    request: &PredictRequest,
+    progress: &dyn Progress,
+) -> Result<Predicted> {
+    let path = &request.model;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read model {}", path.display()))?;
+    let model: SavedModel = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a dfr model", path.display()))?;
+    if model.format != MODEL_FORMAT {
+        bail!(
+            "{}: model format '{}', this dfr reads '{MODEL_FORMAT}'",
+            path.display(),
+            model.format
+        );
+    }
+    let sensors = model.schema().with_context(|| path.display().to_string())?.sensors.clone();
+    let mut chain = FittedChain::restore(&model, plugins)
+        .with_context(|| format!("cannot restore model {}", path.display()))?;
+    progress.step(&format!(
+        "restored the model {} (trained on '{}', {} steps)",
+        path.display(),
+        model.dataset,
+        model.steps.len()
+    ));
+    let (format, mut options) = (request.format, request.options.clone());
+    // New recordings: their class is what is asked.
+    options.label_optional = true;
+    let file = request.file.clone();
+    let open = move || -> std::result::Result<Conformed, dfr_core::SourceError> {
+        Conformed::new(sources::open(&file, format, &options)?, &sensors, &file)
+    };
+    let started = std::time::Instant::now();
+    let mut check = open()?;
+    let mut objects = 0usize;
+    while check.next_object()?.is_some() {
+        objects += 1;
+    }
+    let sensors = check.sensors().to_vec();
+    drop(check);
+    progress.step(&format!(
+        "validated {}: {objects} objects, {} sensors in {:.2} s",
+        request.file.display(),
+        sensors.len(),
+        started.elapsed().as_secs_f64()
+    ));
+    let started = std::time::Instant::now();
+    let source = move || -> std::result::Result<BatchReader, String> {
+        let source = open().map_err(|e| e.to_string())?;
+        let builder = PanelBatchBuilder::new(&sensors);
+        Ok(Box::new(SourceBatches {
+            source: Box::new(source),
+            builder,
+            schema: panel_schema(&sensors),
+        }))
+    };
+    let (rows, classes) = read_predictions(chain.stream(&source)?, None)?;
+    progress.step(&format!(
+        "classified {} objects in {:.2} s",
+        rows.len(),
+        started.elapsed().as_secs_f64()
+    ));
+    Ok(Predicted { rows, classes })
+}
