@@ -13,6 +13,7 @@ mod integrity;
 mod isolation;
 mod linear;
 mod mine;
+mod minirocket;
 mod miners;
 mod model;
 mod outputs;
