@@ -452,7 +452,7 @@ mod tests {
     fn fit_and_apply_read_and_write_panel_batches() {
         use dfr_plugin_sdk::arrow::array::{Array, AsArray, RecordBatchIterator};
         use dfr_plugin_sdk::arrow::datatypes::Float64Type;
-        let objects = vec![
+        let objects = [
             object("a", Split::Train, vec![-2.0, 0.0, 2.0], vec![Some(0), None, Some(2)]),
             object("b", Split::Test, vec![4.0, 1.0, -8.0], vec![Some(1), Some(1), Some(1)]),
         ];

@@ -612,11 +612,14 @@ mod tests {
         assert!(e.contains("object 'a': sensor 'g' holds 'ajar'"), "{e}");
     }
 
+    /// A trends row: object, "a,b", t, value.
+    type TrendRow<'a> = (&'a str, &'a str, i64, Option<f64>);
+
     #[test]
     fn trend_objects_take_any_row_order_and_refuse_repeats() {
         let schema = crate::metadata::trends_schema();
-        let trends = |rows: &[(&str, &str, i64, Option<f64>)]| {
-            let col = |f: &dyn Fn(&(&str, &str, i64, Option<f64>)) -> String| {
+        let trends = |rows: &[TrendRow<'_>]| {
+            let col = |f: &dyn Fn(&TrendRow<'_>) -> String| {
                 Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
                     as arrow::array::ArrayRef
             };
@@ -654,7 +657,7 @@ mod tests {
         assert_eq!(got[0].trends[1].rows, vec![1, 3]);
         assert_eq!(got[1].trends[0].values, vec![None, Some(3.0)], "a t it lacks is missing");
         assert!(got[0].object.is_train());
-        let err = |rows: &[(&str, &str, i64, Option<f64>)]| {
+        let err = |rows: &[TrendRow<'_>]| {
             TrendObjects::new(panel_reader(vec![trends(rows)]))
                 .expect("trends")
                 .find_map(Result::err)

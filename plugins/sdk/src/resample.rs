@@ -15,8 +15,8 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::stage::StageError;
 use crate::panel::{RecordedObject, Series};
+use crate::stage::StageError;
 
 /// How the T points are taken from an object's L readings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
