@@ -36,6 +36,22 @@ pub enum SplitError {
         /// Its objects.
         objects: usize,
     },
+    /// A class with fewer objects than folds.
+    #[error(
+        "class '{class}' has {objects} object(s); stratified {k}-fold cross-validation needs at \
+         least {k} per class (use fewer folds)"
+    )]
+    TooFewForFolds {
+        /// The class.
+        class: String,
+        /// Its objects.
+        objects: usize,
+        /// The folds asked for.
+        k: usize,
+    },
+    /// Fewer than two folds.
+    #[error("cross-validation needs at least 2 folds, got {0}")]
+    Folds(usize),
     /// The test share is not in (0, 1).
     #[error("the test share must be between 0 and 1 (exclusive), got {0}")]
     Share(String),
@@ -74,6 +90,52 @@ pub fn stratified_split(
         }
     }
     Ok(split)
+}
+
+/// Stratified k-fold: `k` splits in which every object is in exactly one test part. Each
+/// class's objects are shuffled by a ChaCha8 stream seeded with `seed`, then dealt to the folds
+/// in turn, the deal continuing from one class to the next, so that every fold holds each class's
+/// objects to within one and the folds' sizes differ by at most one. Every class needs at least
+/// `k` objects (else some fold's test part would miss it and its training part would hold all).
+pub fn stratified_folds(
+    objects: &[(String, String)],
+    k: usize,
+    seed: u64,
+) -> Result<Vec<HashMap<String, Split>>, SplitError> {
+    if k < 2 {
+        return Err(SplitError::Folds(k));
+    }
+    let mut by_class: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for (id, label) in objects {
+        by_class.entry(label.as_str()).or_default().push(id.as_str());
+    }
+    if by_class.len() == 1 {
+        let class = by_class.keys().next().map(|c| c.to_string()).unwrap_or_default();
+        return Err(SplitError::SingleClass(class));
+    }
+    if let Some((class, ids)) = by_class.iter().find(|(_, ids)| ids.len() < k) {
+        return Err(SplitError::TooFewForFolds { class: class.to_string(), objects: ids.len(), k });
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut fold_of: Vec<(&str, usize)> = Vec::with_capacity(objects.len());
+    let mut next = 0;
+    for ids in by_class.values_mut() {
+        ids.shuffle(&mut rng);
+        for id in ids.iter() {
+            fold_of.push((id, next));
+            next = (next + 1) % k;
+        }
+    }
+    Ok((0..k)
+        .map(|fold| {
+            fold_of
+                .iter()
+                .map(|&(id, f)| {
+                    (id.to_string(), if f == fold { Split::Test } else { Split::Train })
+                })
+                .collect()
+        })
+        .collect())
 }
 
 /// A panel (or any table whose first three columns are `object_id, label, split`) with its
@@ -436,6 +498,38 @@ mod tests {
             stratified_split(&objects(&[("a", 5), ("b", 1)]), 0.25, 0),
             Err(SplitError::TooFew { objects: 1, .. })
         ));
+    }
+
+    #[test]
+    fn folds_partition_the_objects_stratified_and_seeded() {
+        let objs = objects(&[("a", 20), ("b", 9), ("c", 4)]);
+        let folds = stratified_folds(&objs, 4, 7).expect("folds");
+        assert_eq!(folds.len(), 4);
+        for (id, _) in &objs {
+            let tested = folds.iter().filter(|f| f[id] == Split::Test).count();
+            assert_eq!(tested, 1, "{id} is in exactly one test part");
+        }
+        for f in &folds {
+            assert_eq!(f.len(), objs.len(), "every object is in every fold's split");
+            let tests =
+                |c: &str| objs.iter().filter(|(id, l)| l == c && f[id] == Split::Test).count();
+            assert_eq!(tests("a"), 5, "20 of a over 4 folds");
+            assert!((2..=3).contains(&tests("b")), "9 of b over 4 folds: 2 or 3 each");
+            assert_eq!(tests("c"), 1, "4 of c over 4 folds");
+            let size = f.values().filter(|&&s| s == Split::Test).count();
+            assert!((8..=9).contains(&size), "33 objects in 4 folds: 8 or 9 each, got {size}");
+        }
+        assert_eq!(folds, stratified_folds(&objs, 4, 7).expect("folds"), "same seed, same folds");
+        assert_ne!(folds, stratified_folds(&objs, 4, 8).expect("folds"), "another seed differs");
+        assert_eq!(
+            stratified_folds(&objs, 5, 0),
+            Err(SplitError::TooFewForFolds { class: "c".into(), objects: 4, k: 5 })
+        );
+        assert_eq!(stratified_folds(&objs, 1, 0), Err(SplitError::Folds(1)));
+        assert_eq!(
+            stratified_folds(&objects(&[("a", 5)]), 2, 0),
+            Err(SplitError::SingleClass("a".into()))
+        );
     }
 
     #[test]
