@@ -1,5 +1,5 @@
 //! The comparative study (DESIGN.md 2.10): R repetitions of a stratified 75 % / 25 % split
-//! with seeds 0 … R−1, every method — a feature set and a classifier — fitted on the training
+//! with seeds 0 … R−1 (or, with [`Protocol::Cv`], the K folds of a stratified k-fold), every method — a feature set and a classifier — fitted on the training
 //! part only, scores as mean ± sd over the repetitions (the Table I analogue), per-class
 //! accuracy, the corrected resampled t-test between methods, and across several datasets
 //! Friedman's test with the Nemenyi critical difference.
@@ -11,7 +11,7 @@ use std::sync::Arc;
 use dfr_core::Split;
 use dfr_host::evaluation::{Evaluation, Scored};
 use dfr_host::plugin_host::Discovery;
-use dfr_host::protocol::stratified_split;
+use dfr_host::protocol::{stratified_folds, stratified_split};
 use dfr_store::Workspace;
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -31,6 +31,33 @@ pub struct Method {
     /// The key its results are under: the feature set's name, or `FEATURES/CLASSIFIER` when
     /// the classifiers were chosen.
     pub key: String,
+}
+
+/// How a study resamples a dataset into train and test parts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Protocol {
+    /// The request's `reps` stratified hold-out splits with seeds 0 … R−1, each holding out
+    /// `test_share` of every class.
+    Holdout,
+    /// Stratified k-fold with this many folds (the objects dealt by [`stratified_folds`] with
+    /// seed 0): every object is tested exactly once. Fold *i* is repetition *i* (and the
+    /// classifier's seed).
+    Cv {
+        /// The number of folds K.
+        folds: u64,
+    },
+}
+
+impl Protocol {
+    /// The protocol as the study's JSON records it.
+    pub fn to_json(self, request: &StudyRequest) -> Value {
+        match self {
+            Protocol::Holdout => {
+                json!({"kind": "holdout", "reps": request.reps, "test_share": request.test_share})
+            }
+            Protocol::Cv { folds } => json!({"kind": "cv", "folds": folds, "seed": 0}),
+        }
+    }
 }
 
 /// What a study runs.
@@ -90,7 +117,7 @@ pub struct Repetition {
     pub sweep: Sweep,
     /// Scores on the test part.
     pub eval: Evaluation,
-    /// The test objects' ids and outputs.
+    /// The test objects' ids and outputs (in the order the classifier gave them).
     pub predictions: Vec<(String, Scored)>,
     /// The MLP's layer sizes (inputs, hidden…, outputs).
     pub layers: Vec<usize>,
@@ -107,8 +134,13 @@ pub struct Study {
     pub dataset: String,
     /// The methods' keys, in the order asked.
     pub methods: Vec<String>,
-    /// Repetitions per feature set.
+    /// Repetitions (or folds) per feature set.
     pub reps: u64,
+    /// How the dataset was resampled.
+    pub protocol: Protocol,
+    /// The protocol as JSON (`{"kind": "holdout", "reps", "test_share"}` or
+    /// `{"kind": "cv", "folds", "seed"}`).
+    pub protocol_json: Value,
     /// Objects in each split's train and test parts (seed 0).
     pub sizes: (usize, usize),
     /// The classes, in output order.
@@ -137,13 +169,20 @@ impl Study {
         self.repetitions.get(set).map(|r| r.iter().map(metric).collect()).unwrap_or_default()
     }
 
-    /// The corrected resampled t-test of accuracy between every two feature sets.
+    /// The corrected resampled t-test of accuracy between every two feature sets. Hold-out:
+    /// Nadeau & Bengio's correction with the split's n_test / n_train. K-fold: the same test
+    /// with n_test / n_train = 1 / (K − 1), as the correction's derivation (the training sets
+    /// overlap) holds for the folds of one k-fold too (Bouckaert & Frank 2004 recommend it for
+    /// cross-validation), with K − 1 degrees of freedom.
     pub fn t_tests(&self) -> Vec<(String, String, TTest)> {
         let accuracy = |set: &str| self.metric(set, |r| r.eval.accuracy);
+        let (test, train) = match self.protocol {
+            Protocol::Holdout => (self.sizes.1, self.sizes.0),
+            Protocol::Cv { folds } => (1, folds.saturating_sub(1) as usize),
+        };
         let mut out = Vec::new();
         for (i, a) in self.methods.iter().enumerate() {
             for b in &self.methods[i + 1..] {
-                let (test, train) = (self.sizes.1, self.sizes.0);
                 if let Some(t) = corrected_resampled_t_test(&accuracy(a), &accuracy(b), test, train)
                 {
                     out.push((a.clone(), b.clone(), t));
@@ -184,11 +223,13 @@ impl Study {
                 .zip(self.class_accuracy(set))
                 .map(|(c, (mean, sd))| (c.clone(), json!({"mean": mean, "std": sd})))
                 .collect();
+            let cv = matches!(self.protocol, Protocol::Cv { .. });
             let reps: Vec<Value> = self.repetitions.get(set).map_or(Vec::new(), |reps| {
                 reps.iter()
                     .map(|r| {
                         json!({
-                            "seed": r.seed, "accuracy": r.eval.accuracy,
+                            "seed": r.seed, "fold": cv.then_some(r.seed), "accuracy": r.eval.accuracy,
+                            "test_objects": r.predictions.iter().map(|(id, _)| id).collect::<Vec<_>>(),
                             "boundary_0.1": r.eval.boundary_01, "boundary_0.2": r.eval.boundary_02,
                             "mse": r.eval.mse, "layers": r.layers, "hidden_spec": r.hidden,
                             "sweep": r.sweep.iter().map(|(h, a)| json!({"hidden": h, "validation_accuracy": a})).collect::<Vec<_>>(),
@@ -207,7 +248,7 @@ impl Study {
                     "inputs": inputs, "hidden": hidden,
                     "seconds": self.metric(set, |r| r.seconds).iter().sum::<f64>(),
                     "class_accuracy": class_accuracy,
-                    "repetitions": reps,
+                    (if cv { "folds" } else { "repetitions" }): reps,
                 }),
             );
         }
@@ -220,7 +261,8 @@ impl Study {
             })
             .collect();
         json!({
-            "dataset": self.dataset, "reps": self.reps, "classes": self.classes,
+            "dataset": self.dataset, "reps": self.reps, "protocol": self.protocol_json,
+            "classes": self.classes,
             "train_objects": self.sizes.0, "test_objects": self.sizes.1,
             "results": results, "t_tests": t_tests, "seconds": self.seconds,
         })
@@ -281,22 +323,31 @@ fn study_one(
     name: &str,
     file: &Path,
     objects: &[(String, String)],
+    protocol: Protocol,
     progress: &dyn Progress,
 ) -> Result<Study> {
-    let splits: Vec<Arc<HashMap<String, Split>>> = (0..request.reps)
-        .map(|seed| {
-            stratified_split(objects, request.test_share, seed)
-                .map(Arc::new)
-                .with_context(|| format!("dataset '{name}'"))
-        })
-        .collect::<Result<_>>()?;
+    let splits: Vec<Arc<HashMap<String, Split>>> = match protocol {
+        Protocol::Holdout => (0..request.reps)
+            .map(|seed| {
+                stratified_split(objects, request.test_share, seed)
+                    .map(Arc::new)
+                    .with_context(|| format!("dataset '{name}'"))
+            })
+            .collect::<Result<_>>()?,
+        Protocol::Cv { folds } => stratified_folds(objects, folds as usize, 0)
+            .with_context(|| format!("dataset '{name}'"))?
+            .into_iter()
+            .map(Arc::new)
+            .collect(),
+    };
+    let reps = splits.len() as u64;
     let sizes = splits.first().map_or((0, 0), |s| {
         let test = s.values().filter(|&&x| x == Split::Test).count();
         (s.len() - test, test)
     });
     let methods = request.methods();
     let jobs: Vec<(&Method, u64)> =
-        methods.iter().flat_map(|m| (0..request.reps).map(move |r| (m, r))).collect();
+        methods.iter().flat_map(|m| (0..reps).map(move |r| (m, r))).collect();
     let started = std::time::Instant::now();
     progress.start(&format!("{name}: fitting"), Some(jobs.len() as u64), "fits");
     let finished = std::sync::atomic::AtomicUsize::new(0);
@@ -311,7 +362,8 @@ fn study_one(
                 hidden: None,
                 seed,
             };
-            let context = || format!("{name}: {} repetition {seed}", method.key);
+            let part = if protocol == Protocol::Holdout { "repetition" } else { "fold" };
+            let context = || format!("{name}: {} {part} {seed}", method.key);
             let (hidden, sweep) = choose_hidden(
                 plugins,
                 file,
@@ -364,7 +416,9 @@ fn study_one(
     Ok(Study {
         dataset: name.to_string(),
         methods: methods.into_iter().map(|m| m.key).collect(),
-        reps: request.reps,
+        reps,
+        protocol,
+        protocol_json: protocol.to_json(request),
         sizes,
         classes,
         repetitions,
@@ -406,8 +460,8 @@ impl Studies {
     }
 }
 
-/// Runs the study on every dataset of the request; `each` is told of every study as it ends
-/// (so a caller can show it before the next dataset's starts).
+/// Runs the study on every dataset of the request with the repeated hold-out; `each` is told
+/// of every study as it ends (so a caller can show it before the next dataset's starts).
 pub async fn run_study(
     ws: &Workspace,
     plugins: &Discovery,
@@ -415,8 +469,24 @@ pub async fn run_study(
     progress: &dyn Progress,
     each: &mut dyn FnMut(&Study),
 ) -> Result<Studies> {
-    if request.reps == 0 {
-        bail!("--reps must be at least 1");
+    run_study_with(ws, plugins, request, Protocol::Holdout, progress, each).await
+}
+
+/// [`run_study`] with the resampling protocol chosen: the repeated hold-out or k-fold.
+pub async fn run_study_with(
+    ws: &Workspace,
+    plugins: &Discovery,
+    request: &StudyRequest,
+    protocol: Protocol,
+    progress: &dyn Progress,
+    each: &mut dyn FnMut(&Study),
+) -> Result<Studies> {
+    match protocol {
+        Protocol::Holdout if request.reps == 0 => bail!("--reps must be at least 1"),
+        Protocol::Cv { folds } if folds < 2 => {
+            bail!("--cv needs at least 2 folds, got {folds}")
+        }
+        _ => {}
     }
     for c in &request.classifiers {
         c.check(plugins)?;
@@ -427,7 +497,7 @@ pub async fn run_study(
     }
     let mut studies = Vec::new();
     for (name, file, objects) in &inputs {
-        let study = study_one(plugins, request, name, file, objects, progress)?;
+        let study = study_one(plugins, request, name, file, objects, protocol, progress)?;
         each(&study);
         studies.push(study);
     }

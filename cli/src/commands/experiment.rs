@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use clap::Args;
 use dfr_app::features::Features;
 use dfr_app::statistics::Friedman;
-use dfr_app::study::{Study, StudyRequest, TABLE_HEADER, run_study, table_rows};
+use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, run_study_with, table_rows};
 
 use super::Context;
 use super::model::TrainingOptions;
@@ -36,6 +36,10 @@ pub struct ExperimentArgs {
     /// The share of each class held out for testing.
     #[arg(long, default_value_t = 0.25)]
     pub test_share: f64,
+    /// Stratified K-fold cross-validation instead of the repeated hold-out: every object is
+    /// tested once, the results are per fold (`--reps` and `--test-share` are then unused).
+    #[arg(long, value_name = "K", conflicts_with_all = ["reps", "test_share"])]
+    pub cv: Option<u64>,
     #[command(flatten)]
     pub training: TrainingOptions,
     /// Print one JSON object instead of the tables.
@@ -54,7 +58,8 @@ pub async fn run(ctx: &Context, args: ExperimentArgs) -> anyhow::Result<()> {
         dfr_store::check_output_folder(dir, &ctx.workspace)?;
         dfr_app::report::check_target(dir)?;
     }
-    study(ctx, &request, args.json, args.report.as_deref()).await
+    let protocol = args.cv.map_or(Protocol::Holdout, |folds| Protocol::Cv { folds });
+    study_with(ctx, &request, protocol, args.json, args.report.as_deref()).await
 }
 
 /// The study the options ask for.
@@ -86,6 +91,17 @@ pub async fn study(
     json: bool,
     report: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
+    study_with(ctx, request, Protocol::Holdout, json, report).await
+}
+
+/// [`study`] with the resampling protocol chosen (`--cv`).
+async fn study_with(
+    ctx: &Context,
+    request: &StudyRequest,
+    protocol: Protocol,
+    json: bool,
+    report: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
     let Some(ws) = ctx.existing_workspace().await? else {
         anyhow::bail!(
             "no dataset named '{}': workspace {} has no catalog",
@@ -99,7 +115,8 @@ pub async fn study(
             print_study(study);
         }
     };
-    let studies = run_study(&ws, &plugins, request, &Bars::default(), &mut show).await;
+    let studies =
+        run_study_with(&ws, &plugins, request, protocol, &Bars::default(), &mut show).await;
     ws.close().await;
     let studies = studies?;
     if !json && let Some(f) = &studies.ranking {
@@ -121,17 +138,25 @@ pub async fn study(
 /// method (Weka's Experimenter's layout: v better, * worse at p < 0.05).
 fn print_study(study: &Study) {
     let total = (study.sizes.0 + study.sizes.1).max(1) as f64;
-    println!(
-        "{}: {} repetitions of a stratified {:.0} % / {:.0} % split ({} train, {} test objects; \
+    if let Protocol::Cv { folds } = study.protocol {
+        println!(
+            "{}: stratified {folds}-fold cross-validation ({} train, {} test objects in fold 0; \
+             mean ± sd over the folds), {:.1} s",
+            study.dataset, study.sizes.0, study.sizes.1, study.seconds
+        );
+    } else {
+        println!(
+            "{}: {} repetitions of a stratified {:.0} % / {:.0} % split ({} train, {} test objects; \
          mean ± sd on the test part), {:.1} s",
-        study.dataset,
-        study.reps,
-        100.0 * study.sizes.0 as f64 / total,
-        100.0 * study.sizes.1 as f64 / total,
-        study.sizes.0,
-        study.sizes.1,
-        study.seconds
-    );
+            study.dataset,
+            study.reps,
+            100.0 * study.sizes.0 as f64 / total,
+            100.0 * study.sizes.1 as f64 / total,
+            study.sizes.0,
+            study.sizes.1,
+            study.seconds
+        );
+    }
     let mut table = output::table(TABLE_HEADER);
     for row in table_rows(study) {
         table.add_row(row);
