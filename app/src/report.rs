@@ -223,10 +223,20 @@ fn markdown(studies: &[Study], features: &[String], ranking: Option<&Friedman>) 
     out
 }
 
-/// One repetition in tsml-eval's results layout: a line naming the dataset, classifier, split,
-/// resample and time unit; a line of parameters (JSON, with the class order); a line of
-/// accuracy and timings; then per test object the true and predicted class indices, an empty
-/// field, the score per class, and the object's id as the description.
+/// One repetition (or fold) as a tsml-eval classifier results file, exactly as tsml-eval 0.6's
+/// `write_classification_results` writes one and `load_classifier_results` reads it:
+///
+/// 1. dataset, classifier, `TEST`, resample id (the seed, or the fold), time unit, description;
+/// 2. the parameters (JSON, with the class order);
+/// 3. accuracy, fit time, predict time, benchmark time, memory, number of classes, train-estimate
+///    method (empty), train-estimate time, fit-and-estimate time (-1 where not measured);
+/// 4. per test object: true class index, predicted class index, an empty field, one probability
+///    per class, then tsml's optional trailer: an empty field, the prediction time (-1), an empty
+///    field and the description (the object's id).
+///
+/// The probabilities are the classifier's scores divided by their sum (as Weka's MLP normalises
+/// its outputs into a distribution; uniform when every score is 0), so they sum to 1 and their
+/// argmax is the prediction.
 fn tsml_results(study: &Study, r: &Repetition) -> String {
     let index = |c: &str| study.classes.iter().position(|x| x == c).map_or(-1, |i| i as i64);
     let params = serde_json::json!({
@@ -234,26 +244,43 @@ fn tsml_results(study: &Study, r: &Repetition) -> String {
         "classes": study.classes, "stages": r.parameters,
     });
     let mut out = format!(
-        "{},{},TEST,{},MILLISECONDS,dfr experiment\n{}\n{},{},-1,-1,-1,,-1,-1\n",
+        "{},{},TEST,{},MILLISECONDS,dfr experiment\n{}\n{},{},-1,-1,-1,{},,-1,-1\n",
         study.dataset,
         tsml_name(&r.method),
         r.seed,
         params,
         r.eval.accuracy,
-        (r.seconds * 1000.0).round() as i64
+        (r.seconds * 1000.0).round() as i64,
+        study.classes.len()
     );
     for (id, s) in &r.predictions {
-        let scores: Vec<String> = s.outputs.iter().map(|x| format!("{x}")).collect();
         let _ = writeln!(
             out,
-            "{},{},,{},,,{}",
+            "{},{},,{},,-1,,{}",
             index(&s.label),
             index(&s.predicted),
-            scores.join(","),
-            id.replace([',', '\n'], " ")
+            distribution(&s.outputs, study.classes.len()).join(","),
+            id.replace([',', '\n', '\r'], " ")
         );
     }
     out
+}
+
+/// A classifier's scores as a probability distribution over `n` classes: clamped at 0 and
+/// divided by their sum, uniform when they sum to 0 (or are not finite).
+fn distribution(scores: &[f64], n: usize) -> Vec<String> {
+    let clamp = |x: f64| if x.is_finite() { x.max(0.0) } else { 0.0 };
+    let sum: f64 = scores.iter().take(n).copied().map(clamp).sum();
+    (0..n)
+        .map(|k| {
+            let p = if sum > 0.0 {
+                clamp(scores.get(k).copied().unwrap_or(0.0)) / sum
+            } else {
+                1.0 / n as f64
+            };
+            format!("{p}")
+        })
+        .collect()
 }
 
 fn plot_error(e: impl std::fmt::Display) -> AppError {
