@@ -3,11 +3,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::LazyLock;
 use std::time::Duration;
 
 use dfr_core::sources::parquet::ParquetSource;
 use dfr_core::{PanelSource, SensorKind, SensorMeta};
 use serde::Serialize;
+use sqlx::migrate::{Migration, MigrationType, Migrator};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
 
@@ -19,7 +21,32 @@ pub const CATALOG_FILE: &str = "catalog.sqlite";
 /// The folder of dataset files inside a workspace.
 pub const DATASETS_DIR: &str = "datasets";
 
-static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+/// The catalog's schema migrations, embedded in the binary: `(version, description, SQL)` of
+/// each `migrations/<version>_<description>.sql`, in order. Listed by hand rather than with
+/// `sqlx::migrate!`, whose proc-macro crates (a second sqlx, SQLite and tokio built for the
+/// host) were a large share of a cold release build; a test checks this list against the
+/// folder as sqlx reads it (same versions, descriptions and checksums), so a catalog migrated
+/// by either way opens with the other.
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, "catalog", include_str!("../migrations/0001_catalog.sql")),
+    (2, "runs", include_str!("../migrations/0002_runs.sql")),
+    (3, "trends", include_str!("../migrations/0003_trends.sql")),
+    (4, "run owner", include_str!("../migrations/0004_run_owner.sql")),
+    (5, "run files", include_str!("../migrations/0005_run_files.sql")),
+];
+
+/// The migrator over [`MIGRATIONS`], built once (sqlx hashes each script for its checksum).
+static MIGRATOR: LazyLock<Migrator> = LazyLock::new(|| Migrator {
+    migrations: MIGRATIONS
+        .iter()
+        .map(|&(version, description, sql)| {
+            // As sqlx's folder reader: a script opting out of the transaction says so first.
+            let no_tx = sql.starts_with("-- no-transaction");
+            Migration::new(version, description.into(), MigrationType::Simple, sql.into(), no_tx)
+        })
+        .collect(),
+    ..Migrator::DEFAULT
+});
 
 /// One row of `dfr datasets`.
 #[derive(Debug, Clone, Serialize)]
@@ -649,6 +676,23 @@ mod tests {
         let object = stream.next_object().expect("reads").expect("object");
         assert_eq!(object.t, vec![0.0, 1.0]);
         ws.close().await;
+    }
+
+    /// The embedded migrations are the folder's, as `sqlx::migrate!` (and `sqlx migrate`)
+    /// read it: a script added to `migrations/` but not to [`MIGRATIONS`], or edited, fails
+    /// here rather than on a user's catalog ("previously applied but has been modified").
+    #[tokio::test]
+    async fn the_embedded_migrations_are_the_folder_s() {
+        let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations");
+        let read = Migrator::new(folder).await.expect("the migrations folder reads");
+        let key = |m: &Migration| {
+            (m.version, m.description.to_string(), m.checksum.to_vec(), m.no_tx, m.sql.to_string())
+        };
+        let from_folder: Vec<_> = read.iter().map(key).collect();
+        let embedded: Vec<_> = MIGRATOR.iter().map(key).collect();
+        assert!(!embedded.is_empty());
+        assert_eq!(embedded, from_folder);
+        assert!(MIGRATOR.iter().all(|m| m.migration_type == MigrationType::Simple));
     }
 
     #[test]
