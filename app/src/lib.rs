@@ -6,6 +6,7 @@
 //! ([`progress::Progress`]), returns typed errors ([`AppError`]) and never prints
 //! (docs/architecture.md).
 
+pub mod datasets;
 pub mod error;
 pub mod features;
 pub mod figure;

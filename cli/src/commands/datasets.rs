@@ -1,7 +1,7 @@
-//! `dfr datasets` and `dfr show`.
+//! `dfr datasets` and `dfr show`: tables and JSON of what `dfr_app::datasets` lists.
 
 use clap::Args;
-use serde_json::json;
+use dfr_app::datasets;
 
 use super::Context;
 use crate::output;
@@ -26,14 +26,7 @@ pub struct ShowArgs {
 
 /// Lists the datasets.
 pub async fn list(ctx: &Context, args: DatasetsArgs) -> anyhow::Result<()> {
-    let datasets = match ctx.existing_workspace().await? {
-        Some(ws) => {
-            let list = ws.datasets().await?;
-            ws.close().await;
-            list
-        }
-        None => Vec::new(),
-    };
+    let datasets = datasets::list(&ctx.workspace).await?;
     if args.json {
         return output::json(&datasets);
     }
@@ -72,28 +65,9 @@ pub async fn list(ctx: &Context, args: DatasetsArgs) -> anyhow::Result<()> {
 
 /// Shows one dataset.
 pub async fn show(ctx: &Context, args: ShowArgs) -> anyhow::Result<()> {
-    let Some(ws) = ctx.existing_workspace().await? else {
-        anyhow::bail!(
-            "no dataset named '{}': workspace {} has no catalog yet",
-            args.dataset,
-            ctx.workspace.display()
-        );
-    };
-    let detail = ws.detail(&args.dataset).await;
-    ws.close().await;
-    let detail = detail?;
+    let detail = datasets::show(&ctx.workspace, &args.dataset).await?;
     if args.json {
-        let sensors: Vec<_> = detail
-            .sensor_list
-            .iter()
-            .map(|s| json!({"name": s.name, "kind": s.kind.name(), "states": s.kind.states()}))
-            .collect();
-        let mut value = serde_json::to_value(&detail.summary)?;
-        if let Some(map) = value.as_object_mut() {
-            map.insert("sensor_list".into(), json!(sensors));
-            map.insert("class_counts".into(), serde_json::to_value(&detail.class_counts)?);
-        }
-        return output::json(&value);
+        return output::json(&datasets::detail_json(&detail)?);
     }
     let s = &detail.summary;
     println!(

@@ -8,13 +8,17 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use clap::Args;
+use dfr_app::datasets;
 use dfr_app::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features};
 use dfr_app::mine::{MineRequest, mine};
 use dfr_app::plot::{PlotRequest, plot};
 use dfr_app::study::StudyRequest;
+use dfr_app::trends::Level;
+use dfr_core::simulator::MiraConfig;
+use dfr_store::{TrendQuery, Workspace};
 use serde_json::json;
 
-use super::{Context, experiment, simulate, sql, trends};
+use super::{Context, experiment, import, sql, trends};
 use crate::output;
 use crate::progress::Bars;
 
@@ -73,16 +77,10 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     prepare(&args.out)?;
 
     step(1, "simulating the MIRA robot (14 actions × 20 recordings, 12 sensors) and importing it");
-    let simulated = simulate::SimulateArgs {
-        robot: simulate::Robot::Mira,
-        name: "mira".into(),
-        seed: 0,
-        reps: 20,
-        replace: false,
-        out: None,
-        force: false,
-    };
-    simulate::run(ctx, simulated).await?;
+    let mira = MiraConfig { seed: 0, reps: 20 };
+    import::report(
+        &datasets::simulate_mira(&ctx.workspace, mira, "mira", false, &Bars::default()).await?,
+    );
 
     step(2, "mining every sensor pair's dFr trends (normalised on the whole dataset, T = 10)");
     let plugins = ctx.discover_plugins();
@@ -104,28 +102,35 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     let id = run.to_string();
 
     step(3, "asking what was mined");
-    let query = |peak_at: Option<i64>, class: &str, top: Option<usize>| trends::TrendsArgs {
-        run,
+    let query = |peak_at: Option<i64>, class: &str, top: Option<usize>| TrendQuery {
         peak_at,
         pair: None,
         class: Some(class.to_string()),
-        top,
         min_support: None,
-        level: trends::Level::Class,
-        json: false,
+        top,
     };
     println!(
         "$ dfr trends {id} --peak-at 6 --class lift   (which pairs peak at t = 6 during lift?)"
     );
-    trends::run(ctx, query(Some(6), "lift", None)).await?;
-    println!("\n$ dfr trends {id} --class put --top 5   (the strongest trends of put)");
-    trends::run(ctx, query(None, "put", Some(5))).await?;
+    for (i, q) in [query(Some(6), "lift", None), query(None, "put", Some(5))].iter().enumerate() {
+        if i == 1 {
+            println!("\n$ dfr trends {id} --class put --top 5   (the strongest trends of put)");
+        }
+        match dfr_app::trends::trends(&ws, run, q, Level::Class).await {
+            Ok(found) => trends::render(found, false)?,
+            Err(e) => {
+                ws.close().await;
+                return Err(e.into());
+            }
+        }
+    }
     let sql_query = format!(
         "SELECT peak_t, count(*) AS pairs, round(avg(support), 3) AS mean_support FROM \
          class_trends WHERE run_id = {id} GROUP BY peak_t ORDER BY peak_t"
     );
     println!("\n$ dfr sql \"{sql_query}\"   (where the class-level trends peak)");
-    sql::run(ctx, sql::SqlArgs { query: sql_query, json: false }).await?;
+    let (columns, rows) = Workspace::read_only_query(&ctx.workspace, &sql_query).await?;
+    sql::render(&columns, rows, false)?;
 
     step(4, "drawing the trends of lift and put, peaks labelled (the paper's Fig. 3 and Fig. 5)");
     let figure =

@@ -1,13 +1,14 @@
-//! `dfr import FILE`.
+//! `dfr import FILE`: the arguments and what the import did (the work is `dfr_app::datasets`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use dfr_core::sources::{self, DiscreteDeclaration, Format, ImportOptions, PanelSource};
-use dfr_store::{ImportOutcome, Workspace, check_dataset_name};
+use dfr_app::datasets::{self, ImportRequest};
+use dfr_core::sources::{DiscreteDeclaration, Format, ImportOptions};
+use dfr_store::ImportOutcome;
 
 use super::Context;
-use crate::progress;
+use crate::progress::Bars;
 
 /// The formats `--format` names.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -65,81 +66,28 @@ pub struct ImportArgs {
     split_column: String,
 }
 
-/// Reads the input once into the workspace, validates that copy, then imports it.
+/// Imports the file through `dfr_app::datasets` and tells what it did.
 pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
-    let name = match &args.name {
-        Some(n) => n.clone(),
-        None => default_name(&args.file)?,
+    let request = ImportRequest {
+        file: args.file,
+        name: args.name,
+        format: args.format.map(Format::from),
+        replace: args.replace,
+        options: ImportOptions {
+            id_column: args.id_column,
+            label_column: args.label_column,
+            // A dataset is for classifying: every object needs its class.
+            label_optional: false,
+            time_column: args.time_column,
+            split_column: args.split_column,
+            discrete: args.discrete,
+        },
     };
-    check_dataset_name(&name)?;
-    let options = ImportOptions {
-        id_column: args.id_column,
-        label_column: args.label_column,
-        // A dataset is for classifying: every object needs its class.
-        label_optional: false,
-        time_column: args.time_column,
-        split_column: args.split_column,
-        discrete: args.discrete,
-    };
-    // Before anything is read: standard input has no extension to tell the format by.
-    let format = sources::format_of(&args.file, args.format.map(Format::from))?;
-    let shown = shown_name(&args.file);
-    tracing::info!("reading {shown} ({})", format.name());
-    let started = std::time::Instant::now();
-    let spinner = progress::spinner(format!("checking {shown}"));
-    let spool_dir = Workspace::spool_folder(&ctx.workspace);
-    let opened = sources::open_once(&args.file, Some(format), &options, &spool_dir);
-    spinner.finish_and_clear();
-    let mut source = opened?;
-    tracing::info!(
-        "validated {shown}: {} objects, {} sensors in {:.2} s",
-        source.object_count().map_or("?".to_string(), |n| n.to_string()),
-        source.sensors().len(),
-        started.elapsed().as_secs_f64()
-    );
-    let ws = ctx.workspace_for_writing().await?;
-    let outcome = import_into(&ws, source.as_mut(), &name, format.name(), args.replace).await;
-    ws.close().await;
-    report(&outcome?);
+    report(&datasets::import_file(&ctx.workspace, &request, &Bars::default()).await?);
     Ok(())
 }
 
-/// How messages name the input: `stdin` for `-`.
-fn shown_name(file: &Path) -> String {
-    if file == Path::new(sources::spool::STDIN) {
-        "stdin".to_string()
-    } else {
-        file.display().to_string()
-    }
-}
-
-/// Imports a validated source with a progress bar.
-pub async fn import_into(
-    ws: &Workspace,
-    source: &mut dyn PanelSource,
-    name: &str,
-    format: &str,
-    replace: bool,
-) -> anyhow::Result<ImportOutcome> {
-    let started = std::time::Instant::now();
-    let bar = progress::objects(format!("importing {name}"), source.object_count());
-    let outcome = ws.import(source, name, format, replace, &mut |n| bar.set_position(n)).await;
-    bar.finish_and_clear();
-    let outcome = outcome?;
-    let (ImportOutcome::Imported(d) | ImportOutcome::Replaced(d) | ImportOutcome::Unchanged(d)) =
-        &outcome;
-    tracing::info!(
-        "stored dataset '{}': {} objects, {} readings in {} ({:.2} s)",
-        d.name,
-        d.objects,
-        d.readings,
-        d.file,
-        started.elapsed().as_secs_f64()
-    );
-    Ok(outcome)
-}
-
-/// Tells the user what the import did.
+/// Tells the user what an import did.
 pub fn report(outcome: &ImportOutcome) {
     let (verb, d) = match outcome {
         ImportOutcome::Imported(d) => ("imported", d),
@@ -153,20 +101,4 @@ pub fn report(outcome: &ImportOutcome) {
         "{verb} dataset '{}': {} objects, {} sensors, {} classes, lengths {}–{}",
         d.name, d.objects, d.sensors, d.classes, d.min_length, d.max_length
     );
-}
-
-fn default_name(file: &Path) -> anyhow::Result<String> {
-    if file == Path::new(sources::spool::STDIN) {
-        anyhow::bail!(
-            "standard input has no file name to make a dataset name from; pass --name NAME"
-        );
-    }
-    let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
-    if check_dataset_name(stem).is_err() {
-        anyhow::bail!(
-            "cannot make a dataset name from the file name '{}'; pass --name NAME",
-            file.display()
-        );
-    }
-    Ok(stem.to_string())
 }

@@ -30,11 +30,6 @@ pub struct Context {
 }
 
 impl Context {
-    /// The workspace, created if missing (for commands that write).
-    pub async fn workspace_for_writing(&self) -> anyhow::Result<Workspace> {
-        Ok(Workspace::open_or_create(&self.workspace).await?)
-    }
-
     /// The workspace if it exists (read-only commands never create one).
     pub async fn existing_workspace(&self) -> anyhow::Result<Option<Workspace>> {
         Ok(Workspace::open_existing(&self.workspace).await?)

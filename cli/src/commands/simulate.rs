@@ -3,14 +3,12 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use dfr_core::PanelSource;
-use dfr_core::simulator::{MiraConfig, MiraSimulator};
-use dfr_core::sources::csv::write_long_csv;
-use dfr_store::{OutputFormat, check_dataset_name, check_output_file};
+use dfr_app::datasets;
+use dfr_core::simulator::MiraConfig;
 
 use super::Context;
-use super::import::{import_into, report};
-use crate::progress;
+use super::import::report;
+use crate::progress::Bars;
 
 /// The simulated robots.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -45,24 +43,24 @@ pub struct SimulateArgs {
     pub force: bool,
 }
 
-/// Simulates, then imports (or writes the CSV).
+/// Simulates, then imports (or writes the CSV), through `dfr_app::datasets`.
 pub async fn run(ctx: &Context, args: SimulateArgs) -> anyhow::Result<()> {
     let Robot::Mira = args.robot;
+    let config = MiraConfig { seed: args.seed, reps: args.reps };
     if let Some(out) = &args.out {
-        check_output_file(out, OutputFormat::LongCsv, &ctx.workspace, args.force)?;
-    }
-    let mut simulator = MiraSimulator::new(MiraConfig { seed: args.seed, reps: args.reps })?;
-    if let Some(out) = &args.out {
-        let bar = progress::objects(format!("writing {}", out.display()), simulator.object_count());
-        let written = write_long_csv(&mut simulator, out, &mut |n| bar.set_position(n));
-        bar.finish_and_clear();
-        println!("wrote {} recordings to {}", written?, out.display());
+        let written = datasets::simulate_mira_to_csv(
+            &ctx.workspace,
+            config,
+            out,
+            args.force,
+            &Bars::default(),
+        )?;
+        println!("wrote {written} recordings to {}", out.display());
         return Ok(());
     }
-    check_dataset_name(&args.name)?;
-    let ws = ctx.workspace_for_writing().await?;
-    let outcome = import_into(&ws, &mut simulator, &args.name, "simulator", args.replace).await;
-    ws.close().await;
-    report(&outcome?);
+    let outcome =
+        datasets::simulate_mira(&ctx.workspace, config, &args.name, args.replace, &Bars::default())
+            .await?;
+    report(&outcome);
     Ok(())
 }

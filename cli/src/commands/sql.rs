@@ -20,7 +20,12 @@ pub struct SqlArgs {
 /// Runs `dfr sql`.
 pub async fn run(ctx: &Context, args: SqlArgs) -> anyhow::Result<()> {
     let (columns, rows) = Workspace::read_only_query(&ctx.workspace, &args.query).await?;
-    if args.json {
+    render(&columns, rows, args.json)
+}
+
+/// Shows a query's rows: a table, or a JSON array of objects keyed by column.
+pub fn render(columns: &[String], rows: Vec<Vec<Value>>, json: bool) -> anyhow::Result<()> {
+    if json {
         let list: Vec<Value> = rows
             .into_iter()
             .map(|r| Value::Object(columns.iter().cloned().zip(r).collect::<Map<_, _>>()))

@@ -75,14 +75,23 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
     };
     let found = dfr_app::trends::trends(&ws, args.run, &query, level).await;
     ws.close().await;
-    let rows = match found? {
-        TrendRows::Object(found) if args.json => return print_object_json(&found),
+    render(found?, args.json)
+}
+
+/// Shows what a trends query found: a table (class- or object-level columns), or JSON.
+pub fn render(found: TrendRows, json: bool) -> anyhow::Result<()> {
+    let level = match &found {
+        TrendRows::Class(_) => Level::Class,
+        TrendRows::Object(_) => Level::Object,
+    };
+    let rows = match found {
+        TrendRows::Object(found) if json => return print_object_json(&found),
         TrendRows::Object(found) => {
             serde_json::Value::Array(found.rows().map(|r| serde_json::json!(r)).collect())
         }
         TrendRows::Class(rows) => serde_json::to_value(rows)?,
     };
-    if args.json {
+    if json {
         return output::json(&rows);
     }
     let list = rows.as_array().cloned().unwrap_or_default();
@@ -97,7 +106,7 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
         serde_json::Value::Null => String::new(),
         other => other.as_str().map_or(other.to_string(), str::to_string),
     };
-    let columns: &[&str] = match args.level {
+    let columns: &[&str] = match level {
         Level::Class => &["class", "a", "b", "peak_t", "peak_value", "support", "objects"],
         Level::Object => {
             &["object_id", "class", "a", "b", "peak_t", "peak_value", "mean", "max_abs"]
