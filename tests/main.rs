@@ -24,4 +24,5 @@ mod reliability;
 mod run;
 mod runs;
 mod simulate;
+mod study_protocols;
 mod trust;
