@@ -1,17 +1,17 @@
-//! `dfr plugins new`: the crate it writes builds out of the workspace against the SDK (offline,
-//! in its own target folder), passes `dfr plugins check`, and its miner mines a dataset whose
-//! trends `dfr trends` answers, labelled by the miner's value column.
+//! `dfr plugins new`: the crate it writes builds out of the workspace against the SDK (offline),
+//! passes `dfr plugins check`, and its miner is first-class in every verb: `mine --miner`,
+//! `trends`, `plot`, and `experiment --features NAME=FILE.toml`.
 
 use std::path::Path;
 use std::process::Command;
 
-use crate::util::TestDir;
+use crate::util::{TestDir, plugin_build_dir};
 
-/// `cargo build --release --offline` in `dir`, with a target folder under the test's folder.
+/// `cargo build --offline` (the dev profile) in `dir` into `target`.
 fn cargo_build(dir: &Path, target: &Path) {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
     let out = Command::new(cargo)
-        .args(["build", "--release", "--offline", "--quiet"])
+        .args(["build", "--offline", "--quiet"])
         .current_dir(dir)
         .env("CARGO_TARGET_DIR", target)
         .env_remove("RUSTFLAGS")
@@ -39,11 +39,14 @@ fn a_new_miner_builds_out_of_the_workspace_passes_check_and_mines() {
     let err = t.dfr().args(["plugins", "new", "It-1", "--kind", "miner"]).fails();
     assert!(err.contains("not a usable plugin name"), "{err}");
 
-    let target = t.path().join("target");
+    // A target folder beside the workspace's own, kept between test runs: the crate's
+    // dependencies (arrow and the SDK's) are compiled once, not on every run (in a folder of
+    // the test's own that took 15 minutes on a busy machine).
+    let target = plugin_build_dir().parent().expect("target/").join("plugins-new-test");
     cargo_build(&crate_dir, &target);
     let name =
         format!("{}dfr_plugin_it{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
-    let built = target.join("release").join(&name);
+    let built = target.join("debug").join(&name);
     let check = t.dfr().args(["plugins", "check"]).arg(&built).arg("--json").json();
     let checks = check.as_array().expect("a list of checks");
     assert!(!checks.is_empty() && checks.iter().all(|c| c["passed"] == true), "{check}");
@@ -56,7 +59,7 @@ fn a_new_miner_builds_out_of_the_workspace_passes_check_and_mines() {
     let it = list.as_array().and_then(|l| l.iter().find(|p| p["name"] == "it")).cloned();
     assert_eq!(it.map(|p| p["kind"].clone()), Some("miner".into()), "{list}");
 
-    t.dfr().args(["simulate", "mira", "--reps", "1"]).ok();
+    t.dfr().args(["simulate", "mira", "--reps", "4"]).ok();
     let mined = t
         .dfr()
         .arg("--plugin-dir")
@@ -69,4 +72,37 @@ fn a_new_miner_builds_out_of_the_workspace_passes_check_and_mines() {
     let rows = trends.as_array().expect("class-level trends");
     assert!(!rows.is_empty(), "{trends}");
     assert!(rows.iter().all(|r| r["a"].is_string() && r["b"].is_string()), "{trends}");
+    let top = t
+        .dfr()
+        .arg("--plugin-dir")
+        .arg(&dir)
+        .args(["trends", &run, "--class", "lift", "--top", "3", "--json"])
+        .json();
+    let top = top.as_array().expect("the top 3 pairs of lift");
+    assert_eq!(top.len(), 3, "{top:?}");
+    assert!(top.iter().all(|r| r["class"] == "lift"), "{top:?}");
+    let png = t.path().join("x.png");
+    t.dfr()
+        .arg("--plugin-dir")
+        .arg(&dir)
+        .args(["plot", &run, "--class", "lift", "--top", "3", "--out"])
+        .arg(&png)
+        .ok();
+    assert!(std::fs::read(&png).expect("the figure").starts_with(b"\x89PNG"), "x.png is a PNG");
+
+    // In a study beside the stock raw features, through a stage file.
+    let stages =
+        t.write("it.toml", "[[stage]]\nplugin = \"normalise\"\n\n[[stage]]\nplugin = \"it\"\n");
+    let study = t
+        .dfr()
+        .arg("--plugin-dir")
+        .arg(&dir)
+        .args(["experiment", "mira", "--reps", "2", "--epochs", "10", "--json", "--features"])
+        .arg(format!("raw,mine={}", stages.display()))
+        .json();
+    let results = study["results"].as_object().expect("results");
+    for set in ["raw", "mine"] {
+        let acc = results.get(set).map(|r| r["accuracy_mean"].clone());
+        assert!(acc.as_ref().is_some_and(|a| a.is_f64()), "{set}: {study}");
+    }
 }
