@@ -7,6 +7,7 @@ mod bounds;
 mod c_plugin;
 mod demo;
 mod feedback;
+mod features;
 mod import;
 mod import_once;
 mod integrity;

@@ -16,7 +16,7 @@ use dfr_host::evaluation::{Evaluation, Scored, evaluate};
 use dfr_host::pipeline::{FittedChain, StageSpec, Step, concat, plan};
 use dfr_host::pipeline_file::PipelineFile;
 use dfr_host::plugin_host::Discovery;
-use dfr_host::protocol::WithSplit;
+use dfr_host::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
 use dfr_store::open_panel_file;
 use serde_json::{Map, Value, json};
@@ -239,13 +239,9 @@ fn params(value: Value) -> Map<String, Value> {
     value.as_object().cloned().unwrap_or_default()
 }
 
-/// The steps of a feature set followed by the classifier: the normaliser, then the feature
-/// set's own stages; the `+raw` sets join their features beside the normalised readings; a
-/// file's trends are pivoted into features by the engine.
+/// The steps of a feature set followed by the classifier: [`matrix_steps`], then the
+/// classifier reading the features.
 pub fn feature_steps(plugins: &Discovery, spec: &FitSpec) -> Result<Vec<Step>> {
-    let stage = |name: &str, p: Value| -> Result<StageSpec> {
-        Ok(StageSpec { plugin: plugins.get(name)?, params: params(p) })
-    };
     let mut classifier_params = spec.classifier.params.clone();
     if spec.classifier.declares(plugins, "seed") {
         classifier_params.entry("seed").or_insert(json!(spec.seed));
@@ -258,7 +254,34 @@ pub fn feature_steps(plugins: &Discovery, spec: &FitSpec) -> Result<Vec<Step>> {
     }
     let classifier =
         StageSpec { plugin: plugins.get(&spec.classifier.name)?, params: classifier_params };
-    let set = match &spec.features {
+    let mut steps = matrix_steps(plugins, &spec.features, &spec.options)?;
+    steps.extend(plan(vec![classifier], TableKind::Features)?);
+    Ok(steps)
+}
+
+/// The steps of a feature set, ending in a features table (one row per object): the
+/// normaliser, then the feature set's own stages; the `+raw` sets join their features beside
+/// the normalised readings; a panel or trends at the end is pivoted into features by the engine
+/// (columns `sensor|t<k>` and `a|b|t<t>`, `protocol::PivotKind`).
+pub fn matrix_steps(
+    plugins: &Discovery,
+    features: &Features,
+    options: &FeatureOptions,
+) -> Result<Vec<Step>> {
+    let stage = |name: &str, p: Value| -> Result<StageSpec> {
+        Ok(StageSpec { plugin: plugins.get(name)?, params: params(p) })
+    };
+    let pivoted = |specs: Vec<StageSpec>| -> Result<Vec<Step>> {
+        let output = specs.last().map_or(TableKind::Panel, |s| s.plugin.metadata().output);
+        let mut steps = plan(specs, TableKind::Panel)?;
+        match output {
+            TableKind::Panel => steps.push(Step::Pivot(PivotKind::Panel)),
+            TableKind::Trends => steps.push(Step::Pivot(PivotKind::Trends)),
+            _ => {}
+        }
+        Ok(steps)
+    };
+    let set = match features {
         Features::Stock(set) => *set,
         Features::File { path, stages, .. } => {
             let resolved = stages.resolve(plugins, TableKind::Panel)?;
@@ -270,23 +293,22 @@ pub fn feature_steps(plugins: &Discovery, spec: &FitSpec) -> Result<Vec<Step>> {
                     path.display()
                 );
             }
-            let mut specs: Vec<StageSpec> = resolved
+            let specs: Vec<StageSpec> = resolved
                 .stages
                 .into_iter()
                 .map(|s| StageSpec { plugin: s.plugin, params: s.params })
                 .collect();
-            specs.push(classifier);
-            return Ok(plan(specs, TableKind::Panel)?);
+            return pivoted(specs);
         }
     };
-    let o = &spec.options;
+    let o = options;
     let normalise = stage(
         "normalise",
         json!({"timepoints": o.timepoints, "resample": o.resample, "mode": "train"}),
     )?;
     let dfr = || -> Result<Vec<StageSpec>> {
         let mut filter = json!({"mode": "select", "share": 0.5});
-        if spec.features.uses_theta() {
+        if features.uses_theta() {
             filter["theta"] = json!(o.theta.unwrap_or(SELECTION_THETA));
         }
         Ok(vec![stage("dfr", json!({}))?, stage("filter", filter)?])
@@ -294,8 +316,7 @@ pub fn feature_steps(plugins: &Discovery, spec: &FitSpec) -> Result<Vec<Step>> {
     let summary = || -> Result<Vec<StageSpec>> {
         Ok(vec![stage("dfr", json!({}))?, stage("summary", json!({}))?])
     };
-    let mut steps = plan(vec![normalise], TableKind::Panel)?;
-    let (features, joined) = match set {
+    let (stages, joined) = match set {
         FeatureSet::Raw => (vec![], false),
         FeatureSet::Pca => (vec![stage("pca", json!({}))?], false),
         FeatureSet::Dfr => (dfr()?, false),
@@ -304,14 +325,47 @@ pub fn feature_steps(plugins: &Discovery, spec: &FitSpec) -> Result<Vec<Step>> {
         FeatureSet::SummaryRaw => (summary()?, true),
     };
     if joined {
-        steps.push(concat(vec![features, vec![]], TableKind::Panel)?);
-        steps.extend(plan(vec![classifier], TableKind::Features)?);
+        let mut steps = plan(vec![normalise], TableKind::Panel)?;
+        steps.push(concat(vec![stages, vec![]], TableKind::Panel)?);
+        Ok(steps)
     } else {
-        let mut stages = features;
-        stages.push(classifier);
-        steps.extend(plan(stages, TableKind::Panel)?);
+        let mut specs = vec![normalise];
+        specs.extend(stages);
+        pivoted(specs)
     }
-    Ok(steps)
+}
+
+/// A feature set's wide matrix of a dataset file, the table `dfr features` writes:
+/// `object_id, label`, then one column per feature (named as [`matrix_steps`] says). Every
+/// fitted stage (the normaliser's ranges, the dFr filter's selection, PCA) is fitted on every
+/// object (all are put in the training part), so the matrix describes the whole dataset; a
+/// classifier evaluated on it has seen its test objects' ranges (`dfr experiment` fits on the
+/// training part only).
+pub fn feature_matrix(
+    plugins: &Discovery,
+    file: &Path,
+    objects: &[(String, String)],
+    features: &Features,
+    options: &FeatureOptions,
+) -> Result<BatchReader> {
+    let steps = matrix_steps(plugins, features, options)?;
+    let split: Arc<HashMap<String, Split>> =
+        Arc::new(objects.iter().map(|(id, _)| (id.clone(), Split::Train)).collect());
+    let file = file.to_path_buf();
+    let source = move || -> std::result::Result<BatchReader, String> {
+        let reader = open_panel_file(&file).map_err(|e| e.to_string())?;
+        Ok(Box::new(WithSplit::new(reader, split.clone())))
+    };
+    let mut chain = FittedChain::fit_steps(&steps, &source)?;
+    let stream = chain.stream(&source)?;
+    let schema = stream.schema();
+    if schema.fields().len() < 3 || schema.field(2).name() != "split" {
+        bail!("feature set '{}' did not end in a features table", features.name());
+    }
+    let keep: Vec<usize> = (0..schema.fields().len()).filter(|&i| i != 2).collect();
+    let projected = Arc::new(schema.project(&keep)?);
+    let batches = stream.map(move |batch| batch.and_then(|b| b.project(&keep)));
+    Ok(Box::new(arrow::array::RecordBatchIterator::new(batches, projected)))
 }
 
 /// One predicted object: its id, its split, and its scores.

@@ -56,6 +56,9 @@ enum Command {
     Sql(commands::sql::SqlArgs),
     /// The comparative study: R stratified splits, each feature set with an MLP (Table I).
     Experiment(commands::experiment::ExperimentArgs),
+    /// Write a feature set's wide matrix (object_id, label, one column per feature) as CSV or
+    /// Parquet, every stage fitted on the whole dataset.
+    Features(commands::features::FeaturesArgs),
     /// Train a feature set and an MLP on a stratified split, report the test scores, save it.
     Train(commands::model::TrainArgs),
     /// Classify new recordings with a saved model.
@@ -152,6 +155,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => commands::run::run(&ctx, args).await,
         Command::Sql(args) => commands::sql::run(&ctx, args).await,
         Command::Experiment(args) => commands::experiment::run(&ctx, args).await,
+        Command::Features(args) => commands::features::run(&ctx, args).await,
         Command::Train(args) => commands::model::train_command(&ctx, args).await,
         Command::Predict(args) => commands::model::predict_command(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,

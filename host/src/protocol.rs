@@ -187,9 +187,10 @@ impl RecordBatchReader for WithSplit {
 /// Which long table a pivot reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PivotKind {
-    /// A (normalised) panel: one feature per sensor and time point, `sensor|t`.
+    /// A (normalised) panel: one feature per sensor and time point, `sensor|t<k>` (k = 0 …
+    /// T−1, the reading's position in the object).
     Panel,
-    /// Trends: one feature per pair and t, `a|b|t`.
+    /// Trends: one feature per pair and t, `a|b|t<t>` (the trend's own t, 1 … T−1 for dFr).
     Trends,
 }
 
@@ -253,7 +254,7 @@ impl Pivot {
                 let sensors: Vec<&str> =
                     schema.fields()[4..].iter().map(|f| f.name().as_str()).collect();
                 Ok((0..end - start)
-                    .flat_map(|t| sensors.iter().map(move |s| format!("{s}|{t}")))
+                    .flat_map(|t| sensors.iter().map(move |s| format!("{s}|t{t}")))
                     .collect())
             }
             PivotKind::Trends => {
@@ -263,7 +264,7 @@ impl Pivot {
                 let (a, b) = (a.as_string::<i32>(), b.as_string::<i32>());
                 let t = t.as_primitive::<arrow::datatypes::Int64Type>();
                 Ok((start..end)
-                    .map(|r| format!("{}|{}|{}", a.value(r), b.value(r), t.value(r)))
+                    .map(|r| format!("{}|{}|t{}", a.value(r), b.value(r), t.value(r)))
                     .collect())
             }
         }
@@ -554,8 +555,8 @@ mod tests {
         let out: Vec<RecordBatch> = pivot.collect::<Result<_, _>>().expect("reads");
         let out = &arrow::compute::concat_batches(&schema, &out).expect("concat");
         assert_eq!(out.num_rows(), 2);
-        assert_eq!(out.schema().field(3).name(), "p|q|1");
-        assert_eq!(out.schema().field(4).name(), "p|q|2");
+        assert_eq!(out.schema().field(3).name(), "p|q|t1");
+        assert_eq!(out.schema().field(4).name(), "p|q|t2");
         let f2 = out.column(4).as_primitive::<Float64Type>();
         assert!(f2.is_null(0), "a missing dFr stays missing");
         assert_eq!(f2.value(1), 2.0);

@@ -9,6 +9,7 @@ pub mod datasets;
 pub mod demo;
 pub mod doctor;
 pub mod experiment;
+pub mod features;
 pub mod import;
 pub mod mine;
 pub mod model;

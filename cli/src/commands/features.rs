@@ -1,0 +1,75 @@
+//! `dfr features DATASET --features NAME --out FILE`: a feature set's wide matrix (the work is
+//! `dfr_app::features::feature_matrix`), written as CSV or Parquet through the table writer.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use dfr_app::features::{FeatureOptions, Features, feature_matrix};
+use dfr_store::{OutputFormat, check_output_file, write_table_file};
+
+use super::Context;
+
+/// Options of `dfr features`.
+#[derive(Debug, Args)]
+pub struct FeaturesArgs {
+    /// The dataset.
+    pub dataset: String,
+    /// The feature set: raw, pca, dfr, dfr+raw, summary, summary+raw, or NAME=FILE.toml
+    /// (`[[stage]]` tables, the normaliser first, ending in features or trends).
+    #[arg(long)]
+    pub features: String,
+    /// The file to write: `.csv` or `.parquet`. Columns: object_id, label, then one per feature,
+    /// `sensor|t<k>` (reading k of T), `a|b|t<t>` (dFr of the pair at t) or `a|b|<summary>`
+    /// (mean, max_abs, std, peak_t), `pc<i>` for PCA.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Replace `--out` if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Time points per object after resampling (0: every reading).
+    #[arg(long, default_value_t = 10)]
+    pub timepoints: i64,
+    /// How the T points are taken.
+    #[arg(long, default_value = "pick", value_parser = ["pick", "interpolate", "mean"])]
+    pub resample: String,
+    /// θ of the dFr feature sets' selection filter (default 0.05, the study's).
+    #[arg(long)]
+    pub theta: Option<f64>,
+}
+
+/// Runs `dfr features`. Every fitted stage (the normaliser's min-max ranges, the dFr filter's
+/// selection, PCA) is fitted on every object of the dataset (`whole`): the matrix describes the
+/// dataset, not one split of it.
+pub async fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<()> {
+    check_output_file(&args.out, OutputFormat::Table, &ctx.workspace, args.force)?;
+    let features = Features::parse(&args.features)?;
+    let options =
+        FeatureOptions { timepoints: args.timepoints, resample: args.resample, theta: args.theta };
+    let plugins = ctx.discover_plugins();
+    let Some(ws) = ctx.existing_workspace().await? else {
+        anyhow::bail!(
+            "no dataset named '{}': workspace {} has no catalog",
+            args.dataset,
+            ctx.workspace.display()
+        );
+    };
+    let inputs = async {
+        Ok::<_, anyhow::Error>((
+            ws.dataset_file(&args.dataset).await?,
+            ws.objects(&args.dataset).await?,
+        ))
+    }
+    .await;
+    ws.close().await;
+    let (file, objects) = inputs?;
+    let mut matrix = feature_matrix(&plugins, &file, &objects, &features, &options)?;
+    let columns = matrix.schema().fields().len();
+    let rows = write_table_file(&args.out, &mut matrix)?;
+    println!(
+        "wrote {}: {rows} objects × {} features ({})",
+        args.out.display(),
+        columns.saturating_sub(2),
+        features.name()
+    );
+    Ok(())
+}
