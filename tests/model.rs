@@ -215,7 +215,9 @@ fn experiment_report_holds_tables_predictions_and_plots() {
     assert!((accuracy - correct as f64 / 20.0).abs() < 1e-12, "line 3 is the rows' accuracy");
     for row in rows {
         let fields: Vec<&str> = row.split(',').collect();
-        assert_eq!(fields.len(), 3 + classes + 3, "{row}");
+        // true, predicted, '', the probabilities, then '', prediction time, '', the object's id
+        // (tsml-eval's classifier results format; tests/study_protocols.rs checks it whole).
+        assert_eq!(fields.len(), 3 + classes + 4, "{row}");
         let scores: Vec<f64> =
             fields[3..3 + classes].iter().map(|x| x.parse().expect("score")).collect();
         assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)));
