@@ -18,6 +18,7 @@ pub mod plot;
 pub mod progress;
 pub mod report;
 pub mod runs;
+pub mod stage;
 pub mod statistics;
 pub mod study;
 pub mod trends;

@@ -51,10 +51,12 @@ pub struct MineRequest {
     /// The miner's parameters as given (checked by the host against what it declares; only
     /// those given are passed, the rest take the plugin's defaults).
     pub params: Map<String, Value>,
-    /// Time points per object T (0: every reading, no resampling).
-    pub timepoints: i64,
-    /// How the T points are taken (`pick`, `interpolate`, `mean`).
-    pub resample: String,
+    /// Time points per object T (0: every reading, no resampling; `None`: the normaliser
+    /// plugin's default).
+    pub timepoints: Option<i64>,
+    /// How the T points are taken (`pick`, `interpolate`, `mean`; `None`: the normaliser
+    /// plugin's default).
+    pub resample: Option<String>,
     /// Where the normaliser fits its ranges: `whole` or `train`.
     pub normalise: String,
     /// Only these pairs, `A,B` (empty: every pair); passed as the miner's `pairs` parameter.
@@ -64,15 +66,15 @@ pub struct MineRequest {
 }
 
 impl MineRequest {
-    /// Mining `dataset` with the stock miner and its defaults, T = 10, normalised on the
-    /// whole dataset (the paper's setting).
+    /// Mining `dataset` with the stock miner and the normaliser's defaults (T = 10, picked),
+    /// normalised on the whole dataset (the paper's setting).
     pub fn new(dataset: impl Into<String>) -> MineRequest {
         MineRequest {
             dataset: dataset.into(),
             miner: DEFAULT_MINER.to_string(),
             params: Map::new(),
-            timepoints: 10,
-            resample: "pick".to_string(),
+            timepoints: None,
+            resample: None,
             normalise: "whole".to_string(),
             pairs: Vec::new(),
             out: None,
@@ -217,20 +219,57 @@ pub fn find_miner(plugins: &Discovery, name: &str) -> Result<Arc<PluginLibrary>>
     Ok(miner)
 }
 
+/// The stock normaliser's plugin name: the first stage of every mining chain and stock
+/// feature set.
+pub const NORMALISER: &str = "normalise";
+
+/// T and the resampling mode: those given, else the defaults the normaliser plugin declares
+/// (its metadata is their one source; the values given are checked where they are used).
+pub fn normaliser_settings(
+    plugins: &Discovery,
+    timepoints: Option<i64>,
+    resample: Option<&str>,
+) -> Result<(i64, String)> {
+    let defaults =
+        plugins.get(NORMALISER)?.metadata().resolve_params(&Map::new()).map_err(|message| {
+            AppError::from(dfr_host::plugin_host::HostError::Params { message })
+        })?;
+    let timepoints = match timepoints {
+        Some(t) => t,
+        None => defaults
+            .get("timepoints")
+            .and_then(Value::as_i64)
+            .context("the normaliser plugin declares no whole-number default for 'timepoints'")?,
+    };
+    let resample = match resample {
+        Some(r) => r.to_string(),
+        None => defaults
+            .get("resample")
+            .and_then(Value::as_str)
+            .context("the normaliser plugin declares no default for 'resample'")?
+            .to_string(),
+    };
+    Ok((timepoints, resample))
+}
+
 /// The resampler T asks for, checked against the dataset's longest object.
-fn resampler(request: &MineRequest, longest: i64) -> Result<Option<Resampler>> {
-    let resampler = match usize::try_from(request.timepoints) {
+fn resampler(
+    dataset: &str,
+    timepoints: i64,
+    resample: &str,
+    longest: i64,
+) -> Result<Option<Resampler>> {
+    let resampler = match usize::try_from(timepoints) {
         Ok(0) => None,
         Ok(t) => Some(
-            Resampler::new(t, request.resample.parse().map_err(AppError::Invalid)?)
+            Resampler::new(t, resample.parse().map_err(AppError::Invalid)?)
                 .context("--timepoints")?,
         ),
-        Err(_) => bail!("--timepoints {} is below 0", request.timepoints),
+        Err(_) => bail!("--timepoints {timepoints} is below 0"),
     };
     if let Some(r) = &resampler {
         let longest = usize::try_from(longest).unwrap_or(0);
-        r.check_longest(longest, &format!("dataset '{}'", request.dataset))
-            .context("--timepoints")?;
+        r.check_longest(longest, &format!("dataset '{dataset}'")).context("--timepoints")?;
     }
     Ok(resampler)
 }
@@ -246,7 +285,9 @@ pub async fn mine(
 ) -> Result<Mined> {
     let summary = ws.require(&request.dataset).await?;
     // T against the data before anything is read or allocated: 2 to the longest object.
-    let resampler = resampler(request, summary.max_length)?;
+    let (t, resample) =
+        normaliser_settings(plugins, request.timepoints, request.resample.as_deref())?;
+    let resampler = resampler(&request.dataset, t, &resample, summary.max_length)?;
     let sensors = ws.sensors(&request.dataset).await?;
     let file = ws.dataset_file(&request.dataset).await?;
     let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
@@ -274,9 +315,9 @@ pub async fn mine(
         .map_err(|message| AppError::from(dfr_host::plugin_host::HostError::Params { message }))?;
     let stages = vec![
         StageSpec {
-            plugin: plugins.get("normalise")?,
+            plugin: plugins.get(NORMALISER)?,
             params: param_map(json!({
-                "timepoints": request.timepoints, "resample": request.resample,
+                "timepoints": t, "resample": resample,
                 "mode": request.normalise
             })),
         },
@@ -288,7 +329,7 @@ pub async fn mine(
     } else {
         request.pairs.len() as u64
     };
-    let timepoints = if request.timepoints == 0 { json!("all") } else { json!(request.timepoints) };
+    let timepoints = if t == 0 { json!("all") } else { json!(t) };
     let label = value_label(&request.miner);
     if dry_run {
         let counts = dry_run_counts(&file, resampler.as_ref(), pairs)?;
@@ -373,7 +414,7 @@ pub async fn mine(
         "run": run_id, "dataset": request.dataset, "objects": counts.objects,
         "sensors": sensors.len(), "pairs": pairs, "timepoints": timepoints,
         "ratios": counts.ratios, "dfr_values": counts.dfr_values, "values": counts.dfr_values,
-        "rows": rows, "normalise": request.normalise, "resample": request.resample,
+        "rows": rows, "normalise": request.normalise, "resample": resample,
         "seconds": seconds, "trends_file": run.relative(&run.file(MINE_TRENDS)),
         "miner": {"name": miner_meta.name, "version": miner_meta.version,
                   "sha256": miner.sha256(), "params": params},

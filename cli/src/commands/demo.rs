@@ -10,7 +10,7 @@ use anyhow::{Context as _, bail};
 use clap::Args;
 use dfr_app::datasets;
 use dfr_app::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features};
-use dfr_app::mine::{MineRequest, mine};
+use dfr_app::mine::{MineRequest, mine, normaliser_settings};
 use dfr_app::plot::{PlotRequest, plot};
 use dfr_app::study::StudyRequest;
 use dfr_app::trends::Level;
@@ -177,6 +177,7 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
         ),
     );
     let report_dir = args.out.join("report");
+    let (timepoints, resample) = normaliser_settings(&plugins, None, None)?;
     let features = args.features.split(',').map(Features::parse).collect::<Result<Vec<_>, _>>()?;
     let mut classifier = Classifier::named(DEFAULT_CLASSIFIER);
     classifier.params.insert("epochs".into(), json!(args.epochs));
@@ -189,10 +190,10 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
         keyed_by_classifier: false,
         hidden: Vec::new(),
         test_share: 0.25,
-        options: FeatureOptions::default(),
+        options: FeatureOptions { timepoints, resample, theta: None },
     };
     dfr_app::report::check_target(&report_dir)?;
-    experiment::study(ctx, &study, false, Some(&report_dir)).await?;
+    experiment::study(ctx, &plugins, &study, false, Some(&report_dir)).await?;
     let report_dir = report_dir.display().to_string();
     print_paper();
     print_next_steps(&args, &id, &ctx.workspace, &report_dir);

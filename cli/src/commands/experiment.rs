@@ -8,6 +8,7 @@ use clap::Args;
 use dfr_app::features::Features;
 use dfr_app::statistics::Friedman;
 use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, run_study_with, table_rows};
+use dfr_host::plugin_host::Discovery;
 
 use super::Context;
 use super::model::TrainingOptions;
@@ -53,17 +54,18 @@ pub struct ExperimentArgs {
 
 /// Runs `dfr experiment`.
 pub async fn run(ctx: &Context, args: ExperimentArgs) -> anyhow::Result<()> {
-    let request = request(&args)?;
+    let plugins = ctx.discover_plugins();
+    let request = request(&args, &plugins)?;
     if let Some(dir) = &args.report {
         dfr_store::check_output_folder(dir, &ctx.workspace)?;
         dfr_app::report::check_target(dir)?;
     }
     let protocol = args.cv.map_or(Protocol::Holdout, |folds| Protocol::Cv { folds });
-    study_with(ctx, &request, protocol, args.json, args.report.as_deref()).await
+    study_with(ctx, &plugins, &request, protocol, args.json, args.report.as_deref()).await
 }
 
 /// The study the options ask for.
-fn request(args: &ExperimentArgs) -> anyhow::Result<StudyRequest> {
+fn request(args: &ExperimentArgs, plugins: &Discovery) -> anyhow::Result<StudyRequest> {
     let mut features = Vec::new();
     for text in &args.features {
         let f = Features::parse(text)?;
@@ -79,7 +81,7 @@ fn request(args: &ExperimentArgs) -> anyhow::Result<StudyRequest> {
         keyed_by_classifier: !args.training.classifier.is_empty(),
         hidden: args.hidden.clone(),
         test_share: args.test_share,
-        options: args.training.feature_options(),
+        options: args.training.feature_options(plugins)?,
     })
 }
 
@@ -87,16 +89,18 @@ fn request(args: &ExperimentArgs) -> anyhow::Result<StudyRequest> {
 /// ranking across datasets, and the report's files in `report`.
 pub async fn study(
     ctx: &Context,
+    plugins: &Discovery,
     request: &StudyRequest,
     json: bool,
     report: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    study_with(ctx, request, Protocol::Holdout, json, report).await
+    study_with(ctx, plugins, request, Protocol::Holdout, json, report).await
 }
 
 /// [`study`] with the resampling protocol chosen (`--cv`).
 async fn study_with(
     ctx: &Context,
+    plugins: &Discovery,
     request: &StudyRequest,
     protocol: Protocol,
     json: bool,
@@ -109,14 +113,13 @@ async fn study_with(
             ctx.workspace.display()
         );
     };
-    let plugins = ctx.discover_plugins();
     let mut show = |study: &Study| {
         if !json {
             print_study(study);
         }
     };
     let studies =
-        run_study_with(&ws, &plugins, request, protocol, &Bars::default(), &mut show).await;
+        run_study_with(&ws, plugins, request, protocol, &Bars::default(), &mut show).await;
     ws.close().await;
     let studies = studies?;
     if !json && let Some(f) = &studies.ranking {

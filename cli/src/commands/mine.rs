@@ -27,12 +27,14 @@ pub struct MineArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
     /// Time points per object T, 2 to the dataset's longest object (at most 1,000,000), or
-    /// `all` to mine the original readings without resampling.
-    #[arg(long, default_value = "10")]
-    timepoints: String,
-    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
-    #[arg(long, default_value = "pick")]
-    resample: String,
+    /// `all` to mine the original readings without resampling (default: the normaliser
+    /// plugin's).
+    #[arg(long)]
+    timepoints: Option<String>,
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means;
+    /// default: the normaliser plugin's).
+    #[arg(long)]
+    resample: Option<String>,
     /// ε, added to both values of every ratio (default: the plugin's); only for a miner that
     /// declares `epsilon`.
     #[arg(long)]
@@ -63,10 +65,11 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         check_output_file(out, OutputFormat::Table, &ctx.workspace, args.force)?;
     }
-    let timepoints: i64 = match args.timepoints.as_str() {
-        "all" => 0,
-        t => match t.parse::<i64>() {
-            Ok(n) if n >= 2 => n,
+    let timepoints = match args.timepoints.as_deref() {
+        None => None,
+        Some("all") => Some(0),
+        Some(t) => match t.parse::<i64>() {
+            Ok(n) if n >= 2 => Some(n),
             _ => bail!("--timepoints must be a whole number of at least 2, or `all` (got '{t}')"),
         },
     };

@@ -9,9 +9,11 @@ use clap::Args;
 use dfr_app::features::{
     Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features, FitSpec, parse_settings,
 };
+use dfr_app::mine::normaliser_settings;
 use dfr_app::model::{PredictRequest, Predicted, TrainRequest, predict, train};
 use dfr_core::sources::{DiscreteDeclaration, ImportOptions};
 use dfr_host::evaluation::Evaluation;
+use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::{Map, Value, json};
 
@@ -59,12 +61,13 @@ pub struct TrainArgs {
 #[derive(Debug, Clone, Args)]
 pub struct TrainingOptions {
     /// Time points per object: 2 to the dataset's longest object (at most 1,000,000), or 0 to
-    /// keep every reading.
-    #[arg(long, default_value_t = 10)]
-    pub timepoints: i64,
-    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means).
-    #[arg(long, default_value = "pick", value_parser = ["pick", "interpolate", "mean"])]
-    pub resample: String,
+    /// keep every reading (default: the normaliser plugin's).
+    #[arg(long)]
+    pub timepoints: Option<i64>,
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means;
+    /// default: the normaliser plugin's).
+    #[arg(long, value_parser = ["pick", "interpolate", "mean"])]
+    pub resample: Option<String>,
     /// The classifier plugin (for `experiment`, a comma-separated list); default mlp.
     #[arg(long, value_delimiter = ',')]
     pub classifier: Vec<String>,
@@ -94,13 +97,12 @@ pub struct TrainingOptions {
 }
 
 impl TrainingOptions {
-    /// The stock stages' options.
-    pub fn feature_options(&self) -> FeatureOptions {
-        FeatureOptions {
-            timepoints: self.timepoints,
-            resample: self.resample.clone(),
-            theta: self.theta,
-        }
+    /// The stock stages' options: T and the resampling as given, else the normaliser
+    /// plugin's defaults.
+    pub fn feature_options(&self, plugins: &Discovery) -> anyhow::Result<FeatureOptions> {
+        let (timepoints, resample) =
+            normaliser_settings(plugins, self.timepoints, self.resample.as_deref())?;
+        Ok(FeatureOptions { timepoints, resample, theta: self.theta })
     }
 
     /// The classifiers asked for (the stock MLP if none), each with the parameters given.
@@ -174,11 +176,12 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
     if classifiers.len() != 1 {
         bail!("--classifier: a model has one classifier (got {})", classifiers.len());
     }
+    let plugins = ctx.discover_plugins();
     let request = TrainRequest {
         dataset: args.dataset.clone(),
         fit: FitSpec {
             features,
-            options: args.training.feature_options(),
+            options: args.training.feature_options(&plugins)?,
             classifier: classifiers.remove(0),
             hidden: args.hidden.clone(),
             seed: args.seed,
@@ -193,7 +196,6 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
             ctx.workspace.display()
         );
     };
-    let plugins = ctx.discover_plugins();
     let trained = train(&ws, &plugins, &request, &Bars::default()).await;
     ws.close().await;
     let trained = trained?;

@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use arrow::array::RecordBatchReader;
 use clap::{Args, Subcommand};
+use dfr_app::features::parse_settings;
+use dfr_app::stage::{self, StageRun};
 use dfr_host::plugin_host::{Discovery, check_plugin, search_path};
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
-use serde_json::{Map, Value, json};
+use serde_json::{Value, json};
 
 use super::Context;
 use crate::output;
@@ -251,18 +253,7 @@ fn check(file: &std::path::Path, json_out: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Parses `KEY=VALUE` settings; a value that is valid JSON is taken as JSON, else as text.
-fn parse_settings(set: &[String]) -> anyhow::Result<Map<String, Value>> {
-    let mut params = Map::new();
-    for s in set {
-        let (k, v) =
-            s.split_once('=').with_context(|| format!("--set '{s}': expected KEY=VALUE"))?;
-        let value = serde_json::from_str(v).unwrap_or_else(|_| Value::String(v.to_string()));
-        params.insert(k.trim().to_string(), value);
-    }
-    Ok(params)
-}
-
+/// `dfr plugins run`: the stage's output (`dfr_app::stage`) written to `out` or summarised.
 async fn run_stage(
     ctx: &Context,
     name: &str,
@@ -271,26 +262,13 @@ async fn run_stage(
     out: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let params = parse_settings(set)?;
-    let found = ctx.discover_plugins();
-    let library = found.get(name)?;
-    let Some(ws) = ctx.existing_workspace().await? else {
-        anyhow::bail!(
-            "no dataset named '{dataset}': workspace {} has no catalog",
-            ctx.workspace.display()
-        );
-    };
-    let fit_input = ws.panel_batches(dataset).await;
-    let apply_input = ws.panel_batches(dataset).await;
-    ws.close().await;
-    let mut stage = library.instantiate(&params)?;
-    if library.metadata().fitted {
-        stage.fit(fit_input?)?;
-    }
-    let mut output = stage.apply(apply_input?)?;
+    let plugins = ctx.discover_plugins();
+    let StageRun { kind, mut output } =
+        stage::run_stage(&ctx.workspace, &plugins, name, dataset, &params).await?;
     match out {
         Some(path) => {
             let rows = write_table_file(&path, &mut output)?;
-            println!("wrote {rows} rows of {} to {}", library.metadata().output, path.display());
+            println!("wrote {rows} rows of {} to {}", kind, path.display());
         }
         None => {
             let schema = output.schema();
@@ -304,7 +282,7 @@ async fn run_stage(
                 }
             }
             let columns: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
-            println!("{} rows of {} ({})", rows, library.metadata().output, columns.join(", "));
+            println!("{} rows of {} ({})", rows, kind, columns.join(", "));
             println!("{}", arrow::util::pretty::pretty_format_batches(&head)?);
         }
     }
