@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use dfr_app::features::{FeatureOptions, Features, feature_matrix};
+use dfr_app::mine::normaliser_settings;
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
 
 use super::Context;
@@ -26,12 +27,14 @@ pub struct FeaturesArgs {
     /// Replace `--out` if it exists.
     #[arg(long)]
     pub force: bool,
-    /// Time points per object after resampling (0: every reading).
-    #[arg(long, default_value_t = 10)]
-    pub timepoints: i64,
-    /// How the T points are taken.
-    #[arg(long, default_value = "pick", value_parser = ["pick", "interpolate", "mean"])]
-    pub resample: String,
+    /// Time points per object: 2 to the dataset's longest object, or 0 to keep every reading
+    /// (default: the normaliser plugin's).
+    #[arg(long)]
+    pub timepoints: Option<i64>,
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (default: the
+    /// normaliser plugin's).
+    #[arg(long, value_parser = ["pick", "interpolate", "mean"])]
+    pub resample: Option<String>,
     /// θ of the dFr feature sets' selection filter (default 0.05, the study's).
     #[arg(long)]
     pub theta: Option<f64>,
@@ -43,9 +46,10 @@ pub struct FeaturesArgs {
 pub async fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<()> {
     check_output_file(&args.out, OutputFormat::Table, &ctx.workspace, args.force)?;
     let features = Features::parse(&args.features)?;
-    let options =
-        FeatureOptions { timepoints: args.timepoints, resample: args.resample, theta: args.theta };
     let plugins = ctx.discover_plugins();
+    let (timepoints, resample) =
+        normaliser_settings(&plugins, args.timepoints, args.resample.as_deref())?;
+    let options = FeatureOptions { timepoints, resample, theta: args.theta };
     let Some(ws) = ctx.existing_workspace().await? else {
         anyhow::bail!(
             "no dataset named '{}': workspace {} has no catalog",
