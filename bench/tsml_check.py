@@ -13,15 +13,23 @@ For every `predictions/<dataset>/<method>/testResample<seed>.csv` it checks that
 `load_classifier_results` loads it (with tsml-eval's own verification), that the number of
 cases equals the number of prediction lines, that the accuracy tsml-eval computes from the
 predictions equals the accuracy dfr wrote on the third line, and that it equals the
-repetition's accuracy in DIR/results.json. Exit 1 on the first disagreement.
+repetition's accuracy in DIR/results.json. Exit 1 on the first disagreement. Then it hands
+every loaded result to tsml-eval's `evaluate_classifiers` (the comparison of classifiers over
+datasets and resamples that `evaluate_classifiers_by_problem` runs on files) and prints the mean
+accuracy it reports per method.
 """
 
+import contextlib
+import io
 import json
 import math
 import sys
+import tempfile
+import warnings
 from pathlib import Path
 
 import tsml_eval
+from tsml_eval.evaluation import evaluate_classifiers
 from tsml_eval.evaluation.storage import load_classifier_results
 
 
@@ -48,10 +56,12 @@ def main():
     files = sorted(report.glob("predictions/*/*/testResample*.csv"))
     if not files:
         sys.exit(f"no prediction files under {report}/predictions")
+    loaded = []
     for path in files:
         dataset, method = path.parent.parent.name, path.parent.name
         seed = int(path.stem.removeprefix("testResample"))
         results = load_classifier_results(str(path))
+        loaded.append(results)
         lines = path.read_text().splitlines()
         written = float(lines[2].split(",")[0])
         if results.n_cases != len(lines) - 3:
@@ -66,6 +76,14 @@ def main():
             f"accuracy {results.accuracy:.4f} (tsml-eval) = {dfr:.4f} (dfr)"
         )
     print(f"tsml-eval {tsml_eval.__version__} loaded all {len(files)} files; accuracies agree")
+    with tempfile.TemporaryDirectory() as out:
+        # tsml-eval talks on stdout and warns about figures it cannot draw for few datasets.
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            evaluate_classifiers(loaded, out, eval_name="dfr")
+        summary = Path(out) / "dfr" / "Accuracy" / "accuracy_mean.csv"
+        print("tsml-eval's evaluate_classifiers, mean accuracy per dataset and method:")
+        print(summary.read_text().strip())
 
 
 if __name__ == "__main__":
