@@ -7,6 +7,7 @@
 //! (docs/architecture.md).
 
 pub mod datasets;
+pub mod demo;
 pub mod error;
 pub mod features;
 pub mod figure;

@@ -6,17 +6,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::Args;
 use dfr_app::datasets;
-use dfr_app::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features};
-use dfr_app::mine::{MineRequest, mine, normaliser_settings};
-use dfr_app::plot::{PlotRequest, plot};
-use dfr_app::study::StudyRequest;
+use dfr_app::demo;
+use dfr_app::mine::{MineRequest, mine};
+use dfr_app::plot::plot;
 use dfr_app::trends::Level;
-use dfr_core::simulator::MiraConfig;
-use dfr_store::{TrendQuery, Workspace};
-use serde_json::json;
+use dfr_store::Workspace;
 
 use super::{Context, experiment, import, sql, trends};
 use crate::output;
@@ -44,49 +41,27 @@ pub struct DemoArgs {
     out: PathBuf,
 }
 
-/// The marker file that says a folder was written by `dfr demo` and may be replaced.
-const MARKER: &str = ".dfr-demo";
-
 fn step(n: usize, what: &str) {
     println!("\n== {n}/5 {what}\n");
 }
 
-/// Prepares the output folder: created, or emptied if an earlier demo wrote it.
-fn prepare(out: &PathBuf) -> anyhow::Result<()> {
-    if out.exists() {
-        if !out.join(MARKER).exists() {
-            if std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
-                bail!(
-                    "{} exists and was not written by dfr demo; choose another --out",
-                    out.display()
-                );
-            }
-        } else {
-            std::fs::remove_dir_all(out)
-                .with_context(|| format!("cannot replace {}", out.display()))?;
-        }
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    std::fs::write(out.join(MARKER), b"written by dfr demo\n")
-        .with_context(|| format!("cannot write in {}", out.display()))
-}
-
 /// Runs `dfr demo`.
 pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
-    dfr_store::check_output_folder(&args.out, &ctx.workspace)?;
-    prepare(&args.out)?;
+    demo::prepare_folder(&args.out, &ctx.workspace)?;
 
     step(1, "simulating the MIRA robot (14 actions × 20 recordings, 12 sensors) and importing it");
-    let mira = MiraConfig { seed: 0, reps: 20 };
+    let mira = demo::SIMULATION;
     import::report(
-        &datasets::simulate_mira(&ctx.workspace, mira, "mira", false, &Bars::default()).await?,
+        &datasets::simulate_mira(&ctx.workspace, mira, demo::DATASET, false, &Bars::default())
+            .await?,
     );
 
     step(2, "mining every sensor pair's dFr trends (normalised on the whole dataset, T = 10)");
     let plugins = ctx.discover_plugins();
     let ws =
         ctx.existing_workspace().await?.context("the workspace vanished while the demo ran")?;
-    let mined = mine(&ws, &plugins, &MineRequest::new("mira"), false, &Bars::default()).await;
+    let mined =
+        mine(&ws, &plugins, &MineRequest::new(demo::DATASET), false, &Bars::default()).await;
     let mined = match mined {
         Ok(m) => m,
         Err(e) => {
@@ -102,21 +77,9 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     let id = run.to_string();
 
     step(3, "asking what was mined");
-    let query = |peak_at: Option<i64>, class: &str, top: Option<usize>| TrendQuery {
-        peak_at,
-        pair: None,
-        class: Some(class.to_string()),
-        min_support: None,
-        top,
-    };
-    println!(
-        "$ dfr trends {id} --peak-at 6 --class lift   (which pairs peak at t = 6 during lift?)"
-    );
-    for (i, q) in [query(Some(6), "lift", None), query(None, "put", Some(5))].iter().enumerate() {
-        if i == 1 {
-            println!("\n$ dfr trends {id} --class put --top 5   (the strongest trends of put)");
-        }
-        match dfr_app::trends::trends(&ws, run, q, Level::Class).await {
+    for (i, (command, query)) in demo::queries(run).iter().enumerate() {
+        println!("{}$ {command}", if i > 0 { "\n" } else { "" });
+        match dfr_app::trends::trends(&ws, run, query, Level::Class).await {
             Ok(found) => trends::render(found, false)?,
             Err(e) => {
                 ws.close().await;
@@ -124,33 +87,13 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let sql_query = format!(
-        "SELECT peak_t, count(*) AS pairs, round(avg(support), 3) AS mean_support FROM \
-         class_trends WHERE run_id = {id} GROUP BY peak_t ORDER BY peak_t"
-    );
+    let sql_query = demo::peaks_sql(run);
     println!("\n$ dfr sql \"{sql_query}\"   (where the class-level trends peak)");
     let (columns, rows) = Workspace::read_only_query(&ctx.workspace, &sql_query).await?;
     sql::render(&columns, rows, false)?;
 
     step(4, "drawing the trends of lift and put, peaks labelled (the paper's Fig. 3 and Fig. 5)");
-    let figure =
-        |pair: Option<(&str, &str)>, class: &str, top: Option<usize>, file: &str| PlotRequest {
-            run,
-            pair: pair.map(|(a, b)| (a.to_string(), b.to_string())),
-            class: Some(class.to_string()),
-            top,
-            out: args.out.join(file),
-            width: 1000,
-            height: 600,
-        };
-    let mut requests = vec![
-        figure(None, "lift", Some(5), "lift.png"),
-        figure(None, "put", Some(5), "put.png"),
-        // The paper's Fig. 3: every lift recording's (lift_m, gripper) trend and their mean,
-        // peaking at t = 6 where the robot grips the object and raises it.
-        figure(Some(("lift_m", "gripper")), "lift", None, "lift-objects.png"),
-    ];
-    for request in requests.drain(..) {
+    for request in demo::figures(run, &args.out) {
         match plot(&ws, &request).await {
             Ok(drawn) => println!("wrote {} ({} lines)", request.out.display(), drawn.lines),
             Err(e) => {
@@ -177,21 +120,7 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
         ),
     );
     let report_dir = args.out.join("report");
-    let (timepoints, resample) = normaliser_settings(&plugins, None, None)?;
-    let features = args.features.split(',').map(Features::parse).collect::<Result<Vec<_>, _>>()?;
-    let mut classifier = Classifier::named(DEFAULT_CLASSIFIER);
-    classifier.params.insert("epochs".into(), json!(args.epochs));
-    classifier.params.insert("tol".into(), json!(args.tol));
-    let study = StudyRequest {
-        datasets: vec!["mira".into()],
-        reps: args.reps,
-        features,
-        classifiers: vec![classifier],
-        keyed_by_classifier: false,
-        hidden: Vec::new(),
-        test_share: 0.25,
-        options: FeatureOptions { timepoints, resample, theta: None },
-    };
+    let study = demo::study_request(&plugins, args.reps, args.epochs, args.tol, &args.features)?;
     dfr_app::report::check_target(&report_dir)?;
     experiment::study(ctx, &plugins, &study, false, Some(&report_dir)).await?;
     let report_dir = report_dir.display().to_string();
