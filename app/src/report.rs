@@ -17,7 +17,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use crate::figure::{
     blues, cliques, fit_text, needs_light_text, rasterise, series_style, text_width, wrap,
 };
-use crate::study::{Repetition, Studies, Study, TABLE_HEADER, mean_sd, table_rows};
+use crate::study::{Protocol, Repetition, Studies, Study, TABLE_HEADER, mean_sd, table_rows};
 
 /// Refuses a report folder that exists and is not empty (before any work is done).
 pub fn check_target(dir: &Path) -> Result<()> {
@@ -152,11 +152,14 @@ fn md_table(header: &[String], rows: &[Vec<String>]) -> String {
 fn markdown(studies: &[Study], features: &[String], ranking: Option<&Friedman>) -> String {
     let mut out = String::from("# dfr experiment\n\n");
     for s in studies {
+        let protocol = match s.protocol {
+            Protocol::Holdout => format!("{} of a stratified split", repetitions(s.reps as usize)),
+            Protocol::Cv { folds } => format!("Stratified {folds}-fold cross-validation"),
+        };
         let _ = writeln!(
             out,
-            "## {}\n\n{} repetitions of a stratified split ({} train, {} test objects); mean ± sd \
-             on the test part.\n",
-            s.dataset, s.reps, s.sizes.0, s.sizes.1
+            "## {}\n\n{protocol} ({} train, {} test objects); mean ± sd on the test part.\n",
+            s.dataset, s.sizes.0, s.sizes.1
         );
         let header: Vec<String> = TABLE_HEADER.iter().map(|h| h.to_string()).collect();
         out.push_str(&md_table(&header, &table_rows(s)));
@@ -373,7 +376,9 @@ fn accuracy_svg(study: &Study) -> Result<String> {
             root.draw(&Text::new(name, (px, ys.end + 8), anchored(15.0, HPos::Center, VPos::Top)))
                 .map_err(plot_error)?;
         }
-        let note = if study.reps > 1 {
+        let note = if let Protocol::Cv { folds } = study.protocol {
+            format!("bar: mean of the {folds} folds; whisker: ± 1 sd; dots: each fold")
+        } else if study.reps > 1 {
             format!(
                 "bar: mean of {} repetitions; whisker: ± 1 sd; dots: each repetition",
                 study.reps
