@@ -9,7 +9,7 @@
 //! as they stream past (what trend queries and figures read, as for mining), and the run is
 //! committed, or marked failed with the error.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -20,15 +20,83 @@ use dfr_core::Split;
 use dfr_host::evaluation::{Evaluation, evaluate};
 use dfr_host::pipeline::{FittedChain, Step};
 use dfr_host::pipeline_file::{PipelineFile, ResolvedPipeline, SplitSpec};
+use dfr_host::plugin_host::Discovery;
 use dfr_host::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::{NewRun, TrendSummariser, Workspace, open_panel_file, write_table_file};
+use dfr_store::{
+    NewRun, OutputFormat, TrendSummariser, Workspace, check_output_file, open_panel_file,
+    write_table_file,
+};
 use serde_json::{Value, json};
 
 use crate::error::{AppError, Result};
 use crate::features::read_predictions;
 use crate::progress::{Progress, StageProgress};
 use crate::runs::{PIPELINE_OUTPUT, RUN_SUMMARIES, Run};
+
+/// What `dfr run` asks for: a pipeline file, checked only or run.
+#[derive(Debug, Clone, Default)]
+pub struct RunRequest {
+    /// The pipeline file.
+    pub pipeline: PathBuf,
+    /// Every stage in a child process (as `isolate = true` on each).
+    pub isolate: bool,
+    /// Only validate the pipeline and make its plan; nothing runs, nothing is written.
+    pub check: bool,
+    /// Also write the chain's output table here (.csv or .parquet).
+    pub out: Option<PathBuf>,
+    /// Replace `out` if it exists.
+    pub force: bool,
+}
+
+/// What a pipeline file gave: its plan (checked only), or a finished run.
+#[derive(Debug)]
+pub enum RunOutcome {
+    /// The plan of a valid pipeline ([`check_json`]).
+    Checked(Value),
+    /// The recorded run.
+    Ran(PipelineRun),
+}
+
+/// Reads the pipeline file, validates it whole (every stage with its parameters, the chain's
+/// kinds, the dataset and the split in the workspace at `root`) before anything is written,
+/// then runs it as a recorded run, or with `check` makes its plan only. Returns the file read
+/// with what it gave.
+pub async fn run_file(
+    root: &Path,
+    plugins: &Discovery,
+    request: &RunRequest,
+    progress: &dyn Progress,
+) -> Result<(PipelineFile, RunOutcome)> {
+    if let Some(out) = &request.out {
+        check_output_file(out, OutputFormat::Table, root, request.force)?;
+    }
+    let mut file = PipelineFile::read(&request.pipeline)?;
+    if request.isolate {
+        file.isolate_all();
+    }
+    let resolved = file.resolve(plugins, TableKind::Panel)?;
+    let Some(ws) = Workspace::open_existing(root).await? else {
+        return Err(file
+            .dataset_error(format!(
+                "no such dataset: workspace {} has no catalog (import or simulate one first)",
+                root.display()
+            ))
+            .into());
+    };
+    let outcome = async {
+        let prepared = prepare(&ws, &file).await?;
+        if request.check {
+            return Ok(RunOutcome::Checked(check_json(&file, &resolved, prepared.objects)));
+        }
+        run_pipeline(&ws, &file, &resolved, &prepared, request.out.as_deref(), progress)
+            .await
+            .map(RunOutcome::Ran)
+    }
+    .await;
+    ws.close().await;
+    Ok((file, outcome?))
+}
 
 /// The panel a pipeline reads, each time it is opened.
 type Source = Arc<dyn Fn() -> std::result::Result<BatchReader, String> + Send + Sync>;

@@ -4,10 +4,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::pipeline_run::{PipelineRun, check_json, prepare, run_pipeline};
+use dfr_app::pipeline_run::{PipelineRun, RunOutcome, RunRequest, run_file};
 use dfr_host::pipeline_file::{PipelineFile, SplitSpec};
-use dfr_plugin_sdk::TableKind;
-use dfr_store::{OutputFormat, check_output_file};
 use serde_json::Value;
 
 use super::Context;
@@ -39,43 +37,25 @@ pub struct RunArgs {
     isolate: bool,
 }
 
-/// Runs `dfr run`.
+/// Runs `dfr run` through `dfr_app::pipeline_run` and shows the plan or the run.
 pub async fn run(ctx: &Context, args: RunArgs) -> anyhow::Result<()> {
-    if let Some(out) = &args.out {
-        check_output_file(out, OutputFormat::Table, &ctx.workspace, args.force)?;
-    }
-    let mut file = PipelineFile::read(&args.pipeline)?;
-    if args.isolate {
-        file.isolate_all();
-    }
-    let plugins = ctx.discover_plugins();
-    let resolved = file.resolve(&plugins, TableKind::Panel)?;
-    let Some(ws) = ctx.existing_workspace().await? else {
-        return Err(file
-            .dataset_error(format!(
-                "no such dataset: workspace {} has no catalog (import or simulate one first)",
-                ctx.workspace.display()
-            ))
-            .into());
+    let request = RunRequest {
+        pipeline: args.pipeline,
+        isolate: args.isolate,
+        check: args.check,
+        out: args.out,
+        force: args.force,
     };
-    let outcome = async {
-        let prepared = prepare(&ws, &file).await?;
-        if args.check {
-            return Ok(Err(check_json(&file, &resolved, prepared.objects)));
-        }
-        let progress = Bars::default();
-        run_pipeline(&ws, &file, &resolved, &prepared, args.out.as_deref(), &progress).await.map(Ok)
-    }
-    .await;
-    ws.close().await;
-    match outcome? {
-        Err(plan) if args.json => output::json(&plan),
-        Err(plan) => {
+    let plugins = ctx.discover_plugins();
+    let (file, outcome) = run_file(&ctx.workspace, &plugins, &request, &Bars::default()).await?;
+    match outcome {
+        RunOutcome::Checked(plan) if args.json => output::json(&plan),
+        RunOutcome::Checked(plan) => {
             print_check(&file, &plan);
             Ok(())
         }
-        Ok(run) if args.json => output::json(&run.report),
-        Ok(run) => {
+        RunOutcome::Ran(run) if args.json => output::json(&run.report),
+        RunOutcome::Ran(run) => {
             print_report(&run, &file);
             Ok(())
         }
