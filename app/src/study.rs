@@ -227,14 +227,18 @@ impl Study {
             let reps: Vec<Value> = self.repetitions.get(set).map_or(Vec::new(), |reps| {
                 reps.iter()
                     .map(|r| {
-                        json!({
-                            "seed": r.seed, "fold": cv.then_some(r.seed), "accuracy": r.eval.accuracy,
+                        let mut entry = json!({
+                            "seed": r.seed, "accuracy": r.eval.accuracy,
                             "test_objects": r.predictions.iter().map(|(id, _)| id).collect::<Vec<_>>(),
                             "boundary_0.1": r.eval.boundary_01, "boundary_0.2": r.eval.boundary_02,
                             "mse": r.eval.mse, "layers": r.layers, "hidden_spec": r.hidden,
                             "sweep": r.sweep.iter().map(|(h, a)| json!({"hidden": h, "validation_accuracy": a})).collect::<Vec<_>>(),
                             "seconds": r.seconds, "confusion": r.eval.confusion,
-                        })
+                        });
+                        if cv {
+                            entry["fold"] = json!(r.seed);
+                        }
+                        entry
                     })
                     .collect()
             });
