@@ -17,8 +17,8 @@ fn cv_folds_partition_the_objects_and_are_reported_per_fold() {
     let t = basic_motions();
     let out = t
         .dfr()
-        .args(["experiment", "BasicMotions", "--cv", "4", "--features", "raw", "--epochs", "20"])
-        .arg("--json")
+        .args(["experiment", "BasicMotions", "--cv", "4", "--features", "raw,summary"])
+        .args(["--epochs", "20", "--json"])
         .json();
     assert_eq!(out["protocol"]["kind"], "cv");
     assert_eq!(out["protocol"]["folds"], 4);
@@ -41,6 +41,25 @@ fn cv_folds_partition_the_objects_and_are_reported_per_fold() {
     let accuracies: Vec<f64> = folds.iter().map(|f| f["accuracy"].as_f64().expect("acc")).collect();
     let mean = accuracies.iter().sum::<f64>() / 4.0;
     assert!((raw["accuracy_mean"].as_f64().expect("mean") - mean).abs() < 1e-12);
+    // The paired test over folds: the corrected t-test with n_test / n_train = 1 / (K − 1)
+    // and K − 1 degrees of freedom.
+    let summary: Vec<f64> = out["results"]["summary"]["folds"]
+        .as_array()
+        .expect("summary's folds")
+        .iter()
+        .map(|f| f["accuracy"].as_f64().expect("acc"))
+        .collect();
+    let d: Vec<f64> = accuracies.iter().zip(&summary).map(|(a, b)| a - b).collect();
+    let md = d.iter().sum::<f64>() / 4.0;
+    let var = d.iter().map(|x| (x - md).powi(2)).sum::<f64>() / 3.0;
+    let test = &out["t_tests"][0];
+    assert_eq!((test["a"].as_str(), test["b"].as_str()), (Some("raw"), Some("summary")));
+    assert_eq!(test["df"].as_f64(), Some(3.0));
+    assert!((test["mean_difference"].as_f64().expect("d") - md).abs() < 1e-12);
+    if var > 0.0 {
+        let t = md / ((0.25 + 1.0 / 3.0) * var).sqrt();
+        assert!((test["t"].as_f64().expect("t") - t).abs() < 1e-9, "{test} vs t = {t}");
+    }
 
     let again = t
         .dfr()
