@@ -17,10 +17,12 @@ use dfr_host::plugin_host::Discovery;
 use dfr_host::protocol::stratified_split;
 use dfr_plugin_sdk::BatchReader;
 use dfr_store::{Workspace, open_panel_file};
-use serde_json::{Value, json};
+use serde_json::{Map, Value, json};
 
 use crate::error::{AppError, Context as _, Result, bail};
-use crate::features::{FitSpec, PredictionRow, fit_and_score, read_predictions};
+use crate::features::{
+    Classifier, DEFAULT_CLASSIFIER, FitSpec, PredictionRow, fit_and_score, read_predictions,
+};
 use crate::progress::Progress;
 
 /// What to train.
@@ -128,6 +130,42 @@ impl Predicted {
     pub fn label(s: &Scored) -> Option<&str> {
         (!s.label.trim().is_empty()).then_some(s.label.as_str())
     }
+
+    /// Each object as JSON: its id, label (`null` when unknown), predicted class and the
+    /// scores keyed by class (what `dfr predict --json` prints).
+    pub fn to_json(&self) -> Vec<Value> {
+        self.rows
+            .iter()
+            .map(|(id, _, s)| {
+                let scores: Map<String, Value> =
+                    self.classes.iter().cloned().zip(s.outputs.iter().map(|&x| json!(x))).collect();
+                json!({"object_id": id, "label": Predicted::label(s), "predicted": s.predicted, "scores": scores})
+            })
+            .collect()
+    }
+
+    /// How many objects have a label, and the share of those predicted right (`None` when
+    /// none has one).
+    pub fn labelled_accuracy(&self) -> Option<(usize, f64)> {
+        let labelled: Vec<_> =
+            self.rows.iter().map(|(_, _, s)| s).filter(|s| Predicted::label(s).is_some()).collect();
+        let correct = labelled.iter().filter(|s| s.label == s.predicted).count();
+        (!labelled.is_empty()).then(|| (labelled.len(), correct as f64 / labelled.len() as f64))
+    }
+}
+
+/// The classifiers named (the stock one when none is), each once, each with `params`.
+pub fn classifiers(names: &[String], params: &Map<String, Value>) -> Vec<Classifier> {
+    let mut out: Vec<Classifier> = Vec::new();
+    if names.is_empty() {
+        out.push(Classifier { name: DEFAULT_CLASSIFIER.to_string(), params: params.clone() });
+    }
+    for name in names.iter().map(|n| n.trim()) {
+        if !out.iter().any(|c| c.name == name) {
+            out.push(Classifier { name: name.to_string(), params: params.clone() });
+        }
+    }
+    out
 }
 
 /// The objects of a panel source as record batches, one object per push.
@@ -224,4 +262,21 @@ pub fn predict(
         started.elapsed().as_secs_f64()
     ));
     Ok(Predicted { rows, classes })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn classifiers_are_the_stock_one_or_each_named_once_with_the_parameters() {
+        let params: Map<String, Value> = [("epochs".to_string(), json!(5))].into_iter().collect();
+        let stock = classifiers(&[], &params);
+        assert_eq!(stock.len(), 1);
+        assert_eq!((stock[0].name.as_str(), &stock[0].params), (DEFAULT_CLASSIFIER, &params));
+        let named = classifiers(&["ridge".into(), " logistic".into(), "ridge".into()], &params);
+        let names: Vec<_> = named.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["ridge", "logistic"]);
+        assert!(named.iter().all(|c| c.params["epochs"] == 5));
+    }
 }

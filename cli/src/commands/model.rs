@@ -6,11 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 use clap::Args;
-use dfr_app::features::{
-    Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features, FitSpec, parse_settings,
-};
+use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec, parse_settings};
 use dfr_app::mine::normaliser_settings;
-use dfr_app::model::{PredictRequest, Predicted, TrainRequest, predict, train};
+use dfr_app::model::{PredictRequest, Predicted, TrainRequest, classifiers, predict, train};
 use dfr_core::sources::{DiscreteDeclaration, ImportOptions};
 use dfr_host::evaluation::Evaluation;
 use dfr_host::plugin_host::Discovery;
@@ -119,19 +117,7 @@ impl TrainingOptions {
                 params.insert(name.into(), value);
             }
         }
-        let names = if self.classifier.is_empty() {
-            vec![DEFAULT_CLASSIFIER.to_string()]
-        } else {
-            self.classifier.clone()
-        };
-        let mut out: Vec<Classifier> = Vec::new();
-        for name in names {
-            let name = name.trim().to_string();
-            if !out.iter().any(|c| c.name == name) {
-                out.push(Classifier { name, params: params.clone() });
-            }
-        }
-        Ok(out)
+        Ok(classifiers(&self.classifier, &params))
     }
 }
 
@@ -237,34 +223,22 @@ pub async fn predict_command(ctx: &Context, args: PredictArgs) -> anyhow::Result
         },
     };
     let plugins = ctx.discover_plugins();
-    let Predicted { rows, classes } = predict(&plugins, &request, &Bars::default())?;
+    let predicted = predict(&plugins, &request, &Bars::default())?;
     if args.json {
-        let rows: Vec<Value> = rows
-            .iter()
-            .map(|(id, _, s)| {
-                let scores: Map<String, Value> =
-                    classes.iter().cloned().zip(s.outputs.iter().map(|&x| json!(x))).collect();
-                json!({"object_id": id, "label": Predicted::label(s), "predicted": s.predicted, "scores": scores})
-            })
-            .collect();
-        return output::json(&rows);
+        return output::json(&predicted.to_json());
     }
     let mut table = output::table(["object_id", "label", "predicted", "score"]);
-    for (id, _, s) in &rows {
+    for (id, _, s) in &predicted.rows {
         let best = s.outputs.iter().cloned().fold(f64::NAN, f64::max);
         let shown = Predicted::label(s).unwrap_or("").to_string();
         table.add_row(vec![id.clone(), shown, s.predicted.clone(), format!("{best:.3}")]);
     }
     println!("{table}");
-    let labelled: Vec<_> =
-        rows.iter().map(|(_, _, s)| s).filter(|s| Predicted::label(s).is_some()).collect();
-    if !labelled.is_empty() {
-        let correct = labelled.iter().filter(|s| s.label == s.predicted).count();
+    if let Some((labelled, accuracy)) = predicted.labelled_accuracy() {
         println!(
-            "accuracy over the {} labelled of {} objects: {:.1} %",
-            labelled.len(),
-            rows.len(),
-            100.0 * correct as f64 / labelled.len() as f64
+            "accuracy over the {labelled} labelled of {} objects: {:.1} %",
+            predicted.rows.len(),
+            100.0 * accuracy
         );
     }
     Ok(())
