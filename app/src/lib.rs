@@ -16,6 +16,7 @@ pub mod mine;
 pub mod model;
 pub mod pipeline_run;
 pub mod plot;
+pub mod plugins;
 pub mod progress;
 pub mod report;
 pub mod runs;

@@ -18,7 +18,7 @@ use dfr_core::sources::parquet::ParquetSource;
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_host::pipeline::{FittedChain, StageSpec, plan};
 use dfr_host::plugin_host::{Discovery, PluginLibrary};
-use dfr_plugin_sdk::{BatchReader, TableKind};
+use dfr_plugin_sdk::{BatchReader, TableKind, parse_pair};
 use dfr_store::{
     NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file, write_trends_file,
 };
@@ -292,9 +292,8 @@ pub async fn mine(
     let file = ws.dataset_file(&request.dataset).await?;
     let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
     for pair in &request.pairs {
-        let ok = pair.split_once(',').is_some_and(|(a, b)| {
-            a.trim() != b.trim() && names.contains(&a.trim()) && names.contains(&b.trim())
-        });
+        let ok = parse_pair(pair)
+            .is_ok_and(|(a, b)| names.contains(&a.as_str()) && names.contains(&b.as_str()));
         if !ok {
             bail!(
                 "--pair '{pair}': a pair is two different sensors of '{}', written A,B (sensors: {})",

@@ -59,3 +59,27 @@ pub async fn run_value_label(ws: &Workspace, run: i64) -> Result<String> {
         .unwrap_or_else(|| crate::mine::DEFAULT_MINER.to_string());
     Ok(value_label(&miner))
 }
+
+/// Parses a query's pair, `A,B` (`--pair` of `dfr trends` and `dfr plot`). Unlike a miner's
+/// `pairs` (the SDK's `parse_pair`), a pair of a sensor with itself is read as written, so that
+/// the run's check can say it has no such pair and list the pairs it has.
+pub fn parse_query_pair(text: &str) -> Result<(String, String)> {
+    match text.split_once(',') {
+        Some((a, b)) => Ok((a.trim().to_string(), b.trim().to_string())),
+        None => Err(crate::AppError::invalid(format!("--pair '{text}': write a pair as A,B"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_query_pair_is_two_trimmed_names() {
+        let pair = parse_query_pair(" lift_m , gripper").expect("a pair");
+        assert_eq!(pair, ("lift_m".to_string(), "gripper".to_string()));
+        assert_eq!(parse_query_pair("a,a").expect("read as written").1, "a");
+        let e = parse_query_pair("lift_m").expect_err("no comma");
+        assert_eq!(e.to_string(), "--pair 'lift_m': write a pair as A,B");
+    }
+}

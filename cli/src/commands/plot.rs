@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::bail;
 use clap::Args;
 use dfr_app::plot::{PlotRequest, plot};
+use dfr_app::trends::parse_query_pair;
 
 use super::Context;
 
@@ -45,13 +46,7 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
         &ctx.workspace,
         args.force,
     )?;
-    let pair = match &args.pair {
-        None => None,
-        Some(p) => match p.split_once(',') {
-            Some((a, b)) => Some((a.trim().to_string(), b.trim().to_string())),
-            None => bail!("--pair '{p}': write a pair as A,B"),
-        },
-    };
+    let pair = args.pair.as_deref().map(parse_query_pair).transpose()?;
     let request = PlotRequest {
         run: args.run,
         pair,

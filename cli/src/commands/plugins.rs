@@ -10,7 +10,6 @@ use dfr_app::features::parse_settings;
 use dfr_app::stage::{self, StageRun};
 use dfr_host::plugin_host::{Discovery, check_plugin, search_path};
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
-use serde_json::{Value, json};
 
 use super::Context;
 use crate::output;
@@ -157,35 +156,7 @@ fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
         );
     }
     if json_out {
-        let list: Vec<Value> = found
-            .plugins
-            .iter()
-            .map(|p| {
-                let m = p.library.metadata();
-                let shadows: Vec<String> = found
-                    .shadowed
-                    .iter()
-                    .filter(|s| s.name == m.name)
-                    .map(|s| s.path.display().to_string())
-                    .collect();
-                json!({
-                    "name": m.name,
-                    "version": m.version,
-                    "kind": m.kind,
-                    "abi_version": m.abi_version,
-                    "description": m.description,
-                    "input": m.input,
-                    "output": m.output,
-                    "fitted": m.fitted,
-                    "path": p.library.path().display().to_string(),
-                    "found_in": p.origin.name(),
-                    "sha256": p.library.sha256(),
-                    "parameters": m.parameters,
-                    "shadows": shadows,
-                })
-            })
-            .collect();
-        return output::json(&list);
+        return output::json(&dfr_app::plugins::listing(&found));
     }
     if found.plugins.is_empty() {
         eprintln!("no plugins found; give a folder with --plugin-dir or DFR_PLUGIN_PATH");

@@ -7,7 +7,7 @@ use std::io::Write as _;
 
 use anyhow::bail;
 use clap::{Args, ValueEnum};
-use dfr_app::trends::TrendRows;
+use dfr_app::trends::{TrendRows, parse_query_pair};
 use dfr_store::{ObjectQuery, TrendQuery};
 
 use super::Context;
@@ -52,13 +52,7 @@ pub struct TrendsArgs {
 
 /// Runs `dfr trends`.
 pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
-    let pair = match &args.pair {
-        None => None,
-        Some(p) => match p.split_once(',') {
-            Some((a, b)) => Some((a.trim().to_string(), b.trim().to_string())),
-            None => bail!("--pair '{p}': write a pair as A,B"),
-        },
-    };
+    let pair = args.pair.as_deref().map(parse_query_pair).transpose()?;
     let query = TrendQuery {
         peak_at: args.peak_at,
         pair,
