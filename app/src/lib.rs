@@ -8,6 +8,7 @@
 
 pub mod datasets;
 pub mod demo;
+pub mod doctor;
 pub mod error;
 pub mod features;
 pub mod figure;

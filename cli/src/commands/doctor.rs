@@ -7,7 +7,6 @@
 
 use anyhow::bail;
 use clap::Args;
-use dfr_store::{Health, Workspace};
 use serde_json::json;
 
 use super::Context;
@@ -27,28 +26,7 @@ pub struct DoctorArgs {
 
 /// Runs `dfr doctor`.
 pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
-    let (health, repaired) = match Workspace::open_existing(&ctx.workspace).await {
-        Ok(None) => {
-            bail!("workspace {} has no catalog: nothing to check", ctx.workspace.display())
-        }
-        Ok(Some(ws)) => {
-            let mut health = ws.check().await;
-            let mut repaired = Vec::new();
-            if args.fix
-                && let Ok(h) = &health
-            {
-                repaired = ws.repair(h).await?;
-                health = ws.check().await;
-            }
-            ws.close().await;
-            (health?, repaired)
-        }
-        // A catalog too damaged to open is what doctor is for: reported, in JSON too.
-        Err(e) => match Health::of_unopenable_catalog(&e) {
-            Some(health) => (health, Vec::new()),
-            None => return Err(e.into()),
-        },
-    };
+    let (health, repaired) = dfr_app::doctor::check(&ctx.workspace, args.fix).await?;
     let problems = health.problems.len();
     if args.json {
         output::json(&json!({
