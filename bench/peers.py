@@ -2,7 +2,7 @@
 """dfr beside its Python peers (numpy, scikit-learn, pyarrow), on the same machine, the same
 data and in one run: prints, for every work item, dfr's time, the peer's time and their ratio.
 
-    bench/.venv/bin/python bench/peers.py [--quick] [--items a,b,c,d,e,m] [--json FILE]
+    bench/.venv/bin/python bench/peers.py [--quick] [--items a,b,c,d,e,m,r] [--json FILE]
 
 Items (issue #7; docs/performance.md has the last figures and what each one measures):
 
@@ -21,6 +21,10 @@ Items (issue #7; docs/performance.md has the last figures and what each one meas
      Python (bench/peers.py's `experiment-peer`, both cores through joblib);
   e  importing a 1 GB long CSV: `dfr import` against pyarrow (read the CSV, write Parquet), with
      each process's peak memory.
+  r  the MiniRocket transform (fit, and transform of every series) on BasicMotions and on
+     640 x 12 x 200 random walks: aeon's numba `MiniRocket` against dfr's (the `peer` bench
+     program of plugins/minirocket), 9 996 features (needs aeon in the venv; not in the default
+     --items).
 
 dfr runs from the release build (`cargo build --release --workspace`, which this script runs
 first) and the peer programs from `cargo bench --no-run`. Peak memory is each child process's
@@ -566,6 +570,52 @@ def item_c(ctx):
 
 
 # ---------------------------------------------------------------------------------------------
+# Item r: the MiniRocket transform
+
+
+def item_r(ctx):
+    """aeon's MiniRocket (numba, after a warm-up call that compiles it) against dfr's (the
+    `peer` bench program of plugins/minirocket) on the very same series: BasicMotions and
+    random walks of 640 objects x 12 channels x 200 readings; 9 996 features; the best of 5
+    fits and of 5 transforms of every series, aeon with n_jobs = 1 and 2 (the best counts),
+    dfr on its rayon pool (both cores)."""
+    import numpy as np
+    from aeon.transformations.collection.convolution_based import MiniRocket
+
+    peer = cargo_bench_program("dfr-plugin-minirocket", "peer")
+    objects, _ = load_long_csv(ROOT / "tests" / "data" / "BasicMotions.csv")
+    sets = {
+        "BasicMotions": np.stack([x.T for _, _, x in objects]),
+        "random walks": np.cumsum(np.random.default_rng(0).normal(size=(640, 12, 200)), axis=2),
+    }
+    rows = []
+    for name, x in sets.items():
+        n, c, length = x.shape
+        path = ctx.work / f"minirocket-{name.replace(' ', '-')}.f64"
+        x.astype("<f8").tofile(path)
+        _, _, out = run_measured([peer, "--file", path, "--objects", n, "--channels", c,
+                                  "--length", length, "--reps", 5])
+        d = json.loads(out)
+        x32 = x.astype(np.float32)
+        fit, transform = [], []
+        for jobs in (1, 2):
+            MiniRocket(random_state=0, n_jobs=jobs).fit(x32).transform(x32)  # compile
+            for _ in range(5):
+                started = time.perf_counter()
+                model = MiniRocket(random_state=0, n_jobs=jobs).fit(x32)
+                fit.append(time.perf_counter() - started)
+                started = time.perf_counter()
+                features = model.transform(x32)
+                transform.append(time.perf_counter() - started)
+        shape = f"{n}×{c}×{length}"
+        rows.append(row(f"r  MiniRocket fit {name} ({shape})", min(d["fit"]), min(fit),
+                        f"{d['features']} features (aeon {features.shape[1]})"))
+        rows.append(row(f"r  MiniRocket transform {name} ({shape})", min(d["transform"]),
+                        min(transform), "every series, 9 996 features"))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
 # Item d: a whole experiment
 
 
@@ -784,6 +834,7 @@ def main():
         ("c", lambda: item_c(ctx)),
         ("d", lambda: item_d(ctx)),
         ("e", lambda: item_e(ctx, 5e7 if args.quick else 1e9)),
+        ("r", lambda: item_r(ctx)),
     ]
     for key, step in steps:
         if key in items:

@@ -227,12 +227,12 @@ impl DilationBuffers {
                 if o >= n {
                     continue;
                 }
-                for i in o..n {
-                    alpha[i] += -series[i - o];
+                for (a, &v) in alpha[o..].iter_mut().zip(&series[..n - o]) {
+                    *a += -v;
                 }
                 let g = &mut self.gamma[(k * listed + slot) * n..][..n];
-                for i in o..n {
-                    g[i] = series[i - o] * 3.0;
+                for (g, &v) in g[o..].iter_mut().zip(&series[..n - o]) {
+                    *g = v + v + v;
                 }
             }
             // Shifts k = 5..9 read later readings: output i gets x[i + o], o = (k − 4)·d.
@@ -241,12 +241,12 @@ impl DilationBuffers {
                 if o >= n {
                     continue;
                 }
-                for i in 0..n - o {
-                    alpha[i] += -series[i + o];
+                for (a, &v) in alpha[..n - o].iter_mut().zip(&series[o..]) {
+                    *a += -v;
                 }
                 let g = &mut self.gamma[(k * listed + slot) * n..][..n];
-                for i in 0..n - o {
-                    g[i] = series[i + o] * 3.0;
+                for (g, &v) in g[..n - o].iter_mut().zip(&series[o..]) {
+                    *g = v + v + v;
                 }
             }
         }
@@ -262,8 +262,10 @@ impl DilationBuffers {
             let g0 = &self.gamma[(kernel[0] * listed + slot) * n..][..n];
             let g1 = &self.gamma[(kernel[1] * listed + slot) * n..][..n];
             let g2 = &self.gamma[(kernel[2] * listed + slot) * n..][..n];
-            for i in 0..n {
-                out[i] += a[i] + g0[i] + g1[i] + g2[i];
+            // ((A + G0) + G1) + G2 per channel, then the channels in turn: the reference's order
+            // of f32 additions, so that features equal its features.
+            for ((((o, &a), &x), &y), &z) in out.iter_mut().zip(a).zip(g0).zip(g1).zip(g2) {
+                *o += a + x + y + z;
             }
         }
     }
@@ -274,7 +276,7 @@ fn ppv(values: &[f32], bias: f32) -> f64 {
     if values.is_empty() {
         return 0.0;
     }
-    let positive: u32 = values.iter().map(|&v| u32::from(v > bias)).sum();
+    let positive = values.iter().fold(0u32, |count, &v| count + u32::from(v > bias));
     f64::from(positive) / values.len() as f64
 }
 
