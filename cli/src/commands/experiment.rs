@@ -106,13 +106,8 @@ async fn study_with(
     json: bool,
     report: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let Some(ws) = ctx.existing_workspace().await? else {
-        anyhow::bail!(
-            "no dataset named '{}': workspace {} has no catalog",
-            request.datasets.first().map_or("", String::as_str),
-            ctx.workspace.display()
-        );
-    };
+    let first = request.datasets.first().map_or("", String::as_str);
+    let ws = ctx.workspace_holding(format!("no dataset named '{first}'")).await?;
     let mut show = |study: &Study| {
         if !json {
             print_study(study);

@@ -87,13 +87,7 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
         pairs: args.pairs.clone(),
         out: args.out.clone(),
     };
-    let Some(ws) = ctx.existing_workspace().await? else {
-        bail!(
-            "no dataset named '{}': workspace {} has no catalog",
-            args.dataset,
-            ctx.workspace.display()
-        );
-    };
+    let ws = ctx.workspace_holding(format!("no dataset named '{}'", args.dataset)).await?;
     let plugins = ctx.discover_plugins();
     let mined = mine(&ws, &plugins, &request, args.dry_run, &Bars::default()).await;
     ws.close().await;

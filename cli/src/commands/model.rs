@@ -175,13 +175,7 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
         test_share: args.test_share,
         model: args.model.clone(),
     };
-    let Some(ws) = ctx.existing_workspace().await? else {
-        bail!(
-            "no dataset named '{}': workspace {} has no catalog",
-            args.dataset,
-            ctx.workspace.display()
-        );
-    };
+    let ws = ctx.workspace_holding(format!("no dataset named '{}'", args.dataset)).await?;
     let trained = train(&ws, &plugins, &request, &Bars::default()).await;
     ws.close().await;
     let trained = trained?;

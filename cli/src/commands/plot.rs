@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
 use clap::Args;
 use dfr_app::plot::{PlotRequest, plot};
 use dfr_app::trends::parse_query_pair;
@@ -56,9 +55,7 @@ pub async fn run(ctx: &Context, args: PlotArgs) -> anyhow::Result<()> {
         width: args.width,
         height: args.height,
     };
-    let Some(ws) = ctx.existing_workspace().await? else {
-        bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
-    };
+    let ws = ctx.workspace_holding(format!("no run {}", args.run)).await?;
     let drawn = plot(&ws, &request).await;
     ws.close().await;
     let drawn = drawn?;

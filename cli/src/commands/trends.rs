@@ -5,7 +5,6 @@
 
 use std::io::Write as _;
 
-use anyhow::bail;
 use clap::{Args, ValueEnum};
 use dfr_app::trends::{TrendRows, parse_query_pair};
 use dfr_store::{ObjectQuery, TrendQuery};
@@ -60,9 +59,7 @@ pub async fn run(ctx: &Context, args: TrendsArgs) -> anyhow::Result<()> {
         min_support: args.min_support,
         top: args.top,
     };
-    let Some(ws) = ctx.existing_workspace().await? else {
-        bail!("no run {}: workspace {} has no catalog", args.run, ctx.workspace.display());
-    };
+    let ws = ctx.workspace_holding(format!("no run {}", args.run)).await?;
     let level = match args.level {
         Level::Class => dfr_app::trends::Level::Class,
         Level::Object => dfr_app::trends::Level::Object,
