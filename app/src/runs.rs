@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dfr_store::{NewRun, Workspace};
+use dfr_store::{NewRun, RunListing, Workspace};
 use serde_json::Value;
 
 use crate::error::{AppError, Result};
@@ -79,6 +79,17 @@ impl<'w> Run<'w> {
     }
 }
 
+/// Every run of the workspace at `root`, oldest first (none when it has no catalog: listing
+/// never creates a workspace).
+pub async fn list(root: &Path) -> Result<Vec<RunListing>> {
+    let Some(ws) = Workspace::open_existing(root).await? else {
+        return Ok(Vec::new());
+    };
+    let found = ws.runs().await;
+    ws.close().await;
+    Ok(found?)
+}
+
 #[cfg(test)]
 mod tests {
     use serde_json::json;
@@ -127,5 +138,13 @@ mod tests {
         assert_eq!(record.status, "done");
         assert_eq!(record.outputs["rows"], 3);
         ws.close().await;
+        let listed = list(dir.path()).await.expect("listed");
+        assert_eq!(
+            listed.iter().map(|r| (r.id, r.status.as_str())).collect::<Vec<_>>(),
+            [(id, "done")]
+        );
+        let empty = tempfile::tempdir().expect("a temporary folder");
+        assert!(list(empty.path()).await.expect("listed").is_empty());
+        assert!(!empty.path().join("catalog.sqlite").exists(), "listing creates nothing");
     }
 }

@@ -19,14 +19,7 @@ pub struct RunsArgs {
 
 /// Lists the runs, oldest first.
 pub async fn run(ctx: &Context, args: RunsArgs) -> anyhow::Result<()> {
-    let runs = match ctx.existing_workspace().await? {
-        Some(ws) => {
-            let list = ws.runs().await;
-            ws.close().await;
-            list?
-        }
-        None => Vec::new(),
-    };
+    let runs = dfr_app::runs::list(&ctx.workspace).await?;
     if args.json {
         return output::json(&runs);
     }
