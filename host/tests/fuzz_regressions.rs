@@ -9,9 +9,9 @@
 
 use std::path::{Path, PathBuf};
 
-use dfr_host::pipeline_file::PipelineFile;
 use dfr_core::sources::{self, Format, ImportOptions};
 use dfr_core::{SensorKind, Series, SourceError};
+use dfr_host::pipeline_file::PipelineFile;
 
 /// The fixtures of one target, sorted, without their sidecars (none while its fuzzer has found
 /// nothing: the folder may be absent).
