@@ -48,9 +48,6 @@ pub enum MlpError {
          rename the class"
     )]
     ReservedClass(String),
-    /// The input's features are not those the MLP was fitted on.
-    #[error("the input's feature columns do not match the fitted MLP: {0}")]
-    FeatureMismatch(String),
     /// `apply` before `fit` or `load_state`.
     #[error("the MLP must be fitted (or its state loaded) before apply")]
     NotFitted,

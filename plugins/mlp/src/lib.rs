@@ -479,22 +479,11 @@ impl Stage for MlpStage {
         let model = self.model.clone().ok_or(MlpError::NotFitted)?;
         let in_schema = input.schema();
         let features = table::feature_names(&in_schema)?;
-        if features != model.features {
-            let detail = match features.iter().zip(&model.features).position(|(a, b)| a != b) {
-                Some(i) => format!(
-                    "feature column {} is '{}', the MLP was fitted with '{}' there",
-                    i + 1,
-                    features[i],
-                    model.features[i]
-                ),
-                None => format!(
-                    "the input has {} feature columns, the MLP was fitted on {}",
-                    features.len(),
-                    model.features.len()
-                ),
-            };
-            return Err(MlpError::FeatureMismatch(detail).into());
-        }
+        dfr_plugin_sdk::classifier_table::check_same_features(
+            &model.features,
+            &features,
+            "the MLP",
+        )?;
         let schema = model.output_schema(&in_schema);
         Ok(Box::new(PredictionStream { input, model, schema }))
     }
