@@ -74,6 +74,11 @@ pub struct TrainingReport {
     /// The mean loss ½Σ(y − t)² per object in each epoch (measured on the forward passes of
     /// the epoch, while the weights moved).
     pub loss: Vec<f64>,
+    /// With early stopping: the validation accuracy after each epoch (empty without).
+    pub validation: Vec<f64>,
+    /// With early stopping: the epoch (1-based) of the best validation accuracy, whose network
+    /// [`Mlp::fit`] returns.
+    pub best_epoch: Option<usize>,
     /// Weight updates made.
     pub updates: u64,
 }
@@ -166,14 +171,36 @@ impl Mlp {
 
         let mut rng = ChaCha8Rng::seed_from_u64(params.seed());
         let mut net = Mlp::initialise(params.activation(), &sizes, &mut rng);
-        let batch = params.batch_size().min(n);
+        // With early stopping, a stratified share of the objects is held out of training and
+        // scored after every epoch; the rest are trained on.
+        let (mut order, validation) = if params.early_stopping() {
+            let (train, held) =
+                validation_split(targets, classes, params.validation_fraction(), params.seed())?;
+            let x_val = x.select(Axis(0), &held);
+            let t_val: Vec<usize> = held.iter().map(|&i| targets[i]).collect();
+            (train, Some((x_val, t_val)))
+        } else {
+            ((0..n).collect::<Vec<usize>>(), None)
+        };
+        let trained = order.len();
+        let batch = params.batch_size().min(trained);
         let mut ws = Workspace::new(&sizes, batch, params.optimizer());
-        let mut order: Vec<usize> = (0..n).collect();
         // The losses grow with the epochs actually run (early stopping or divergence may end
         // training long before `epochs`).
-        let mut report = TrainingReport { loss: Vec::new(), updates: 0 };
-        let mut best = f64::INFINITY;
-        let mut stale = 0;
+        let mut report = TrainingReport {
+            loss: Vec::new(),
+            validation: Vec::new(),
+            best_epoch: None,
+            updates: 0,
+        };
+        let mut rule = match &validation {
+            Some(_) => Stopping::on_score(params.tol(), params.n_iter_no_change()),
+            None if params.tol() > 0.0 => {
+                Stopping::on_loss(params.tol(), params.n_iter_no_change())
+            }
+            None => Stopping::never(),
+        };
+        let mut best_layers: Option<Vec<Layer>> = None;
         for _ in 0..params.epochs() {
             order.shuffle(&mut rng);
             let mut total = 0.0;
@@ -181,20 +208,41 @@ impl Mlp {
                 total += net.step(params, &mut ws, x, targets, chunk);
                 report.updates += 1;
             }
-            let loss = total / n as f64;
+            let loss = total / trained as f64;
             report.loss.push(loss);
             net.check_converging(params, report.loss.len(), loss)?;
-            if params.tol() > 0.0 {
-                // scikit-learn's rule: an epoch counts as no change unless it beats the best
-                // loss so far by more than tol.
-                stale = if loss > best - params.tol() { stale + 1 } else { 0 };
-                best = best.min(loss);
-                if stale >= params.n_iter_no_change() {
-                    break;
+            let observed = match &validation {
+                Some((x_val, t_val)) => {
+                    let score = net.accuracy(x_val.view(), t_val)?;
+                    report.validation.push(score);
+                    score
                 }
+                None => loss,
+            };
+            let verdict = rule.observe(observed);
+            if verdict.best && validation.is_some() {
+                report.best_epoch = Some(report.loss.len());
+                best_layers = Some(net.layers.clone());
+            }
+            if verdict.stop {
+                break;
             }
         }
+        if let Some(layers) = best_layers {
+            net.layers = layers;
+        }
         Ok((net, report))
+    }
+
+    /// The share of `targets` that the network's argmax output gets right on `x`.
+    pub fn accuracy(&self, x: ArrayView2<'_, f64>, targets: &[usize]) -> Result<f64, MlpError> {
+        let scores = self.predict(x)?;
+        let right = scores
+            .axis_iter(Axis(0))
+            .zip(targets)
+            .filter(|(row, t)| crate::metrics::argmax(*row) == **t)
+            .count();
+        Ok(right as f64 / targets.len().max(1) as f64)
     }
 
     /// The largest |weight| or |bias| (NaN if any is NaN).
@@ -706,6 +754,104 @@ fn adam_step(w: &mut f64, m: &mut f64, v: &mut f64, g: f64, step: f64) {
     *w -= step * *m / (v.sqrt() + ADAM_EPSILON);
 }
 
+/// When training stops: scikit-learn's two rules, each counting the epochs in a row that did not
+/// improve on the best so far by more than `tol`, and stopping once there are `patience` of them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stopping {
+    /// Some(higher is better) for a rule in force, None to train every epoch.
+    higher_is_better: Option<bool>,
+    tol: f64,
+    patience: usize,
+    best: f64,
+    stale: usize,
+}
+
+/// What [`Stopping::observe`] concluded from one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Verdict {
+    /// The epoch is the best so far (strictly better than every earlier one).
+    pub best: bool,
+    /// Training stops after this epoch.
+    pub stop: bool,
+}
+
+impl Stopping {
+    /// Every epoch runs (tol 0 without early stopping: Weka's and the paper's protocol).
+    pub fn never() -> Self {
+        Stopping { higher_is_better: None, tol: 0.0, patience: 0, best: f64::NAN, stale: 0 }
+    }
+
+    /// The training loss: an epoch is stale unless its loss is below the best by more than
+    /// `tol` (scikit-learn with `early_stopping=False`).
+    pub fn on_loss(tol: f64, patience: usize) -> Self {
+        Stopping { higher_is_better: Some(false), tol, patience, best: f64::INFINITY, stale: 0 }
+    }
+
+    /// The validation accuracy: an epoch is stale unless its accuracy beats the best by more
+    /// than `tol` (scikit-learn with `early_stopping=True`, whose stale test is
+    /// `score < best + tol`, the same for any tol below one validation object's share
+    /// when tol > 0).
+    pub fn on_score(tol: f64, patience: usize) -> Self {
+        Stopping { higher_is_better: Some(true), tol, patience, best: f64::NEG_INFINITY, stale: 0 }
+    }
+
+    /// Takes one epoch's loss or score.
+    pub fn observe(&mut self, value: f64) -> Verdict {
+        let Some(higher) = self.higher_is_better else {
+            return Verdict { best: false, stop: false };
+        };
+        let (improved, best) = if higher {
+            (value > self.best + self.tol, value > self.best)
+        } else {
+            (value < self.best - self.tol, value < self.best)
+        };
+        self.stale = if improved { 0 } else { self.stale + 1 };
+        if best {
+            self.best = value;
+        }
+        Verdict { best, stop: self.stale >= self.patience }
+    }
+}
+
+/// Early stopping's validation share: of each class's objects (shuffled by a ChaCha8 stream of
+/// the seed, stream 1, apart from the weights' stream 0), round(share × count) are held out,
+/// at most all but one. Returns (the objects trained on, those held out), each in index order;
+/// an error when nothing would be held out.
+pub fn validation_split(
+    targets: &[usize],
+    classes: usize,
+    share: f64,
+    seed: u64,
+) -> Result<(Vec<usize>, Vec<usize>), MlpError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    let mut held = Vec::new();
+    for class in 0..classes {
+        let mut members: Vec<usize> = (0..targets.len()).filter(|&i| targets[i] == class).collect();
+        members.shuffle(&mut rng);
+        let k =
+            ((members.len() as f64 * share).round() as usize).min(members.len().saturating_sub(1));
+        held.extend_from_slice(&members[..k]);
+    }
+    if held.is_empty() {
+        return Err(MlpError::InvalidParameter {
+            name: "validation_fraction",
+            reason: format!(
+                "{share} of {} training objects holds out none for early stopping's validation; \
+                 raise it or turn early_stopping off",
+                targets.len()
+            ),
+        });
+    }
+    held.sort_unstable();
+    let mut is_held = vec![false; targets.len()];
+    for &i in &held {
+        is_held[i] = true;
+    }
+    let train = (0..targets.len()).filter(|&i| !is_held[i]).collect();
+    Ok((train, held))
+}
+
 /// Buffers for one fit, sized for the largest batch: nothing is allocated per batch.
 #[derive(Debug)]
 struct Workspace {
@@ -1070,5 +1216,184 @@ mod tests {
                 assert_eq!(general, plain, "{optimizer} {activation}");
             }
         }
+    }
+
+    /// The stopping rules on constructed sequences, worked by hand.
+    #[test]
+    fn stopping_triggers_at_the_epoch_the_rule_says() {
+        let run = |mut rule: Stopping, values: &[f64]| {
+            values.iter().position(|&v| rule.observe(v).stop).map(|i| i + 1)
+        };
+        // Validation accuracy, tol 0, patience 3: epochs 1 and 2 improve (0.5, 0.6); 3 (equal),
+        // 4 (worse) and 5 (equal) do not: it stops after epoch 5, whatever follows.
+        let scores = [0.5, 0.6, 0.6, 0.55, 0.6, 0.9, 0.9];
+        assert_eq!(run(Stopping::on_score(0.0, 3), &scores), Some(5));
+        // With tol 0.05, 0.62 after 0.6 is no improvement either.
+        assert_eq!(run(Stopping::on_score(0.05, 2), &[0.5, 0.6, 0.62, 0.64, 0.7]), Some(4));
+        // A rise resets the count: 0.7 at epoch 4 restarts it, so patience 3 ends at epoch 7.
+        assert_eq!(run(Stopping::on_score(0.0, 3), &[0.5, 0.6, 0.6, 0.7, 0.7, 0.6, 0.7]), Some(7));
+        // Training loss, tol 0.01, patience 2: 0.495 and 0.49 fall by less than 0.01 below the
+        // best before them (0.5, then 0.495): it stops after epoch 4.
+        assert_eq!(run(Stopping::on_loss(0.01, 2), &[1.0, 0.5, 0.495, 0.49, 0.3]), Some(4));
+        assert_eq!(run(Stopping::never(), &[1.0, 1.0, 1.0, 1.0]), None);
+        // The best epoch is the strictly best one so far.
+        let mut rule = Stopping::on_score(0.0, 10);
+        let best: Vec<bool> = [0.5, 0.5, 0.7, 0.6].iter().map(|&v| rule.observe(v).best).collect();
+        assert_eq!(best, [true, false, true, false]);
+    }
+
+    #[test]
+    fn the_validation_share_is_stratified_disjoint_and_fixed_by_the_seed() {
+        // 20 objects of class 0, 10 of class 1, 1 of class 2: round(0.1 × n) held out of each,
+        // and never a class's last object.
+        let targets: Vec<usize> = (0..31)
+            .map(|i| {
+                if i < 20 {
+                    0
+                } else if i < 30 {
+                    1
+                } else {
+                    2
+                }
+            })
+            .collect();
+        let (train, held) = validation_split(&targets, 3, 0.1, 4).expect("a split");
+        let count = |ids: &[usize], c: usize| ids.iter().filter(|&&i| targets[i] == c).count();
+        assert_eq!([count(&held, 0), count(&held, 1), count(&held, 2)], [2, 1, 0]);
+        assert_eq!(train.len() + held.len(), 31);
+        assert!(held.iter().all(|i| !train.contains(i)));
+        assert_eq!(validation_split(&targets, 3, 0.1, 4).expect("again"), (train, held.clone()));
+        assert_ne!(validation_split(&targets, 3, 0.1, 5).expect("another seed").1, held);
+        let e = validation_split(&[0, 0, 1, 1], 2, 0.1, 0).expect_err("none held out").to_string();
+        assert!(e.contains("validation_fraction") && e.contains("4 training objects"), "{e}");
+    }
+
+    /// With early stopping the fit trains on the other objects, scores the held-out ones after
+    /// every epoch, stops `n_iter_no_change` epochs after the best one and returns that epoch's
+    /// network: its accuracy on the held-out objects is the recorded best.
+    #[test]
+    fn early_stopping_keeps_the_best_epoch_on_the_validation_share() {
+        let (x, t) = blobs();
+        // Harder data: the blobs with every third object's class swapped, so that validation
+        // accuracy stalls below 1.
+        let t: Vec<usize> =
+            t.iter().enumerate().map(|(i, &c)| if i % 3 == 0 { (c + 1) % 3 } else { c }).collect();
+        let params = MlpParams::new()
+            .learning_rate(0.5)
+            .epochs(3000)
+            .seed(2)
+            .early_stopping(true)
+            .validation_fraction(0.4)
+            .n_iter_no_change(15)
+            .check()
+            .expect("valid");
+        let (net, report) = Mlp::fit(&params, x.view(), &t, 3).expect("fits");
+        let epochs = report.loss.len();
+        assert!(epochs < 3000, "stopped early");
+        assert_eq!(report.validation.len(), epochs);
+        let best = report.best_epoch.expect("a best epoch");
+        let first_max = report
+            .validation
+            .iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |b, (i, &v)| if v > b.1 { (i + 1, v) } else { b });
+        assert_eq!(best, first_max.0);
+        assert_eq!(epochs, best + 15, "stops 15 epochs after the last improvement");
+        let (_, held) = validation_split(&t, 3, 0.4, 2).expect("the same split");
+        let t_val: Vec<usize> = held.iter().map(|&i| t[i]).collect();
+        let kept = net.accuracy(x.select(Axis(0), &held).view(), &t_val).expect("scores");
+        assert_eq!(kept, first_max.1);
+        // Trained on the 9 other objects only: 15 objects, 2 of each class held out.
+        assert_eq!(held.len(), 6);
+        assert_eq!(report.updates, 9 * epochs as u64);
+    }
+
+    /// Two mini-batch SGD steps with momentum on a 2-2-2 sigmoid network, computed here with
+    /// plain scalars (the formulas of back-propagation written out), against `fit` with
+    /// batch size 2 on 4 objects (one epoch, two batches in the shuffled order).
+    #[test]
+    fn a_mini_batch_step_matches_back_propagation_by_hand() {
+        let x = [[0.2, 0.9], [0.7, 0.1], [0.5, 0.5], [0.1, 0.3]];
+        let t = [1usize, 0, 1, 0];
+        let (lr, mu) = (0.4, 0.3);
+        let params = MlpParams::new()
+            .hidden("2")
+            .learning_rate(lr)
+            .momentum(mu)
+            .epochs(1)
+            .batch_size(2)
+            .seed(9)
+            .check()
+            .expect("valid");
+        // The same start and order as fit: initialise, then one shuffle.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let start = Mlp::initialise(Activation::Sigmoid, &[2, 2, 2], &mut rng);
+        let mut order: Vec<usize> = (0..4).collect();
+        order.shuffle(&mut rng);
+        let xs = Array2::from_shape_vec((4, 2), x.concat()).expect("shape");
+        let (after, report) = Mlp::fit(&params, xs.view(), &t, 2).expect("fits");
+        assert_eq!(report.updates, 2);
+
+        let sig = |z: f64| 1.0 / (1.0 + (-z).exp());
+        // w1[i][j]: input i → hidden j; w2[j][k]: hidden j → output k.
+        let mut w1 = [[0.0; 2]; 2];
+        let mut w2 = [[0.0; 2]; 2];
+        let mut b1 = [0.0; 2];
+        let mut b2 = [0.0; 2];
+        for i in 0..2 {
+            for j in 0..2 {
+                w1[i][j] = start.layers[0].weights[[i, j]];
+                w2[i][j] = start.layers[1].weights[[i, j]];
+            }
+            b1[i] = start.layers[0].biases[i];
+            b2[i] = start.layers[1].biases[i];
+        }
+        let (mut v1, mut v2, mut vb1, mut vb2) = ([[0.0; 2]; 2], [[0.0; 2]; 2], [0.0; 2], [0.0; 2]);
+        for batch in order.chunks(2) {
+            let (mut g1, mut g2, mut gb1, mut gb2) =
+                ([[0.0; 2]; 2], [[0.0; 2]; 2], [0.0; 2], [0.0; 2]);
+            for &o in batch {
+                let h: Vec<f64> =
+                    (0..2).map(|j| sig(b1[j] + x[o][0] * w1[0][j] + x[o][1] * w1[1][j])).collect();
+                let y: Vec<f64> =
+                    (0..2).map(|k| sig(b2[k] + h[0] * w2[0][k] + h[1] * w2[1][k])).collect();
+                let d2: Vec<f64> = (0..2)
+                    .map(|k| (y[k] - if t[o] == k { 1.0 } else { 0.0 }) * y[k] * (1.0 - y[k]))
+                    .collect();
+                let d1: Vec<f64> = (0..2)
+                    .map(|j| (w2[j][0] * d2[0] + w2[j][1] * d2[1]) * h[j] * (1.0 - h[j]))
+                    .collect();
+                for a in 0..2 {
+                    for b in 0..2 {
+                        g1[a][b] += x[o][a] * d1[b] / 2.0;
+                        g2[a][b] += h[a] * d2[b] / 2.0;
+                    }
+                    gb1[a] += d1[a] / 2.0;
+                    gb2[a] += d2[a] / 2.0;
+                }
+            }
+            for a in 0..2 {
+                for b in 0..2 {
+                    v1[a][b] = mu * v1[a][b] - lr * g1[a][b];
+                    w1[a][b] += v1[a][b];
+                    v2[a][b] = mu * v2[a][b] - lr * g2[a][b];
+                    w2[a][b] += v2[a][b];
+                }
+                vb1[a] = mu * vb1[a] - lr * gb1[a];
+                b1[a] += vb1[a];
+                vb2[a] = mu * vb2[a] - lr * gb2[a];
+                b2[a] += vb2[a];
+            }
+        }
+        for a in 0..2 {
+            for b in 0..2 {
+                assert!((after.layers[0].weights[[a, b]] - w1[a][b]).abs() < 1e-14, "w1 {a}{b}");
+                assert!((after.layers[1].weights[[a, b]] - w2[a][b]).abs() < 1e-14, "w2 {a}{b}");
+            }
+            assert!((after.layers[0].biases[a] - b1[a]).abs() < 1e-14, "b1 {a}");
+            assert!((after.layers[1].biases[a] - b2[a]).abs() < 1e-14, "b2 {a}");
+        }
+        // And the steps moved the weights (the comparison is not between two starts).
+        assert!((after.layers[1].weights[[0, 0]] - start.layers[1].weights[[0, 0]]).abs() > 1e-6);
     }
 }

@@ -2,11 +2,16 @@
 //! [`check`](MlpParams::check) returns the validated [`MlpValidParams`] the algorithm runs with.
 //!
 //! Defaults follow Weka's `MultilayerPerceptron`: hidden layer `"a"`, learning rate 0.3,
-//! momentum 0.2, 500 epochs, online updates (batch size 1), seed 0.
+//! momentum 0.2, 500 epochs, online updates (batch size 1), seed 0, no early stopping — the
+//! paper's protocol. Every parameter is declared once, in [`MlpValidParams::specs`]: the schema
+//! the plugin's metadata publishes (and the host checks), read back typed by
+//! [`FromParams::from_params`] and checked once by [`MlpParams::check`].
 
 use std::fmt;
 use std::str::FromStr;
 
+use dfr_plugin_sdk::serde_json::json;
+use dfr_plugin_sdk::{FromParams, ParamSpec, ParamType, Params, StageError};
 use serde::{Deserialize, Serialize};
 
 use crate::errors::MlpError;
@@ -311,6 +316,8 @@ pub struct MlpParams {
     seed: u64,
     tol: f64,
     n_iter_no_change: usize,
+    early_stopping: bool,
+    validation_fraction: f64,
 }
 
 impl Default for MlpParams {
@@ -326,6 +333,8 @@ impl Default for MlpParams {
             seed: 0,
             tol: 0.0,
             n_iter_no_change: 10,
+            early_stopping: false,
+            validation_fraction: 0.1,
         }
     }
 }
@@ -384,10 +393,12 @@ impl MlpParams {
         self
     }
 
-    /// Early stopping as scikit-learn's `MLPClassifier`: training ends once the epoch's mean
-    /// loss has failed to fall below the best so far by more than `tol` for
-    /// [`n_iter_no_change`](Self::n_iter_no_change) epochs in a row. `0` (the default, Weka's
-    /// and the paper's behaviour) trains every epoch.
+    /// The tolerance of early stopping. Without [`early_stopping`](Self::early_stopping), as
+    /// scikit-learn's `MLPClassifier` with `early_stopping=False`: training ends once the
+    /// epoch's mean training loss has failed to fall below the best so far by more than `tol`
+    /// for [`n_iter_no_change`](Self::n_iter_no_change) epochs in a row, and `0` (the default,
+    /// Weka's and the paper's behaviour) trains every epoch. With it, an epoch improves when
+    /// its validation accuracy beats the best so far by more than `tol` (0: by anything).
     pub fn tol(mut self, tol: f64) -> Self {
         self.tol = tol;
         self
@@ -396,6 +407,24 @@ impl MlpParams {
     /// Epochs without an improvement of more than `tol` before training stops (≥ 1).
     pub fn n_iter_no_change(mut self, n: usize) -> Self {
         self.n_iter_no_change = n;
+        self
+    }
+
+    /// Early stopping on an inner validation share, as scikit-learn's `early_stopping=True`
+    /// and Weka's `validationSetSize`: a stratified share
+    /// [`validation_fraction`](Self::validation_fraction) of the training objects is held out
+    /// of training, its accuracy is measured after every epoch, training ends once it has not
+    /// improved (see [`tol`](Self::tol)) for [`n_iter_no_change`](Self::n_iter_no_change)
+    /// epochs in a row, and the network of the best epoch is kept.
+    pub fn early_stopping(mut self, on: bool) -> Self {
+        self.early_stopping = on;
+        self
+    }
+
+    /// The share of each class's training objects held out for early stopping's validation,
+    /// in (0, 1) (scikit-learn's default 0.1).
+    pub fn validation_fraction(mut self, share: f64) -> Self {
+        self.validation_fraction = share;
         self
     }
 
@@ -421,6 +450,12 @@ impl MlpParams {
         if self.n_iter_no_change == 0 {
             return Err(bad("n_iter_no_change", "must be at least 1".into()));
         }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
+            return Err(bad(
+                "validation_fraction",
+                format!("{} must be above 0 and below 1", self.validation_fraction),
+            ));
+        }
         Ok(MlpValidParams {
             hidden,
             activation: self.activation,
@@ -432,6 +467,8 @@ impl MlpParams {
             seed: self.seed,
             tol: self.tol,
             n_iter_no_change: self.n_iter_no_change,
+            early_stopping: self.early_stopping,
+            validation_fraction: self.validation_fraction,
         })
     }
 }
@@ -449,6 +486,8 @@ pub struct MlpValidParams {
     seed: u64,
     tol: f64,
     n_iter_no_change: usize,
+    early_stopping: bool,
+    validation_fraction: f64,
 }
 
 impl MlpValidParams {
@@ -497,9 +536,143 @@ impl MlpValidParams {
         self.tol
     }
 
-    /// Epochs without improvement before training stops (when `tol` > 0).
+    /// Epochs without improvement before training stops (when `tol` > 0 or with early
+    /// stopping).
     pub fn n_iter_no_change(&self) -> usize {
         self.n_iter_no_change
+    }
+
+    /// Whether training stops early on an inner validation share.
+    pub fn early_stopping(&self) -> bool {
+        self.early_stopping
+    }
+
+    /// The share of each class held out for validation (with early stopping).
+    pub fn validation_fraction(&self) -> f64 {
+        self.validation_fraction
+    }
+}
+
+impl FromParams for MlpValidParams {
+    fn specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new(
+                "hidden",
+                ParamType::String,
+                json!("a"),
+                &format!(
+                    "hidden layer sizes, comma-separated (\"60\", \"60,30\"); Weka's \
+                     wildcards: a = (inputs + classes) / 2, i = inputs, o = classes, t = \
+                     inputs + classes, and shares of the inputs such as 0.7i; the network may \
+                     have at most {MAX_WEIGHTS} weights"
+                ),
+            ),
+            ParamSpec::new(
+                "activation",
+                ParamType::String,
+                json!("sigmoid"),
+                "hidden units' activation (outputs are always sigmoid)",
+            )
+            .choices(&Activation::NAMES),
+            ParamSpec::new(
+                "optimizer",
+                ParamType::String,
+                json!("sgd"),
+                "sgd: gradient descent with momentum (classic back-propagation); adam",
+            )
+            .choices(&Optimizer::NAMES),
+            ParamSpec::new(
+                "learning_rate",
+                ParamType::Float,
+                json!(0.3),
+                "learning rate, > 0 (0.3 is Weka's for sgd; 0.001 is usual for adam); \
+                 training that diverges (a non-finite loss, or a weight beyond ±1e100) \
+                 stops with an error",
+            )
+            .range(Some(0.0), None),
+            ParamSpec::new(
+                "momentum",
+                ParamType::Float,
+                json!(0.2),
+                "momentum of sgd, in [0, 1) (ignored by adam)",
+            )
+            .range(Some(0.0), Some(1.0)),
+            ParamSpec::new(
+                "epochs",
+                ParamType::Int,
+                json!(500),
+                &format!("passes over the training rows, at most (at most {MAX_EPOCHS})"),
+            )
+            .range(Some(1.0), Some(MAX_EPOCHS as f64)),
+            ParamSpec::new(
+                "tol",
+                ParamType::Float,
+                json!(0.0),
+                "early stopping's tolerance. Without early_stopping, as scikit-learn: stop once \
+                 the epoch's mean training loss has not improved on the best by more than tol \
+                 for n_iter_no_change epochs (0: off, every epoch runs, as Weka and the paper). \
+                 With early_stopping: the validation accuracy must beat the best by more than \
+                 tol (0: by anything)",
+            )
+            .range(Some(0.0), None),
+            ParamSpec::new(
+                "n_iter_no_change",
+                ParamType::Int,
+                json!(10),
+                "epochs without improvement before training stops (when tol > 0 or with \
+                 early_stopping)",
+            )
+            .range(Some(1.0), None),
+            ParamSpec::new(
+                "early_stopping",
+                ParamType::Bool,
+                json!(false),
+                "hold out a stratified validation_fraction of the training rows, stop once \
+                 their accuracy has not improved for n_iter_no_change epochs and keep the \
+                 best epoch's network (scikit-learn's early_stopping, Weka's \
+                 validationSetSize); off: the paper's protocol",
+            ),
+            ParamSpec::new(
+                "validation_fraction",
+                ParamType::Float,
+                json!(0.1),
+                "with early_stopping: the share of each class's training rows held out for \
+                 validation, in (0, 1)",
+            )
+            .range(Some(0.0), Some(1.0)),
+            ParamSpec::new(
+                "batch_size",
+                ParamType::Int,
+                json!(1),
+                "objects per weight update (1: online updates, as Weka; larger batches go \
+                 through matrix products)",
+            )
+            .range(Some(1.0), None),
+            ParamSpec::new(
+                "seed",
+                ParamType::Int,
+                json!(0),
+                "seed of the initial weights, the validation share and the per-epoch shuffles",
+            )
+            .range(Some(0.0), None),
+        ]
+    }
+
+    fn from_params(p: &Params) -> Result<Self, StageError> {
+        let params = MlpParams::new()
+            .hidden(p.str("hidden")?)
+            .activation(p.parse("activation")?)
+            .optimizer(p.parse("optimizer")?)
+            .learning_rate(p.f64("learning_rate")?)
+            .momentum(p.f64("momentum")?)
+            .epochs(p.usize("epochs")?)
+            .batch_size(p.usize("batch_size")?)
+            .tol(p.f64("tol")?)
+            .n_iter_no_change(p.usize("n_iter_no_change")?)
+            .early_stopping(p.bool("early_stopping")?)
+            .validation_fraction(p.f64("validation_fraction")?)
+            .seed(p.usize("seed")? as u64);
+        Ok(params.check()?)
     }
 }
 

@@ -26,10 +26,9 @@ use dfr_plugin_sdk::arrow::array::{
 };
 use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
-use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
-    BatchReader, ParamSpec, ParamType, Params, PluginMetadata, Stage, StageError, StageKind,
-    TableKind, train_rows,
+    BatchReader, FromParams, Params, PluginMetadata, Stage, StageError, StageKind, TableKind,
+    train_rows,
 };
 use ndarray::{Array1, Array2, Axis};
 use serde::{Deserialize, Serialize};
@@ -64,7 +63,9 @@ pub const STATE_FORMAT: u32 = 1;
 ///     {"weights": [...], "biases": [...]}
 ///   ],
 ///   "training": {"optimizer": "sgd", "learning_rate": 0.3, "momentum": 0.2, "epochs": 500,
-///                "epochs_run": 500, "tol": 0.0, "batch_size": 1, "seed": 0, "train_objects": 2, "final_loss": 0.12}
+///                "epochs_run": 500, "tol": 0.0, "early_stopping": false, "validation_fraction": null,
+///                "best_epoch": null, "validation_accuracy": null, "batch_size": 1, "seed": 0,
+///                "train_objects": 2, "final_loss": 0.12}
 /// }
 /// ```
 ///
@@ -121,9 +122,21 @@ pub struct TrainingInfo {
     /// Passes made (fewer than `epochs` when early stopping ended training).
     #[serde(default)]
     pub epochs_run: Option<usize>,
-    /// The early-stopping tolerance (0: off).
+    /// The early-stopping tolerance (0: off, without `early_stopping`).
     #[serde(default)]
     pub tol: f64,
+    /// Whether training stopped on an inner validation share.
+    #[serde(default)]
+    pub early_stopping: bool,
+    /// With early stopping: the share of each class held out for validation.
+    #[serde(default)]
+    pub validation_fraction: Option<f64>,
+    /// With early stopping: the epoch (1-based) whose network was kept, the best on validation.
+    #[serde(default)]
+    pub best_epoch: Option<usize>,
+    /// With early stopping: the validation accuracy of that epoch.
+    #[serde(default)]
+    pub validation_accuracy: Option<f64>,
     /// Objects per update.
     pub batch_size: usize,
     /// The seed.
@@ -281,23 +294,6 @@ impl MlpStage {
     }
 }
 
-fn count(params: &Params, name: &'static str) -> Result<usize, MlpError> {
-    let v =
-        params.i64(name).map_err(|e| MlpError::InvalidParameter { name, reason: e.to_string() })?;
-    usize::try_from(v).map_err(|_| MlpError::InvalidParameter {
-        name,
-        reason: format!("{v} must not be negative"),
-    })
-}
-
-fn float(params: &Params, name: &'static str) -> Result<f64, MlpError> {
-    params.f64(name).map_err(|e| MlpError::InvalidParameter { name, reason: e.to_string() })
-}
-
-fn text<'a>(params: &'a Params, name: &'static str) -> Result<&'a str, MlpError> {
-    params.str(name).map_err(|e| MlpError::InvalidParameter { name, reason: e.to_string() })
-}
-
 impl Stage for MlpStage {
     fn metadata() -> PluginMetadata {
         PluginMetadata {
@@ -311,101 +307,12 @@ impl Stage for MlpStage {
             input: TableKind::Features,
             output: TableKind::Predictions,
             fitted: true,
-            parameters: vec![
-                ParamSpec::new(
-                    "hidden",
-                    ParamType::String,
-                    json!("a"),
-                    &format!(
-                        "hidden layer sizes, comma-separated (\"60\", \"60,30\"); Weka's \
-                         wildcards: a = (inputs + classes) / 2, i = inputs, o = classes, t = \
-                         inputs + classes; the network may have at most {MAX_WEIGHTS} weights"
-                    ),
-                ),
-                ParamSpec::new(
-                    "activation",
-                    ParamType::String,
-                    json!("sigmoid"),
-                    "hidden units' activation (outputs are always sigmoid)",
-                )
-                .choices(&Activation::NAMES),
-                ParamSpec::new(
-                    "optimizer",
-                    ParamType::String,
-                    json!("sgd"),
-                    "sgd: gradient descent with momentum (classic back-propagation); adam",
-                )
-                .choices(&Optimizer::NAMES),
-                ParamSpec::new(
-                    "learning_rate",
-                    ParamType::Float,
-                    json!(0.3),
-                    "learning rate, > 0 (0.3 is Weka's for sgd; 0.001 is usual for adam); \
-                     training that diverges (a non-finite loss, or a weight beyond ±1e100) \
-                     stops with an error",
-                )
-                .range(Some(0.0), None),
-                ParamSpec::new(
-                    "momentum",
-                    ParamType::Float,
-                    json!(0.2),
-                    "momentum of sgd, in [0, 1) (ignored by adam)",
-                )
-                .range(Some(0.0), Some(1.0)),
-                ParamSpec::new(
-                    "epochs",
-                    ParamType::Int,
-                    json!(500),
-                    &format!("passes over the training rows (at most {MAX_EPOCHS})"),
-                )
-                .range(Some(1.0), Some(MAX_EPOCHS as f64)),
-                ParamSpec::new(
-                    "tol",
-                    ParamType::Float,
-                    json!(0.0),
-                    "early stopping as scikit-learn: stop once the epoch's mean loss has not \
-                     improved on the best by more than tol for n_iter_no_change epochs \
-                     (0: off, every epoch runs, as Weka and the paper)",
-                )
-                .range(Some(0.0), None),
-                ParamSpec::new(
-                    "n_iter_no_change",
-                    ParamType::Int,
-                    json!(10),
-                    "epochs without improvement before early stopping (when tol > 0)",
-                )
-                .range(Some(1.0), None),
-                ParamSpec::new(
-                    "batch_size",
-                    ParamType::Int,
-                    json!(1),
-                    "objects per weight update (1: online updates, as Weka)",
-                )
-                .range(Some(1.0), None),
-                ParamSpec::new(
-                    "seed",
-                    ParamType::Int,
-                    json!(0),
-                    "seed of the initial weights and the per-epoch shuffles",
-                )
-                .range(Some(0.0), None),
-            ],
+            parameters: MlpValidParams::specs(),
         }
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        let p = MlpParams::new()
-            .hidden(text(&params, "hidden")?)
-            .activation(text(&params, "activation")?.parse()?)
-            .optimizer(text(&params, "optimizer")?.parse()?)
-            .learning_rate(float(&params, "learning_rate")?)
-            .momentum(float(&params, "momentum")?)
-            .epochs(count(&params, "epochs")?)
-            .batch_size(count(&params, "batch_size")?)
-            .tol(float(&params, "tol")?)
-            .n_iter_no_change(count(&params, "n_iter_no_change")?)
-            .seed(count(&params, "seed")? as u64);
-        Ok(MlpStage::with_params(p.check()?))
+        Ok(MlpStage::with_params(params.read()?))
     }
 
     fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
@@ -453,6 +360,13 @@ impl Stage for MlpStage {
             epochs: p.epochs(),
             epochs_run: Some(report.loss.len()),
             tol: p.tol(),
+            early_stopping: p.early_stopping(),
+            validation_fraction: p.early_stopping().then_some(p.validation_fraction()),
+            best_epoch: report.best_epoch,
+            validation_accuracy: report
+                .best_epoch
+                .and_then(|e| report.validation.get(e - 1))
+                .copied(),
             batch_size: p.batch_size(),
             seed: p.seed(),
             train_objects: labels.len(),

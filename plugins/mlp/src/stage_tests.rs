@@ -2,7 +2,7 @@
 
 use dfr_plugin_sdk::arrow::array::{Array, AsArray, Int64Array, RecordBatchIterator};
 use dfr_plugin_sdk::arrow::datatypes::Float64Type;
-use dfr_plugin_sdk::serde_json::{Map, Value};
+use dfr_plugin_sdk::serde_json::{Map, Value, json};
 
 use super::*;
 
@@ -273,4 +273,32 @@ fn learns_xor_through_the_stage() {
     });
     assert_eq!(metrics::accuracy(&labels, &classes, scores.view()).expect("accuracy"), 1.0);
     assert!(metrics::mse(&labels, &classes, scores.view()).expect("mse") < 0.1);
+}
+
+/// The parameters declared once: every spec has its default resolved, and early stopping set
+/// through them reaches the fit and its recorded training.
+#[test]
+fn early_stopping_through_the_parameters_is_recorded_in_the_state() {
+    let defaults = MlpStage::metadata().resolve_params(&Map::new()).expect("defaults");
+    assert_eq!(defaults["early_stopping"], json!(false), "the paper's protocol by default");
+    assert_eq!(defaults["validation_fraction"], json!(0.1));
+    let names: Vec<String> = MlpValidParams::specs().into_iter().map(|p| p.name).collect();
+    assert_eq!(names.len(), defaults.len());
+    let mut s = stage(json!({"epochs": 400, "learning_rate": 0.5, "early_stopping": true,
+                             "validation_fraction": 0.25, "n_iter_no_change": 5}));
+    let bytes = s.fit(reader(vec![two_classes()])).expect("fits");
+    let state: MlpState = serde_json::from_slice(&bytes).expect("JSON");
+    let training = state.training.expect("training info");
+    assert!(training.early_stopping);
+    assert_eq!(training.validation_fraction, Some(0.25));
+    let best = training.best_epoch.expect("a best epoch");
+    assert_eq!(training.epochs_run, Some(best + 5));
+    assert!(training.validation_accuracy.is_some_and(|a| (0.0..=1.0).contains(&a)));
+    let e = MlpStage::new(Params::new(
+        MlpStage::metadata()
+            .resolve_params(json!({"validation_fraction": 1.0}).as_object().expect("object"))
+            .expect("in the declared range"),
+    ))
+    .expect_err("1 leaves nothing to train on");
+    assert!(e.to_string().contains("validation_fraction"), "{e}");
 }
