@@ -1032,6 +1032,39 @@ impl Recorder {
 
 /// Plays recording `rep` of action `action` from its own random stream.
 fn generate(seed: u64, rep: usize, action: usize, normal: Normal<f64>) -> RecordedObject {
+    play(seed, rep, action, normal, 0).0
+}
+
+/// Recording `rep` of action `action`, followed by `idle` more readings of the robot standing
+/// still where the action left it (noise and glitches go on): what a continuous session plays
+/// between two actions. Returns the readings and how many of them are the recording itself.
+/// The idle readings are drawn after the recording's, so the recording is the same whatever
+/// `idle` is.
+pub(crate) fn play_then_idle(
+    seed: u64,
+    rep: usize,
+    action: usize,
+    idle: usize,
+) -> Result<(RecordedObject, usize), SourceError> {
+    if action >= ACTIONS.len() {
+        return Err(SourceError::Parameter(format!(
+            "mira simulator: no action {action}; there are {}",
+            ACTIONS.len()
+        )));
+    }
+    let normal = Normal::new(0.0, 1.0)
+        .map_err(|e| SourceError::Parameter(format!("mira simulator: noise distribution: {e}")))?;
+    Ok(play(seed, rep, action, normal, idle))
+}
+
+/// [`generate`] with `idle` readings after the script ends (see [`play_then_idle`]).
+fn play(
+    seed: u64,
+    rep: usize,
+    action: usize,
+    normal: Normal<f64>,
+    idle: usize,
+) -> (RecordedObject, usize) {
     let mut d = Dice::new(seed, rep, action, normal);
     let Scenario { world, mut robot, phases } = scenario(&mut d, action);
     let mut cmd = Command {
@@ -1072,14 +1105,20 @@ fn generate(seed: u64, rep: usize, action: usize, normal: Normal<f64>) -> Record
         steps += 1;
         rec.record(&robot, &world, &mut d);
     }
+    let recorded = rec.len();
+    for _ in 0..idle {
+        robot.step(&cmd, &world);
+        rec.record(&robot, &world, &mut d);
+    }
     let t = (0..rec.len()).map(|i| i as f64 / 10.0).collect();
-    RecordedObject {
+    let object = RecordedObject {
         id: format!("{}-{rep:02}", ACTIONS[action]),
         label: ACTIONS[action].to_string(),
         split: None,
         t,
         series: rec.finish(),
-    }
+    };
+    (object, recorded)
 }
 
 #[cfg(test)]
