@@ -2,7 +2,7 @@
 """dfr beside its Python peers (numpy, scikit-learn, pyarrow), on the same machine, the same
 data and in one run: prints, for every work item, dfr's time, the peer's time and their ratio.
 
-    bench/.venv/bin/python bench/peers.py [--quick] [--items a,b,c,d,e,m,r] [--json FILE]
+    bench/.venv/bin/python bench/peers.py [--quick] [--items a,b,c,d,e,m,r,s,l] [--json FILE]
 
 Items (issue #7; docs/performance.md has the last figures and what each one measures):
 
@@ -25,6 +25,15 @@ Items (issue #7; docs/performance.md has the last figures and what each one meas
      640 x 12 x 200 random walks: aeon's numba `MiniRocket` against dfr's (the `peer` bench
      program of plugins/minirocket), 9 996 features (needs aeon in the venv; not in the default
      --items).
+  s  a whole study (issue #16): `dfr experiment` of a 644-object, 12-sensor simulated dataset
+     (`dfr simulate mira --reps 46`), six feature sets x 10 repetitions, the stock MLP with
+     early stopping (`--set early_stopping=true`), against the same study in Python
+     (`study-peer`: the same splits, read from dfr's JSON; scikit-learn's MLPClassifier with the
+     same architecture, online SGD and stopping rule; both cores through joblib);
+  l  dfr's ridge and logistic against scikit-learn's RidgeClassifierCV and LogisticRegression
+     (standardised; the same alphas, C and iterations), raw and summary features of
+     BasicMotions and the simulated MIRA, 10 repetitions on the same splits, whole processes.
+     s and l are not in the default --items.
 
 dfr runs from the release build (`cargo build --release --workspace`, which this script runs
 first) and the peer programs from `cargo bench --no-run`. Peak memory is each child process's
@@ -445,10 +454,11 @@ def stratified(labels, share, seed):
     return test
 
 
-def feature_sets(objects, discrete, test, t=10, theta=0.05, share=0.5):
+def feature_sets(objects, discrete, test, t=10, theta=0.05, share=0.5, every_pair=False):
     """The normalised readings (V·T) and the selected dFr trends of a split, everything fitted on
     the training objects: min-max per continuous sensor (clipped), the dFr of every pair, and the
-    pairs whose max |dFr| reaches theta in at least `share` of the training objects."""
+    pairs whose max |dFr| reaches theta in at least `share` of the training objects. With
+    `every_pair`, also the trends of every pair (objects x T-1 x pairs), unselected."""
     import numpy as np
 
     x = np.stack([resample_pick(r, t) for _, _, r in objects])  # objects x T x V
@@ -466,6 +476,8 @@ def feature_sets(objects, discrete, test, t=10, theta=0.05, share=0.5):
     passes = (np.abs(y) >= theta).any(axis=1)  # objects x pairs
     keep = passes[train].mean(axis=0) >= share
     trends = y[:, :, keep].transpose(0, 2, 1).reshape(len(x), -1)  # pair-major, like dfr
+    if every_pair:
+        return raw, trends, y
     return raw, trends
 
 
@@ -686,6 +698,212 @@ def item_d(ctx):
 
 
 # ---------------------------------------------------------------------------------------------
+# Items s and l: a whole study (issue #16) — six feature sets with the MLP, and the linear
+# classifiers — on the very splits dfr used (read from its JSON)
+
+STUDY_SETS = ("raw", "pca", "dfr", "dfr+raw", "summary", "summary+raw")
+# The MLP both sides run in item s: the stock one (Weka's online SGD: learning rate 0.3,
+# momentum 0.2, batch 1, at most 500 epochs) with early stopping on a stratified 10 % validation
+# share, patience 10 (dfr counts 10 stale epochs and stops; scikit-learn stops once its count
+# exceeds n_iter_no_change, hence 9), the best epoch's network kept.
+STUDY_MLP_SETS = ["--set", "early_stopping=true"]
+
+
+def summary_features(y, t=10):
+    """The `summary` stage: per pair (pair-major) the mean dFr, max |dFr|, standard deviation
+    (population) and the first peak's t scaled as (t - 1) / (T - 2)."""
+    import numpy as np
+
+    mean = y.mean(axis=1)
+    max_abs = np.abs(y).max(axis=1)
+    std = y.std(axis=1)
+    peak_t = np.abs(y).argmax(axis=1) / (t - 2)  # 0-based index i is t = i + 1
+    return np.stack([mean, max_abs, std, peak_t], axis=2).reshape(len(y), -1)
+
+
+def study_matrices(objects, discrete, test):
+    """The six feature sets of one split, before PCA (fitted per fit): name -> (matrix, the
+    hidden units' share of the inputs, whether PCA comes first)."""
+    import numpy as np
+
+    raw, trends, every = feature_sets(objects, discrete, test, every_pair=True)
+    summary = summary_features(every)
+    return {
+        "raw": (raw, 0.5, False),
+        "pca": (raw, 0.5, True),
+        "dfr": (trends, 0.7, False),
+        "dfr+raw": (np.hstack([trends, raw]), 0.7, False),
+        "summary": (summary, 0.7, False),
+        "summary+raw": (np.hstack([summary, raw]), 0.7, False),
+    }
+
+
+def study_classifier(kind, hidden, seed):
+    """scikit-learn's counterpart of dfr's `kind` (mlp with early stopping, ridge, logistic)."""
+    import numpy as np
+    from sklearn.linear_model import LogisticRegression, RidgeClassifierCV
+    from sklearn.neural_network import MLPClassifier
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    if kind == "mlp":
+        return MLPClassifier(
+            hidden_layer_sizes=(hidden,), activation="logistic", solver="sgd",
+            learning_rate_init=0.3, momentum=0.2, nesterovs_momentum=False, batch_size=1,
+            alpha=0.0, max_iter=500, early_stopping=True, validation_fraction=0.1,
+            n_iter_no_change=9, tol=1e-4, shuffle=True, random_state=seed,
+        )
+    if kind == "ridge":  # dfr's ridge: standardised, alphas logspace(-3, 3, 13), efficient LOO
+        return make_pipeline(StandardScaler(), RidgeClassifierCV(alphas=np.logspace(-3, 3, 13)))
+    if kind == "logistic":  # dfr's logistic: standardised, L2, C = 1, L-BFGS, 100 iterations
+        return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=100, tol=1e-4))
+    raise ValueError(kind)
+
+
+def study_fit(job):
+    """One fit of the study (run by joblib in a worker, one BLAS thread): accuracy and the
+    seconds of the fit (PCA included) and the prediction."""
+    import warnings
+
+    import numpy as np
+    from sklearn.decomposition import PCA
+    from sklearn.exceptions import ConvergenceWarning
+    from threadpoolctl import threadpool_limits
+
+    warnings.filterwarnings("ignore", category=ConvergenceWarning)
+    set_name, kind, seed, features, ratio, pca, y, test = job
+    started = time.perf_counter()
+    with threadpool_limits(limits=1):
+        xtr, xte = features[~test], features[test]
+        if pca:
+            model = PCA(n_components=0.95).fit(xtr)
+            xtr, xte = model.transform(xtr), model.transform(xte)
+        hidden = max(1, int(np.floor(xtr.shape[1] * ratio + 0.5)))
+        clf = study_classifier(kind, hidden, seed).fit(xtr, y[~test])
+        accuracy = float((clf.predict(xte) == y[test]).mean())
+    epochs = getattr(clf, "n_iter_", None)
+    return set_name, kind, seed, accuracy, time.perf_counter() - started, epochs
+
+
+def study_peer(args):
+    """A whole study in Python, as `dfr experiment` runs it: for each of dfr's splits (the
+    test objects its JSON lists), the feature sets fitted on the training part (min-max, the dFr
+    filter, PCA), each classifier on each set; every fit on its own joblib worker. Prints one JSON
+    object: per method the mean accuracy, the fits' seconds and epochs."""
+    import numpy as np
+    from joblib import Parallel, delayed
+
+    objects, discrete = load_long_csv(args.file)
+    names, y = classes_of(objects)
+    y = np.array(y)
+    ids = [i for i, _, _ in objects]
+    splits = json.loads(Path(args.splits).read_text())
+    sets = args.features.split(",")
+    kinds = args.classifiers.split(",")
+    jobs = []
+    for seed, test_ids in enumerate(splits):
+        held = set(test_ids)
+        test = np.array([i in held for i in ids])
+        matrices = study_matrices(objects, discrete, test)
+        for set_name in sets:
+            features, ratio, pca = matrices[set_name]
+            for kind in kinds:
+                jobs.append((set_name, kind, seed, features, ratio, pca, y, test))
+    results = Parallel(n_jobs=args.jobs)(delayed(study_fit)(j) for j in jobs)
+    summary = {}
+    for set_name in sets:
+        for kind in kinds:
+            mine = [r for r in results if r[0] == set_name and r[1] == kind]
+            acc = [r[3] for r in mine]
+            epochs = [r[5] for r in mine if r[5] is not None]
+            summary[f"{set_name}/{kind}"] = {
+                "accuracy_mean": float(np.mean(acc)),
+                "accuracy_std": float(np.std(acc, ddof=1)) if len(acc) > 1 else 0.0,
+                "seconds": float(sum(r[4] for r in mine)),
+                "epochs_mean": float(np.mean(epochs)) if epochs else None,
+            }
+    print(json.dumps(summary))
+
+
+def dfr_study(ctx, dataset, reps, features, classifiers, extra=()):
+    """`dfr experiment` as a whole process: (seconds, its JSON's results keyed SET/CLASSIFIER,
+    the splits' test objects in seed order)."""
+    keyed = list(classifiers) != ["mlp"]
+    cmd = ["experiment", dataset, "--reps", reps, "--features", ",".join(features), "--json",
+           *extra]
+    if keyed:
+        cmd += ["--classifier", ",".join(classifiers)]
+    secs, _, out = ctx.dfr.measured(*cmd)
+    results = json.loads(out)["results"]
+    if not keyed:
+        results = {f"{k}/mlp": v for k, v in results.items()}
+    first = next(iter(results.values()))
+    splits = [r["test_objects"] for r in first["repetitions"]]
+    return secs, results, splits
+
+
+def python_study(ctx, csv, splits, features, classifiers, tag):
+    """`peers.py study-peer` on the same splits, as its own process (one BLAS thread per worker,
+    two workers)."""
+    splits_file = ctx.work / f"splits-{tag}.json"
+    splits_file.write_text(json.dumps(splits))
+    one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    secs, _, out = run_measured([sys.executable, __file__, "study-peer", "--file", csv,
+                                 "--splits", splits_file, "--features", ",".join(features),
+                                 "--classifiers", ",".join(classifiers), "--jobs", 2],
+                                env=one_thread)
+    return secs, json.loads(out)
+
+
+def study_accuracies(d, p):
+    return "; ".join(f"{k} dfr {d[k]['accuracy_mean']:.3f} / sklearn {p[k]['accuracy_mean']:.3f}"
+                     for k in p)
+
+
+def item_s(ctx, quick):
+    """The whole study of a 644-object, 12-sensor dataset (the simulator at 46 recordings per
+    action), six feature sets x 10 repetitions, the MLP with early stopping on both sides."""
+    reps_per_action, reps = (8, 3) if quick else (46, 10)
+    name = f"mira{reps_per_action}"
+    csv = ctx.work / f"{name}.csv"
+    if not csv.exists():
+        run_measured(ctx.dfr.cmd("simulate", "mira", "--reps", reps_per_action, "--out", csv))
+    ctx.dfr.measured("import", csv, "--name", name)
+    secs, d, splits = dfr_study(ctx, name, reps, STUDY_SETS, ["mlp"], STUDY_MLP_SETS)
+    psecs, p = python_study(ctx, csv, splits, STUDY_SETS, ["mlp"], name)
+    ctx.extra["s"] = {"dfr": d, "python": p}
+    epochs = ", ".join(f"{k.split('/')[0]} {v['epochs_mean']:.0f}" for k, v in p.items())
+    return [row(f"s  study {name} ({len(splits[0])} test objects), 6 sets × {reps} reps, MLP "
+                "with early stopping, whole process", secs, psecs,
+                f"{study_accuracies(d, p)}; sklearn's mean epochs {epochs}")]
+
+
+def item_l(ctx, quick):
+    """dfr's ridge and logistic beside scikit-learn's RidgeClassifierCV and LogisticRegression:
+    BasicMotions and the simulated MIRA, raw and summary features, 10 repetitions, whole
+    processes on the same splits."""
+    rows = []
+    sets = ["raw", "summary"]
+    datasets = [("BasicMotions", ROOT / "tests" / "data" / "BasicMotions.csv")]
+    mira = ctx.work / "mira20.csv"
+    if not mira.exists():
+        run_measured(ctx.dfr.cmd("simulate", "mira", "--out", mira))
+    datasets.append(("mira20", mira))
+    reps = 3 if quick else 10
+    for name, csv in datasets:
+        ctx.dfr.measured("import", csv, "--name", name)
+        secs, d, splits = dfr_study(ctx, name, reps, sets, ["ridge", "logistic"])
+        psecs, p = python_study(ctx, csv, splits, sets, ["ridge", "logistic"], name)
+        ctx.extra[f"l-{name}"] = {"dfr": d, "python": p}
+        fits = ", ".join(f"{k} dfr {d[k]['seconds']:.2f} s / sklearn {p[k]['seconds']:.2f} s"
+                         for k in p)
+        rows.append(row(f"l  {name}: ridge and logistic × raw, summary, {reps} reps, whole "
+                        "process", secs, psecs,
+                        f"{study_accuracies(d, p)}; the fits' total (features included) {fits}"))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
 # Item e: importing a 1 GB long CSV
 
 
@@ -778,6 +996,12 @@ def main():
     p = sub.add_parser("mine-peer")
     p.add_argument("--file", required=True)
     p.add_argument("--out", required=True)
+    p = sub.add_parser("study-peer")
+    p.add_argument("--file", required=True)
+    p.add_argument("--splits", required=True, help="JSON: each split's test object ids")
+    p.add_argument("--features", default=",".join(STUDY_SETS))
+    p.add_argument("--classifiers", default="mlp")
+    p.add_argument("--jobs", type=int, default=2)
     p = sub.add_parser("experiment-peer")
     p.add_argument("--file", required=True)
     p.add_argument("--reps", type=int, default=10)
@@ -798,6 +1022,8 @@ def main():
         return mine_peer(args)
     if args.command == "experiment-peer":
         return experiment_peer(args)
+    if args.command == "study-peer":
+        return study_peer(args)
 
     ctx = Context()
     ctx.work = Path(args.work)
@@ -835,6 +1061,8 @@ def main():
         ("d", lambda: item_d(ctx)),
         ("e", lambda: item_e(ctx, 5e7 if args.quick else 1e9)),
         ("r", lambda: item_r(ctx)),
+        ("s", lambda: item_s(ctx, args.quick)),
+        ("l", lambda: item_l(ctx, args.quick)),
     ]
     for key, step in steps:
         if key in items:
