@@ -311,3 +311,47 @@ fn a_joined_feature_set_saves_and_restores_as_a_model() {
     assert!(correct >= 40, "the restored model classifies well above chance: {correct}/80");
     assert!(report["test"]["accuracy"].is_number());
 }
+
+/// `dfr train --set early_stopping=true`: the MLP holds out a stratified tenth of the training
+/// part, stops 10 epochs after its best validation accuracy and keeps that epoch's network — the
+/// saved state records it — and the same seed gives the same model.
+#[test]
+fn early_stopping_keeps_the_best_epoch_and_records_it_in_the_model() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
+    let train = |m: &std::path::Path| {
+        t.dfr()
+            .args(["train", "BasicMotions", "--features", "summary", "--epochs", "400"])
+            .args(["--set", "early_stopping=true", "--json", "--model"])
+            .arg(m)
+            .json()
+    };
+    let model = t.path().join("es.json");
+    let report = train(&model);
+    assert!(report["test"]["accuracy"].as_f64().is_some_and(|a| a > 0.25), "{report}");
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&model).expect("model")).expect("json");
+    let mlp = saved["steps"]
+        .as_array()
+        .expect("steps")
+        .iter()
+        .find(|s| s["plugin"] == "mlp")
+        .expect("the mlp step");
+    let hex = mlp["state"].as_str().expect("hex state");
+    let bytes: Vec<u8> = (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).expect("hex"))
+        .collect();
+    let state: serde_json::Value = serde_json::from_slice(&bytes).expect("the MLP's state");
+    let training = &state["training"];
+    assert_eq!(training["early_stopping"], true, "{training}");
+    assert_eq!(training["validation_fraction"], 0.1);
+    let best = training["best_epoch"].as_u64().expect("best epoch");
+    let run = training["epochs_run"].as_u64().expect("epochs run");
+    assert!(run < 400, "stopped early: {training}");
+    assert_eq!(run, best + 10, "10 epochs without improvement after the best: {training}");
+    assert!(training["validation_accuracy"].as_f64().is_some_and(|a| (0.0..=1.0).contains(&a)));
+    let again = train(&t.path().join("es2.json"));
+    assert_eq!(again["test"], report["test"], "the same seed gives the same model");
+}

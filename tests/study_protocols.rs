@@ -150,3 +150,70 @@ fn report_predictions_follow_the_tsml_eval_results_format() {
         .sum();
     assert_eq!(cases, 80);
 }
+
+/// The study's JSON with the wall-clock figures (`seconds`, which differ run to run) taken out.
+fn without_timings(mut v: serde_json::Value) -> serde_json::Value {
+    match &mut v {
+        serde_json::Value::Object(map) => {
+            map.remove("seconds");
+            for value in map.values_mut() {
+                *value = without_timings(value.take());
+            }
+        }
+        serde_json::Value::Array(items) => {
+            for value in items.iter_mut() {
+                *value = without_timings(value.take());
+            }
+        }
+        _ => {}
+    }
+    v
+}
+
+/// The fits of a study run in parallel (rayon), each with its repetition's seed: the results —
+/// every accuracy, confusion matrix, layer size and t-test — are the same whether one thread
+/// or three run them, with early stopping on (its validation share is drawn from the seed too).
+#[test]
+fn a_study_gives_the_same_results_whatever_the_thread_count() {
+    let t = basic_motions();
+    let run = |threads: &str| {
+        let out = t
+            .dfr()
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["experiment", "BasicMotions", "--reps", "3", "--features", "raw,summary,pca"])
+            .args(["--epochs", "60", "--set", "early_stopping=true", "--json"])
+            .json();
+        without_timings(out)
+    };
+    let one = run("1");
+    let accuracies: Vec<f64> = one["results"]["summary"]["repetitions"]
+        .as_array()
+        .expect("repetitions")
+        .iter()
+        .map(|r| r["accuracy"].as_f64().expect("accuracy"))
+        .collect();
+    assert_eq!(accuracies.len(), 3);
+    assert!(accuracies.iter().all(|a| *a > 0.25), "above chance on 4 classes: {accuracies:?}");
+    assert_eq!(run("3"), one, "three threads");
+    assert_eq!(run("2"), one, "two threads");
+}
+
+/// Early stopping's parameters are checked before any fit: a share outside (0, 1) is refused
+/// naming the parameter, exit 1, and nothing is written.
+#[test]
+fn a_bad_validation_share_is_refused_before_the_study() {
+    let t = basic_motions();
+    let report = t.path().join("report");
+    for share in ["0", "1", "1.5"] {
+        let e = t
+            .dfr()
+            .args(["experiment", "BasicMotions", "--reps", "2", "--features", "raw"])
+            .args(["--set", "early_stopping=true", "--set"])
+            .arg(format!("validation_fraction={share}"))
+            .arg("--report")
+            .arg(&report)
+            .fails();
+        assert!(e.contains("validation_fraction"), "{share}: {e}");
+        assert!(!report.exists(), "nothing written for {share}");
+    }
+}
