@@ -3,18 +3,20 @@
 //! simulated, the trend queries and the SQL asked of the mining run, the figures drawn, the
 //! study's request — and the demo's output folder, which a later demo may replace.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use dfr_core::simulator::MiraConfig;
 use dfr_host::plugin_host::Discovery;
-use dfr_store::TrendQuery;
-use serde_json::json;
+use dfr_store::{TrendQuery, Workspace};
+use serde_json::{Value, json};
 
-use crate::error::{Context as _, Result, bail};
-use crate::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, Features};
-use crate::mine::normaliser_settings;
-use crate::plot::PlotRequest;
+use crate::error::{AppError, Context as _, Result, bail};
+use crate::features::{Classifier, DEFAULT_CLASSIFIER, FeatureOptions, parse_list};
+use crate::mine::{MineRequest, Mined, mine};
+use crate::plot::{PlotRequest, plot};
+use crate::progress::Progress;
 use crate::study::StudyRequest;
+use crate::trends::{Level, TrendRows, trends};
 
 /// The dataset the demo simulates and studies.
 pub const DATASET: &str = "mira";
@@ -39,6 +41,112 @@ pub fn prepare_folder(out: &Path, root: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join(MARKER), b"written by dfr demo\n")
         .with_context(|| format!("cannot write in {}", out.display()))
+}
+
+/// What the demo's workspace is said to be when it is missing: it was made by the demo's
+/// first step, so only something else removing it makes it so.
+const VANISHED: &str = "the workspace vanished while the demo ran";
+
+/// Mines the demo's dataset in the workspace at `root` with the stock miner and the
+/// normaliser's defaults, normalised on the whole dataset (the paper's setting); returns the
+/// recorded run's id with the counts.
+pub async fn mine_dataset(
+    root: &Path,
+    plugins: &Discovery,
+    progress: &dyn Progress,
+) -> Result<(i64, Mined)> {
+    let ws = crate::workspace::holding(root, VANISHED).await?;
+    let mined = mine(&ws, plugins, &MineRequest::new(DATASET), false, progress).await;
+    ws.close().await;
+    let mined = mined?;
+    Ok((mined.run.context("the mining run was not recorded")?, mined))
+}
+
+/// What the demo asked of its mining run: each trend query's command line and answer, the
+/// peaks SQL with its columns and rows, and each figure's file with the lines drawn in it.
+#[derive(Debug)]
+pub struct Explored {
+    /// The class-level queries ([`queries`]): the command line and what it found.
+    pub queries: Vec<(String, TrendRows)>,
+    /// The SQL asked of the catalog ([`peaks_sql`]).
+    pub sql: String,
+    /// Its answer's columns.
+    pub columns: Vec<String>,
+    /// Its answer's rows.
+    pub rows: Vec<Vec<Value>>,
+    /// The figures drawn ([`figures`]): each file and its lines.
+    pub figures: Vec<(PathBuf, usize)>,
+}
+
+/// Asks the demo's questions of mining run `run` in the workspace at `root`, and draws its
+/// figures into `out`.
+pub async fn explore(root: &Path, run: i64, out: &Path) -> Result<Explored> {
+    let ws = crate::workspace::holding(root, VANISHED).await?;
+    let asked = async {
+        let mut found = Vec::new();
+        for (command, query) in queries(run) {
+            found.push((command, trends(&ws, run, &query, Level::Class).await?));
+        }
+        let mut drawn = Vec::new();
+        for request in figures(run, out) {
+            let lines = plot(&ws, &request).await?.lines;
+            drawn.push((request.out, lines));
+        }
+        Ok::<_, AppError>((found, drawn))
+    }
+    .await;
+    ws.close().await;
+    let (queries, figures) = asked?;
+    let sql = peaks_sql(run);
+    let (columns, rows) = Workspace::read_only_query(root, &sql).await?;
+    Ok(Explored { queries, sql, columns, rows, figures })
+}
+
+/// The title of the demo's study step: `reps` splits, an MLP per feature set, and with early
+/// stopping (`tol` above 0) how to run the paper's protocol instead.
+pub fn study_title(reps: u64, tol: f64) -> String {
+    let stopping = if tol > 0.0 {
+        format!(" (stopping early at tol {tol}; `--reps 10 --tol 0` is the paper's protocol)")
+    } else {
+        String::new()
+    };
+    format!(
+        "the comparative study: {reps} stratified 75 % / 25 % splits, an MLP per feature set{stopping}"
+    )
+}
+
+/// The paper's Table I (the MIRA robot's real recordings, which are not public): its header.
+pub const PAPER_HEADER: [&str; 6] =
+    ["features", "inputs", "hidden", "b = 0.1 (%)", "b = 0.2 (%)", "MSE"];
+
+/// The paper's Table I's rows, as printed there.
+pub const PAPER_ROWS: [[&str; 6]; 2] = [
+    ["normalised data", "120", "60", "52.0", "75.1", "0.26"],
+    ["dFr results", "240", "166", "81.4", "95.1", "0.09"],
+];
+
+/// What to try after the demo, each command line with what it shows: one recording's peak and
+/// one pair across the actions of run `run`, the runs, the paper's full protocol (`--tol 0`
+/// when the demo stopped early, `tol` above 0), training and predicting.
+pub fn next_steps(run: i64, tol: f64) -> Vec<(String, &'static str)> {
+    let full = if tol > 0.0 { " --tol 0" } else { "" };
+    vec![
+        (
+            format!("dfr trends {run} --class lift --pair lift_m,gripper --level object"),
+            "each lift recording's own peak",
+        ),
+        (
+            format!("dfr plot {run} --pair lift_m,gripper --out pair.png"),
+            "one pair across all 14 actions",
+        ),
+        ("dfr runs".to_string(), "every run in the workspace"),
+        (
+            format!("dfr experiment mira --reps 10{full}"),
+            "the paper's full protocol (10 repetitions, every epoch)",
+        ),
+        ("dfr train mira --features dfr --model mira.json".to_string(), "train and save a model"),
+        ("dfr predict mira.json recordings.csv".to_string(), "classify new recordings with it"),
+    ]
 }
 
 /// The class-level trend queries the demo asks of its mining run, each with the command line
@@ -104,8 +212,8 @@ pub fn study_request(
     tol: f64,
     features: &str,
 ) -> Result<StudyRequest> {
-    let (timepoints, resample) = normaliser_settings(plugins, None, None)?;
-    let features = features.split(',').map(Features::parse).collect::<Result<Vec<_>, _>>()?;
+    let options = FeatureOptions::resolve(plugins, None, None, None)?;
+    let features = parse_list(&features.split(',').collect::<Vec<_>>())?;
     let mut classifier = Classifier::named(DEFAULT_CLASSIFIER);
     classifier.params.insert("epochs".into(), json!(epochs));
     classifier.params.insert("tol".into(), json!(tol));
@@ -117,7 +225,7 @@ pub fn study_request(
         keyed_by_classifier: false,
         hidden: Vec::new(),
         test_share: 0.25,
-        options: FeatureOptions { timepoints, resample, theta: None },
+        options,
     })
 }
 
@@ -155,5 +263,22 @@ mod tests {
             ["/o/lift.png", "/o/put.png", "/o/lift-objects.png"]
         );
         assert!(f.iter().all(|p| p.run == 7));
+    }
+
+    #[test]
+    fn the_next_steps_name_the_run_and_the_full_protocol_only_when_the_demo_stopped_early() {
+        let steps = next_steps(4, 1e-5);
+        assert!(steps[0].0.starts_with("dfr trends 4 "), "{}", steps[0].0);
+        assert!(steps.iter().any(|(c, _)| c == "dfr experiment mira --reps 10 --tol 0"));
+        assert!(next_steps(4, 0.0).iter().any(|(c, _)| c == "dfr experiment mira --reps 10"));
+        assert!(study_title(3, 1e-5).contains("tol 0.00001; `--reps 10 --tol 0`"));
+        assert!(!study_title(10, 0.0).contains("tol"), "{}", study_title(10, 0.0));
+    }
+
+    #[tokio::test]
+    async fn a_demo_without_its_workspace_says_it_vanished() {
+        let dir = tempfile::tempdir().expect("a temp dir");
+        let e = explore(dir.path(), 1, dir.path()).await.expect_err("no workspace");
+        assert!(e.to_string().starts_with(VANISHED), "{e}");
     }
 }

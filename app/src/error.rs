@@ -28,6 +28,9 @@ pub enum AppError {
     /// A stage's own check (a resampler's bounds, a plugin's refusal).
     #[error(transparent)]
     Stage(Box<dfr_plugin_sdk::StageError>),
+    /// A new plugin crate could not be written from the SDK's template.
+    #[error(transparent)]
+    Template(Box<dfr_plugin_sdk::template::TemplateError>),
     /// Input that cannot be read.
     #[error(transparent)]
     Source(Box<dfr_core::SourceError>),
@@ -73,6 +76,7 @@ boxed_from!(
     PipelineFile: dfr_host::pipeline_file::PipelineFileError,
     Split: dfr_host::protocol::SplitError,
     Stage: dfr_plugin_sdk::StageError,
+    Template: dfr_plugin_sdk::template::TemplateError,
     Source: dfr_core::SourceError,
     Arrow: arrow::error::ArrowError,
 );

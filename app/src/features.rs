@@ -18,10 +18,11 @@ use dfr_host::pipeline_file::PipelineFile;
 use dfr_host::plugin_host::Discovery;
 use dfr_host::protocol::{PivotKind, WithSplit};
 use dfr_plugin_sdk::{BatchReader, TableKind};
-use dfr_store::open_panel_file;
+use dfr_store::{open_panel_file, write_table_file};
 use serde_json::{Map, Value, json};
 
 use crate::error::{AppError, Context as _, Result, bail};
+use crate::mine::normaliser_settings;
 
 /// The classifier a study and `train` use unless told otherwise.
 pub const DEFAULT_CLASSIFIER: &str = "mlp";
@@ -155,6 +156,19 @@ impl Features {
     }
 }
 
+/// The feature sets named (stock names or `NAME=FILE.toml`), each once: a name given again is
+/// dropped, the first one kept, so that a study never fits (and reports) one set twice.
+pub fn parse_list<S: AsRef<str>>(texts: &[S]) -> Result<Vec<Features>> {
+    let mut features: Vec<Features> = Vec::new();
+    for text in texts {
+        let f = Features::parse(text.as_ref())?;
+        if !features.iter().any(|g| g.name() == f.name()) {
+            features.push(f);
+        }
+    }
+    Ok(features)
+}
+
 impl fmt::Display for Features {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
@@ -212,9 +226,17 @@ pub struct FeatureOptions {
     pub theta: Option<f64>,
 }
 
-impl Default for FeatureOptions {
-    fn default() -> Self {
-        FeatureOptions { timepoints: 10, resample: "pick".into(), theta: None }
+impl FeatureOptions {
+    /// The options asked for: T and the resampling as given, else the defaults the normaliser
+    /// plugin declares (its metadata is their one source, [`normaliser_settings`]); θ as given.
+    pub fn resolve(
+        plugins: &Discovery,
+        timepoints: Option<i64>,
+        resample: Option<&str>,
+        theta: Option<f64>,
+    ) -> Result<FeatureOptions> {
+        let (timepoints, resample) = normaliser_settings(plugins, timepoints, resample)?;
+        Ok(FeatureOptions { timepoints, resample, theta })
     }
 }
 
@@ -366,6 +388,38 @@ pub fn feature_matrix(
     let projected = Arc::new(schema.project(&keep)?);
     let batches = stream.map(move |batch| batch.and_then(|b| b.project(&keep)));
     Ok(Box::new(arrow::array::RecordBatchIterator::new(batches, projected)))
+}
+
+/// What [`write_matrix`] wrote: objects (rows) and features (columns after the id and label).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatrixWritten {
+    /// Objects, one row each.
+    pub objects: u64,
+    /// Feature columns.
+    pub features: usize,
+}
+
+/// Writes the feature matrix ([`feature_matrix`]) of dataset `dataset` of the workspace at
+/// `root` to `out`, CSV or Parquet by its extension (`dfr features`; the caller checks `out`
+/// before any work).
+pub async fn write_matrix(
+    root: &Path,
+    plugins: &Discovery,
+    dataset: &str,
+    features: &Features,
+    options: &FeatureOptions,
+    out: &Path,
+) -> Result<MatrixWritten> {
+    let ws = crate::workspace::holding(root, format!("no dataset named '{dataset}'")).await?;
+    let inputs =
+        async { Ok::<_, AppError>((ws.dataset_file(dataset).await?, ws.objects(dataset).await?)) }
+            .await;
+    ws.close().await;
+    let (file, objects) = inputs?;
+    let mut matrix = feature_matrix(plugins, &file, &objects, features, options)?;
+    let columns = matrix.schema().fields().len();
+    let objects = write_table_file(out, &mut matrix)?;
+    Ok(MatrixWritten { objects, features: columns.saturating_sub(2) })
 }
 
 /// One predicted object: its id, its split, and its scores.
@@ -527,6 +581,22 @@ mod tests {
 
         let e = Features::parse(&format!("raw={}", good.display())).expect_err("refused");
         assert!(e.to_string().contains("stock feature set"), "{e}");
+    }
+
+    #[test]
+    fn a_list_keeps_each_name_once_in_the_order_given() {
+        let sets = parse_list(&["raw", "dfr", "raw", " dfr", "pca"]).expect("parses");
+        let names: Vec<&str> = sets.iter().map(Features::name).collect();
+        assert_eq!(names, ["raw", "dfr", "pca"]);
+        assert!(parse_list(&["raw", "dft"]).is_err(), "an unknown name is refused");
+    }
+
+    #[test]
+    fn options_default_to_the_normaliser_plugins_declaration_only() {
+        // No normaliser plugin: no literal T stands in for its declaration.
+        let none = Discovery::search(&[]);
+        let e = FeatureOptions::resolve(&none, None, None, None).expect_err("no normaliser");
+        assert!(e.to_string().contains("normalise"), "{e}");
     }
 
     #[test]

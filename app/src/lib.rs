@@ -6,6 +6,7 @@
 //! ([`progress::Progress`]), returns typed errors ([`AppError`]) and never prints
 //! (docs/architecture.md).
 
+pub mod comparison;
 pub mod datasets;
 pub mod demo;
 pub mod doctor;
@@ -25,6 +26,7 @@ pub mod stage;
 pub mod statistics;
 pub mod study;
 pub mod trends;
+pub mod workspace;
 
 pub use error::{AppError, Context, Result};
 pub use progress::{NoProgress, Progress};

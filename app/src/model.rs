@@ -21,7 +21,8 @@ use serde_json::{Map, Value, json};
 
 use crate::error::{AppError, Context as _, Result, bail};
 use crate::features::{
-    Classifier, DEFAULT_CLASSIFIER, FitSpec, PredictionRow, fit_and_score, read_predictions,
+    Classifier, DEFAULT_CLASSIFIER, FitSpec, PredictionRow, fit_and_score, parse_settings,
+    read_predictions,
 };
 use crate::progress::Progress;
 
@@ -144,6 +145,11 @@ impl Predicted {
             .collect()
     }
 
+    /// An object's highest score (NaN when it has none).
+    pub fn best_score(s: &Scored) -> f64 {
+        s.outputs.iter().copied().fold(f64::NAN, f64::max)
+    }
+
     /// How many objects have a label, and the share of those predicted right (`None` when
     /// none has one).
     pub fn labelled_accuracy(&self) -> Option<(usize, f64)> {
@@ -166,6 +172,31 @@ pub fn classifiers(names: &[String], params: &Map<String, Value>) -> Vec<Classif
         }
     }
     out
+}
+
+/// The classifiers named (see [`classifiers`]) with the parameters given: the `KEY=VALUE`
+/// settings (`--set`, [`parse_settings`]), and over them the parameters a front end has flags
+/// for (`given`, a JSON object; a null is a flag not given, so the plugin's default holds).
+pub fn classifiers_given(
+    names: &[String],
+    settings: &[String],
+    given: Value,
+) -> Result<Vec<Classifier>> {
+    let mut params = parse_settings(settings)?;
+    for (name, value) in given.as_object().into_iter().flatten() {
+        if !value.is_null() {
+            params.insert(name.clone(), value.clone());
+        }
+    }
+    Ok(classifiers(names, &params))
+}
+
+/// The one classifier of a model (a model has one; several named is an error).
+pub fn single(mut classifiers: Vec<Classifier>) -> Result<Classifier> {
+    if classifiers.len() != 1 {
+        bail!("--classifier: a model has one classifier (got {})", classifiers.len());
+    }
+    Ok(classifiers.remove(0))
 }
 
 /// The objects of a panel source as record batches, one object per push.
@@ -278,5 +309,32 @@ mod tests {
         let names: Vec<_> = named.iter().map(|c| c.name.as_str()).collect();
         assert_eq!(names, ["ridge", "logistic"]);
         assert!(named.iter().all(|c| c.params["epochs"] == 5));
+    }
+
+    #[test]
+    fn flags_override_settings_and_a_flag_not_given_passes_nothing() {
+        let set = ["epochs=3".to_string(), "optimizer=adam".to_string()];
+        let given = json!({"epochs": 7, "tol": null, "learning_rate": 0.1});
+        let c = single(classifiers_given(&[], &set, given).expect("parsed")).expect("one");
+        assert_eq!(c.name, DEFAULT_CLASSIFIER);
+        assert_eq!(
+            c.params,
+            json!({"epochs": 7, "optimizer": "adam", "learning_rate": 0.1})
+                .as_object()
+                .cloned()
+                .expect("an object")
+        );
+        let two = classifiers_given(&["mlp".into(), "ridge".into()], &[], json!({})).expect("two");
+        let e = single(two).expect_err("a model has one");
+        assert!(e.to_string().contains("one classifier (got 2)"), "{e}");
+        assert!(classifiers_given(&[], &["epochs".into()], json!({})).is_err());
+    }
+
+    #[test]
+    fn the_best_score_is_the_highest_output() {
+        let s = Scored { label: "a".into(), predicted: "b".into(), outputs: vec![0.2, 0.7, 0.1] };
+        assert_eq!(Predicted::best_score(&s), 0.7);
+        let none = Scored { outputs: vec![], ..s };
+        assert!(Predicted::best_score(&none).is_nan());
     }
 }

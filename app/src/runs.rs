@@ -90,6 +90,49 @@ pub async fn list(root: &Path) -> Result<Vec<RunListing>> {
     Ok(found?)
 }
 
+/// Each stage of a listed run as `plugin version: k=v …` (`plugin version` when it was given
+/// no parameters): the plugins a run records, each joined with the parameters recorded for it.
+pub fn stage_descriptions(r: &RunListing) -> Vec<String> {
+    let params: &[Value] = r.parameters.as_array().map_or(&[], Vec::as_slice);
+    r.plugins
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let set: Vec<String> = params
+                .get(i)
+                .and_then(|s| s["params"].as_object())
+                .into_iter()
+                .flatten()
+                .map(|(k, v)| match v {
+                    Value::String(s) => format!("{k}={s}"),
+                    other => format!("{k}={other}"),
+                })
+                .collect();
+            if set.is_empty() {
+                format!("{} {}", p.name, p.version)
+            } else {
+                format!("{} {}: {}", p.name, p.version, set.join(" "))
+            }
+        })
+        .collect()
+}
+
+/// How long a listing's status line is at most: a failed run's error is cut there.
+pub const STATUS_CHARS: usize = 60;
+
+/// A listed run's status, with the start of its error ([`STATUS_CHARS`] characters, `…` when
+/// cut) when it failed.
+pub fn status_line(r: &RunListing) -> String {
+    match &r.error {
+        Some(e) if r.status == "failed" => {
+            let short: String = e.chars().take(STATUS_CHARS).collect();
+            let more = if e.chars().count() > STATUS_CHARS { "…" } else { "" };
+            format!("failed: {short}{more}")
+        }
+        _ => r.status.clone(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use serde_json::json;
@@ -146,5 +189,32 @@ mod tests {
         let empty = tempfile::tempdir().expect("a temporary folder");
         assert!(list(empty.path()).await.expect("listed").is_empty());
         assert!(!empty.path().join("catalog.sqlite").exists(), "listing creates nothing");
+    }
+
+    #[test]
+    fn a_listing_joins_each_stage_with_its_parameters_and_cuts_a_long_error() {
+        let uses = |name: &str, version: &str| dfr_store::PluginUse {
+            name: name.into(),
+            version: version.into(),
+        };
+        let listing = RunListing {
+            id: 1,
+            kind: "pipeline".into(),
+            dataset: "d".into(),
+            output: None,
+            plugins: vec![uses("normalise", "0.1.0"), uses("dfr", "0.2.0")],
+            parameters: json!([{"stage": 0, "params": {"timepoints": 10, "resample": "pick"}},
+                               {"stage": 1, "params": {}}]),
+            status: "failed".into(),
+            error: Some("e".repeat(70)),
+            created: "2026-01-01T00:00:00".into(),
+            finished: None,
+            duration_seconds: None,
+        };
+        assert_eq!(
+            stage_descriptions(&listing),
+            ["normalise 0.1.0: resample=pick timepoints=10", "dfr 0.2.0"]
+        );
+        assert_eq!(status_line(&listing), format!("failed: {}…", "e".repeat(60)));
     }
 }

@@ -2,6 +2,7 @@
 
 use comfy_table::presets::UTF8_BORDERS_ONLY;
 use comfy_table::{ContentArrangement, Table};
+use dfr_host::evaluation::Evaluation;
 use serde::Serialize;
 
 /// Prints `value` as pretty JSON on stdout.
@@ -20,4 +21,16 @@ where
     table.load_style(UTF8_BORDERS_ONLY).set_content_arrangement(ContentArrangement::Dynamic);
     table.set_header(header);
     table
+}
+
+/// A test part's scores in one line, `N <objects> — accuracy …, MSE …` (`dfr train`, `dfr run`).
+pub fn scores(e: &Evaluation, objects: &str) -> String {
+    format!(
+        "{} {objects} — accuracy {:.1} %, boundary 0.1 {:.1} %, boundary 0.2 {:.1} %, MSE {:.3}",
+        e.objects,
+        100.0 * e.accuracy,
+        100.0 * e.boundary_01,
+        100.0 * e.boundary_02,
+        e.mse
+    )
 }

@@ -1,19 +1,15 @@
 //! `dfr demo`: the paper's whole study on the embedded MIRA simulator, with no download —
 //! simulate and import MIRA, mine its trends, answer the analysts' example queries, draw the
 //! trend figures for `lift` and `put`, then run the comparative study and print its Table I
-//! analogue beside the paper's own figures. Each step calls the library as the command would
-//! (`dfr_app`), and shows its result as the command does.
+//! analogue beside the paper's own figures. Each step is a call of `dfr_app::demo`, shown as
+//! the command of that step shows its result.
 
 use std::path::PathBuf;
 
-use anyhow::Context as _;
 use clap::Args;
 use dfr_app::datasets;
 use dfr_app::demo;
-use dfr_app::mine::{MineRequest, mine};
-use dfr_app::plot::plot;
-use dfr_app::trends::Level;
-use dfr_store::Workspace;
+use dfr_app::study::Protocol;
 
 use super::{Context, experiment, import, sql, trends};
 use crate::output;
@@ -47,129 +43,59 @@ fn step(n: usize, what: &str) {
 
 /// Runs `dfr demo`.
 pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
-    demo::prepare_folder(&args.out, &ctx.workspace)?;
+    let root = &ctx.workspace;
+    demo::prepare_folder(&args.out, root)?;
 
     step(1, "simulating the MIRA robot (14 actions × 20 recordings, 12 sensors) and importing it");
     let mira = demo::SIMULATION;
-    import::report(
-        &datasets::simulate_mira(&ctx.workspace, mira, demo::DATASET, false, &Bars::default())
-            .await?,
-    );
+    let bars = Bars::default();
+    import::report(&datasets::simulate_mira(root, mira, demo::DATASET, false, &bars).await?);
 
     step(2, "mining every sensor pair's dFr trends (normalised on the whole dataset, T = 10)");
     let plugins = ctx.discover_plugins();
-    let ws =
-        ctx.existing_workspace().await?.context("the workspace vanished while the demo ran")?;
-    let mined =
-        mine(&ws, &plugins, &MineRequest::new(demo::DATASET), false, &Bars::default()).await;
-    let mined = match mined {
-        Ok(m) => m,
-        Err(e) => {
-            ws.close().await;
-            return Err(e.into());
-        }
-    };
-    let run = mined.run.context("the mining run was not recorded")?;
+    let (run, m) = demo::mine_dataset(root, &plugins, &bars).await?;
     println!(
         "run {run}: mined {} objects × {} pairs × {} time points of 'mira' → {} dFr values ({} ratios) in {:.2} s",
-        mined.objects, mined.pairs, mined.timepoints, mined.values, mined.ratios, mined.seconds
+        m.objects, m.pairs, m.timepoints, m.values, m.ratios, m.seconds
     );
-    let id = run.to_string();
 
     step(3, "asking what was mined");
-    for (i, (command, query)) in demo::queries(run).iter().enumerate() {
+    let explored = demo::explore(root, run, &args.out).await?;
+    for (i, (command, found)) in explored.queries.into_iter().enumerate() {
         println!("{}$ {command}", if i > 0 { "\n" } else { "" });
-        match dfr_app::trends::trends(&ws, run, query, Level::Class).await {
-            Ok(found) => trends::render(found, false)?,
-            Err(e) => {
-                ws.close().await;
-                return Err(e.into());
-            }
-        }
+        trends::render(found, false)?;
     }
-    let sql_query = demo::peaks_sql(run);
-    println!("\n$ dfr sql \"{sql_query}\"   (where the class-level trends peak)");
-    let (columns, rows) = Workspace::read_only_query(&ctx.workspace, &sql_query).await?;
-    sql::render(&columns, rows, false)?;
+    println!("\n$ dfr sql \"{}\"   (where the class-level trends peak)", explored.sql);
+    sql::render(&explored.columns, explored.rows, false)?;
 
     step(4, "drawing the trends of lift and put, peaks labelled (the paper's Fig. 3 and Fig. 5)");
-    for request in demo::figures(run, &args.out) {
-        match plot(&ws, &request).await {
-            Ok(drawn) => println!("wrote {} ({} lines)", request.out.display(), drawn.lines),
-            Err(e) => {
-                ws.close().await;
-                return Err(e.into());
-            }
-        }
+    for (file, lines) in &explored.figures {
+        println!("wrote {} ({lines} lines)", file.display());
     }
-    ws.close().await;
 
-    step(
-        5,
-        &format!(
-            "the comparative study: {} stratified 75 % / 25 % splits, an MLP per feature set{}",
-            args.reps,
-            if args.tol > 0.0 {
-                format!(
-                    " (stopping early at tol {}; `--reps 10 --tol 0` is the paper's protocol)",
-                    args.tol
-                )
-            } else {
-                String::new()
-            }
-        ),
-    );
-    let report_dir = args.out.join("report");
+    step(5, &demo::study_title(args.reps, args.tol));
+    let report = args.out.join("report");
     let study = demo::study_request(&plugins, args.reps, args.epochs, args.tol, &args.features)?;
-    dfr_app::report::check_target(&report_dir)?;
-    experiment::study(ctx, &plugins, &study, false, Some(&report_dir)).await?;
-    let report_dir = report_dir.display().to_string();
-    print_paper();
-    print_next_steps(&args, &id, &ctx.workspace, &report_dir);
-    Ok(())
-}
+    dfr_app::report::check_target(&report)?;
+    experiment::study(ctx, &plugins, &study, Protocol::Holdout, false, Some(&report)).await?;
 
-/// Where the demo's files are and what to try next.
-fn print_next_steps(args: &DemoArgs, run: &str, workspace: &std::path::Path, report: &str) {
-    let out = args.out.display();
-    println!("\n== done\n");
-    println!("the workspace (catalog and Parquet files): {}", workspace.display());
-    println!("the figures: {out}/lift.png, {out}/put.png, {out}/lift-objects.png");
-    println!("the study's report (Markdown, CSV, JSON, figures): {report}/");
-    println!("\nwhat to try next:");
-    for (command, what) in [
-        (
-            format!("dfr trends {run} --class lift --pair lift_m,gripper --level object"),
-            "each lift recording's own peak",
-        ),
-        (
-            format!("dfr plot {run} --pair lift_m,gripper --out pair.png"),
-            "one pair across all 14 actions",
-        ),
-        ("dfr runs".to_string(), "every run in the workspace"),
-        (
-            format!(
-                "dfr experiment mira --reps 10{}",
-                if args.tol > 0.0 { " --tol 0" } else { "" }
-            ),
-            "the paper's full protocol (10 repetitions, every epoch)",
-        ),
-        ("dfr train mira --features dfr --model mira.json".to_string(), "train and save a model"),
-        ("dfr predict mira.json recordings.csv".to_string(), "classify new recordings with it"),
-    ] {
-        println!("  {command:<72} {what}");
+    let mut paper = output::table(demo::PAPER_HEADER);
+    for row in demo::PAPER_ROWS {
+        paper.add_row(row);
     }
-}
-
-/// The paper's Table I (the MIRA robot's real recordings, which are not public).
-fn print_paper() {
-    let mut table =
-        output::table(["features", "inputs", "hidden", "b = 0.1 (%)", "b = 0.2 (%)", "MSE"]);
-    table.add_row(vec!["normalised data", "120", "60", "52.0", "75.1", "0.26"]);
-    table.add_row(vec!["dFr results", "240", "166", "81.4", "95.1", "0.09"]);
-    println!("\nthe paper's Table I, for comparison (real MIRA recordings, test data)\n{table}");
+    println!("\nthe paper's Table I, for comparison (real MIRA recordings, test data)\n{paper}");
     println!(
         "the simulator is not the paper's robot: compare the ranking and the gap between \
          feature sets, not the figures themselves"
     );
+    let out = args.out.display();
+    println!("\n== done\n");
+    println!("the workspace (catalog and Parquet files): {}", root.display());
+    println!("the figures: {out}/lift.png, {out}/put.png, {out}/lift-objects.png");
+    println!("the study's report (Markdown, CSV, JSON, figures): {}/", report.display());
+    println!("\nwhat to try next:");
+    for (command, what) in demo::next_steps(run, args.tol) {
+        println!("  {command:<72} {what}");
+    }
+    Ok(())
 }

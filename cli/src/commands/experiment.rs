@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::features::Features;
+use dfr_app::comparison::{against_first, class_accuracy_rows};
 use dfr_app::statistics::Friedman;
 use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, run_study_with, table_rows};
 use dfr_host::plugin_host::Discovery;
@@ -61,22 +61,15 @@ pub async fn run(ctx: &Context, args: ExperimentArgs) -> anyhow::Result<()> {
         dfr_app::report::check_target(dir)?;
     }
     let protocol = args.cv.map_or(Protocol::Holdout, |folds| Protocol::Cv { folds });
-    study_with(ctx, &plugins, &request, protocol, args.json, args.report.as_deref()).await
+    study(ctx, &plugins, &request, protocol, args.json, args.report.as_deref()).await
 }
 
-/// The study the options ask for.
+/// The study the options ask for (each feature set once).
 fn request(args: &ExperimentArgs, plugins: &Discovery) -> anyhow::Result<StudyRequest> {
-    let mut features = Vec::new();
-    for text in &args.features {
-        let f = Features::parse(text)?;
-        if !features.iter().any(|g: &Features| g.name() == f.name()) {
-            features.push(f);
-        }
-    }
     Ok(StudyRequest {
         datasets: args.datasets.clone(),
         reps: args.reps,
-        features,
+        features: dfr_app::features::parse_list(&args.features)?,
         classifiers: args.training.classifiers()?,
         keyed_by_classifier: !args.training.classifier.is_empty(),
         hidden: args.hidden.clone(),
@@ -85,20 +78,10 @@ fn request(args: &ExperimentArgs, plugins: &Discovery) -> anyhow::Result<StudyRe
     })
 }
 
-/// Runs a study and shows it: each dataset's tables as it ends (or JSON at the end), the
-/// ranking across datasets, and the report's files in `report`.
+/// Runs a study with the resampling protocol chosen and shows it: each dataset's tables as
+/// it ends (or JSON at the end), the ranking across datasets, and the report's files in
+/// `report`.
 pub async fn study(
-    ctx: &Context,
-    plugins: &Discovery,
-    request: &StudyRequest,
-    json: bool,
-    report: Option<&std::path::Path>,
-) -> anyhow::Result<()> {
-    study_with(ctx, plugins, request, Protocol::Holdout, json, report).await
-}
-
-/// [`study`] with the resampling protocol chosen (`--cv`).
-async fn study_with(
     ctx: &Context,
     plugins: &Discovery,
     request: &StudyRequest,
@@ -160,34 +143,22 @@ fn print_study(study: &Study) {
         table.add_row(row);
     }
     println!("{table}");
-    let mut header = vec!["class".to_string()];
-    header.extend(study.methods.iter().cloned());
+    let (header, rows) = class_accuracy_rows(study, 0);
     let mut classes = output::table(header);
-    let per_set: Vec<Vec<(f64, f64)>> =
-        study.methods.iter().map(|f| study.class_accuracy(f)).collect();
-    for (k, class) in study.classes.iter().enumerate() {
-        let mut row = vec![class.clone()];
-        row.extend(per_set.iter().map(|s| {
-            s.get(k)
-                .map_or(String::new(), |(m, sd)| format!("{:.0} ± {:.0}", 100.0 * m, 100.0 * sd))
-        }));
+    for row in rows {
         classes.add_row(row);
     }
     println!("accuracy per class (%)\n{classes}");
+    let versus = against_first(study);
     if let Some(base) = study.methods.first() {
         let mut tests = output::table(["versus", "accuracy difference (pp)", "t", "p", ""]);
-        for (a, b, t) in study.t_tests().iter().filter(|(a, _, _)| a == base) {
-            let mark = if t.p < 0.05 {
-                if t.mean_difference < 0.0 { "v better" } else { "* worse" }
-            } else {
-                ""
-            };
+        for v in &versus {
             tests.add_row(vec![
-                format!("{b} − {a}"),
-                format!("{:+.1}", -100.0 * t.mean_difference),
-                format!("{:.2}", -t.t),
-                format!("{:.3}", t.p),
-                mark.to_string(),
+                format!("{} − {}", v.method, v.base),
+                format!("{:+.1}", v.difference_pp),
+                format!("{:.2}", v.t),
+                format!("{:.3}", v.p),
+                v.mark().to_string(),
             ]);
         }
         println!(

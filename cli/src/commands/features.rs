@@ -4,9 +4,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::features::{FeatureOptions, Features, feature_matrix};
-use dfr_app::mine::normaliser_settings;
-use dfr_store::{OutputFormat, check_output_file, write_table_file};
+use dfr_app::features::{FeatureOptions, Features, write_matrix};
+use dfr_store::{OutputFormat, check_output_file};
 
 use super::Context;
 
@@ -47,32 +46,16 @@ pub async fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<()> {
     check_output_file(&args.out, OutputFormat::Table, &ctx.workspace, args.force)?;
     let features = Features::parse(&args.features)?;
     let plugins = ctx.discover_plugins();
-    let (timepoints, resample) =
-        normaliser_settings(&plugins, args.timepoints, args.resample.as_deref())?;
-    let options = FeatureOptions { timepoints, resample, theta: args.theta };
-    let Some(ws) = ctx.existing_workspace().await? else {
-        anyhow::bail!(
-            "no dataset named '{}': workspace {} has no catalog",
-            args.dataset,
-            ctx.workspace.display()
-        );
-    };
-    let inputs = async {
-        Ok::<_, anyhow::Error>((
-            ws.dataset_file(&args.dataset).await?,
-            ws.objects(&args.dataset).await?,
-        ))
-    }
-    .await;
-    ws.close().await;
-    let (file, objects) = inputs?;
-    let mut matrix = feature_matrix(&plugins, &file, &objects, &features, &options)?;
-    let columns = matrix.schema().fields().len();
-    let rows = write_table_file(&args.out, &mut matrix)?;
+    let (t, resample) = (args.timepoints, args.resample.as_deref());
+    let options = FeatureOptions::resolve(&plugins, t, resample, args.theta)?;
+    let written =
+        write_matrix(&ctx.workspace, &plugins, &args.dataset, &features, &options, &args.out)
+            .await?;
     println!(
-        "wrote {}: {rows} objects × {} features ({})",
+        "wrote {}: {} objects × {} features ({})",
         args.out.display(),
-        columns.saturating_sub(2),
+        written.objects,
+        written.features,
         features.name()
     );
     Ok(())

@@ -31,20 +31,12 @@ pub struct Context {
 }
 
 impl Context {
-    /// The workspace if it exists (read-only commands never create one).
-    pub async fn existing_workspace(&self) -> anyhow::Result<Option<Workspace>> {
-        Ok(Workspace::open_existing(&self.workspace).await?)
-    }
-
     /// The workspace of a command that reads `what` (a dataset, a run), or an error that says
     /// it is missing because the workspace has no catalog yet.
     pub async fn workspace_holding(
         &self,
         what: impl std::fmt::Display,
     ) -> anyhow::Result<Workspace> {
-        match Workspace::open_existing(&self.workspace).await? {
-            Some(ws) => Ok(ws),
-            None => anyhow::bail!("{what}: workspace {} has no catalog", self.workspace.display()),
-        }
+        Ok(dfr_app::workspace::holding(&self.workspace, what).await?)
     }
 }

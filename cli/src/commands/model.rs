@@ -4,16 +4,13 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
 use clap::Args;
-use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec, parse_settings};
-use dfr_app::mine::normaliser_settings;
-use dfr_app::model::{PredictRequest, Predicted, TrainRequest, classifiers, predict, train};
+use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec};
+use dfr_app::model::{PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train};
 use dfr_core::sources::{DiscreteDeclaration, ImportOptions};
-use dfr_host::evaluation::Evaluation;
 use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
-use serde_json::{Map, Value, json};
+use serde_json::json;
 
 use super::Context;
 use crate::output;
@@ -98,26 +95,15 @@ impl TrainingOptions {
     /// The stock stages' options: T and the resampling as given, else the normaliser
     /// plugin's defaults.
     pub fn feature_options(&self, plugins: &Discovery) -> anyhow::Result<FeatureOptions> {
-        let (timepoints, resample) =
-            normaliser_settings(plugins, self.timepoints, self.resample.as_deref())?;
-        Ok(FeatureOptions { timepoints, resample, theta: self.theta })
+        let (t, resample) = (self.timepoints, self.resample.as_deref());
+        Ok(FeatureOptions::resolve(plugins, t, resample, self.theta)?)
     }
 
     /// The classifiers asked for (the stock MLP if none), each with the parameters given.
     pub fn classifiers(&self) -> anyhow::Result<Vec<Classifier>> {
-        let mut params: Map<String, Value> = parse_settings(&self.set)?;
-        let given = [
-            ("epochs", self.epochs.map(|v| json!(v))),
-            ("tol", self.tol.map(|v| json!(v))),
-            ("learning_rate", self.learning_rate.map(|v| json!(v))),
-            ("optimizer", self.optimizer.as_ref().map(|v| json!(v))),
-        ];
-        for (name, value) in given {
-            if let Some(value) = value {
-                params.insert(name.into(), value);
-            }
-        }
-        Ok(classifiers(&self.classifier, &params))
+        let flags = json!({"epochs": self.epochs, "tol": self.tol,
+            "learning_rate": self.learning_rate, "optimizer": self.optimizer});
+        Ok(classifiers_given(&self.classifier, &self.set, flags)?)
     }
 }
 
@@ -158,17 +144,14 @@ pub struct PredictArgs {
 pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()> {
     check_output_file(&args.model, OutputFormat::Model, &ctx.workspace, args.force)?;
     let features = Features::parse(&args.features)?;
-    let mut classifiers = args.training.classifiers()?;
-    if classifiers.len() != 1 {
-        bail!("--classifier: a model has one classifier (got {})", classifiers.len());
-    }
+    let classifier = dfr_app::model::single(args.training.classifiers()?)?;
     let plugins = ctx.discover_plugins();
     let request = TrainRequest {
         dataset: args.dataset.clone(),
         fit: FitSpec {
             features,
             options: args.training.feature_options(&plugins)?,
-            classifier: classifiers.remove(0),
+            classifier,
             hidden: args.hidden.clone(),
             seed: args.seed,
         },
@@ -185,20 +168,10 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
         report["dataset"] = json!(args.dataset);
         return output::json(&report);
     }
-    print_evaluation(&args.dataset, request.fit.features.name(), &trained.eval);
+    let (dataset, features) = (&args.dataset, request.fit.features.name());
+    println!("{dataset} / {features}: {}", output::scores(&trained.eval, "test objects"));
     println!("saved model to {}", args.model.display());
     Ok(())
-}
-
-fn print_evaluation(dataset: &str, features: &str, e: &Evaluation) {
-    println!(
-        "{dataset} / {features}: {} test objects — accuracy {:.1} %, boundary 0.1 {:.1} %, boundary 0.2 {:.1} %, MSE {:.3}",
-        e.objects,
-        100.0 * e.accuracy,
-        100.0 * e.boundary_01,
-        100.0 * e.boundary_02,
-        e.mse
-    );
 }
 
 /// Runs `dfr predict`.
@@ -223,9 +196,9 @@ pub async fn predict_command(ctx: &Context, args: PredictArgs) -> anyhow::Result
     }
     let mut table = output::table(["object_id", "label", "predicted", "score"]);
     for (id, _, s) in &predicted.rows {
-        let best = s.outputs.iter().cloned().fold(f64::NAN, f64::max);
         let shown = Predicted::label(s).unwrap_or("").to_string();
-        table.add_row(vec![id.clone(), shown, s.predicted.clone(), format!("{best:.3}")]);
+        let best = format!("{:.3}", Predicted::best_score(s));
+        table.add_row(vec![id.clone(), shown, s.predicted.clone(), best]);
     }
     println!("{table}");
     if let Some((labelled, accuracy)) = predicted.labelled_accuracy() {

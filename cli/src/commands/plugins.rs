@@ -3,12 +3,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context as _;
-use arrow::array::RecordBatchReader;
+use clap::builder::PossibleValuesParser;
 use clap::{Args, Subcommand};
 use dfr_app::features::parse_settings;
-use dfr_app::stage::{self, StageRun};
-use dfr_host::plugin_host::{Discovery, check_plugin, search_path};
+use dfr_app::plugins::{TEMPLATE_KINDS, new_plugin, parameters_line};
+use dfr_app::stage::{self, StageRun, summarise};
+use dfr_host::plugin_host::{Discovery, check_plugin};
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
 
 use super::Context;
@@ -33,8 +33,8 @@ enum PluginsAction {
         /// libdfr_plugin_NAME.so).
         name: String,
         /// What the stage does.
-        #[arg(long, value_enum)]
-        kind: NewKind,
+        #[arg(long, value_parser = PossibleValuesParser::new(TEMPLATE_KINDS.map(|k| k.name())))]
+        kind: String,
         /// The crate's folder (created; must be empty) [default: ./NAME].
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
@@ -69,60 +69,27 @@ enum PluginsAction {
 }
 
 impl Context {
-    /// The plugins on the search path: flags, `DFR_PLUGIN_PATH`, the workspace, the executable.
+    /// The plugins on the search path (`dfr_app::plugins::discover`).
     pub fn discover_plugins(&self) -> Discovery {
-        let exe_dir = std::env::current_exe().ok().and_then(|p| p.parent().map(PathBuf::from));
-        let dirs = search_path(
-            &self.plugin_dirs,
-            std::env::var_os("DFR_PLUGIN_PATH"),
-            Some(&self.workspace),
-            exe_dir,
-        );
-        Discovery::search(&dirs)
+        dfr_app::plugins::discover(&self.plugin_dirs, &self.workspace)
     }
 }
 
-/// The kinds `dfr plugins new` writes.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum NewKind {
-    Miner,
-    Filter,
-    Transform,
-    Classifier,
-}
-
-/// `dfr plugins new`: the SDK's template written out.
-fn new_plugin(
+/// `dfr plugins new`: the SDK's template written out (`dfr_app::plugins::new_plugin`).
+fn new_crate(
     name: &str,
-    kind: NewKind,
+    kind: &str,
     out: Option<PathBuf>,
     sdk: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    use dfr_plugin_sdk::StageKind;
-    use dfr_plugin_sdk::template::{NewPlugin, sdk_dir};
-    let kind = match kind {
-        NewKind::Miner => StageKind::Miner,
-        NewKind::Filter => StageKind::Filter,
-        NewKind::Transform => StageKind::Transform,
-        NewKind::Classifier => StageKind::Classifier,
-    };
-    let sdk = sdk.unwrap_or_else(sdk_dir);
-    let sdk = std::fs::canonicalize(&sdk)
-        .with_context(|| format!("--sdk {}: no SDK there", sdk.display()))?;
-    anyhow::ensure!(
-        sdk.join("Cargo.toml").is_file(),
-        "--sdk {}: no Cargo.toml there",
-        sdk.display()
-    );
-    let plugin = NewPlugin::new(name, kind, &sdk)?;
-    let dir = out.unwrap_or_else(|| PathBuf::from(name));
-    for file in plugin.write(&dir)? {
+    let made = new_plugin(name, kind, out.as_deref(), sdk.as_deref())?;
+    for file in &made.files {
         println!("wrote {}", file.display());
     }
     println!(
         "build it with `cargo build --release` in {}; the plugin is target/release/{}",
-        dir.display(),
-        plugin.library_file()
+        made.dir.display(),
+        made.library_file
     );
     Ok(())
 }
@@ -131,7 +98,7 @@ fn new_plugin(
 pub async fn run(ctx: &Context, args: PluginsArgs) -> anyhow::Result<()> {
     match args.action {
         None => list(ctx, args.json),
-        Some(PluginsAction::New { name, kind, out, sdk }) => new_plugin(&name, kind, out, sdk),
+        Some(PluginsAction::New { name, kind, out, sdk }) => new_crate(&name, &kind, out, sdk),
         Some(PluginsAction::Check { file, json }) => check(&file, json || args.json),
         Some(PluginsAction::Run { name, dataset, set, out, force }) => {
             if let Some(out) = &out {
@@ -166,23 +133,12 @@ fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
         output::table(["name", "version", "kind", "in → out", "parameters", "path", "sha256"]);
     for p in &found.plugins {
         let m = p.library.metadata();
-        let params: Vec<String> = m
-            .parameters
-            .iter()
-            .map(|q| {
-                if q.default.is_null() {
-                    q.name.clone()
-                } else {
-                    format!("{}={}", q.name, q.default)
-                }
-            })
-            .collect();
         table.add_row(vec![
             m.name.clone(),
             m.version.clone(),
             m.kind.to_string(),
             format!("{} → {}", m.input, m.output),
-            params.join(" "),
+            parameters_line(m),
             p.library.path().display().to_string(),
             p.library.sha256()[..12].to_string(),
         ]);
@@ -236,26 +192,13 @@ async fn run_stage(
     let plugins = ctx.discover_plugins();
     let StageRun { kind, mut output } =
         stage::run_stage(&ctx.workspace, &plugins, name, dataset, &params).await?;
-    match out {
-        Some(path) => {
-            let rows = write_table_file(&path, &mut output)?;
-            println!("wrote {rows} rows of {} to {}", kind, path.display());
-        }
-        None => {
-            let schema = output.schema();
-            let mut rows = 0;
-            let mut head = Vec::new();
-            for batch in &mut output {
-                let batch = batch?;
-                rows += batch.num_rows();
-                if head.iter().map(arrow::array::RecordBatch::num_rows).sum::<usize>() < 10 {
-                    head.push(batch.slice(0, batch.num_rows().min(10)));
-                }
-            }
-            let columns: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
-            println!("{} rows of {} ({})", rows, kind, columns.join(", "));
-            println!("{}", arrow::util::pretty::pretty_format_batches(&head)?);
-        }
+    if let Some(path) = out {
+        let rows = write_table_file(&path, &mut output)?;
+        println!("wrote {rows} rows of {} to {}", kind, path.display());
+        return Ok(());
     }
+    let summary = summarise(output, 10)?;
+    println!("{} rows of {} ({})", summary.rows, kind, summary.columns.join(", "));
+    println!("{}", arrow::util::pretty::pretty_format_batches(&summary.head)?);
     Ok(())
 }

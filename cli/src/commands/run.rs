@@ -111,14 +111,7 @@ fn print_report(run: &PipelineRun, file: &PipelineFile) {
     }
     println!("{table}");
     if let Some(e) = &run.scores {
-        println!(
-            "test split: {} objects — accuracy {:.1} %, boundary 0.1 {:.1} %, boundary 0.2 {:.1} %, MSE {:.3}",
-            e.objects,
-            100.0 * e.accuracy,
-            100.0 * e.boundary_01,
-            100.0 * e.boundary_02,
-            e.mse
-        );
+        println!("test split: {}", output::scores(e, "objects"));
     }
     for f in report["outputs"]["files"].as_array().into_iter().flatten() {
         println!("wrote {}", f.as_str().unwrap_or(""));

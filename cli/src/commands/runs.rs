@@ -3,8 +3,7 @@
 //! `dfr trends` and `dfr plot`.
 
 use clap::Args;
-use dfr_store::RunListing;
-use serde_json::Value;
+use dfr_app::runs::{stage_descriptions, status_line};
 
 use super::Context;
 use crate::output;
@@ -46,57 +45,14 @@ pub async fn run(ctx: &Context, args: RunsArgs) -> anyhow::Result<()> {
             r.kind.clone(),
             r.dataset.clone(),
             r.output.clone().unwrap_or_default(),
-            stages(r),
-            status(r),
+            stage_descriptions(r).join("\n"),
+            status_line(r),
             r.created.replace('T', " ").split('.').next().unwrap_or_default().to_string(),
             r.duration_seconds.map(duration).unwrap_or_default(),
         ]);
     }
     println!("{table}");
     Ok(())
-}
-
-/// Each stage as `plugin version: k=v …`, one per line.
-fn stages(r: &RunListing) -> String {
-    let params: Vec<&Value> =
-        r.parameters.as_array().map(|a| a.iter().collect()).unwrap_or_default();
-    r.plugins
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let set = params
-                .get(i)
-                .and_then(|s| s["params"].as_object())
-                .map(|m| {
-                    m.iter()
-                        .map(|(k, v)| match v {
-                            Value::String(s) => format!("{k}={s}"),
-                            other => format!("{k}={other}"),
-                        })
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                })
-                .unwrap_or_default();
-            if set.is_empty() {
-                format!("{} {}", p.name, p.version)
-            } else {
-                format!("{} {}: {set}", p.name, p.version)
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
-/// The status, with the start of the error of a failed run.
-fn status(r: &RunListing) -> String {
-    match &r.error {
-        Some(e) if r.status == "failed" => {
-            let short: String = e.chars().take(60).collect();
-            let more = if e.chars().count() > 60 { "…" } else { "" };
-            format!("failed: {short}{more}")
-        }
-        _ => r.status.clone(),
-    }
 }
 
 /// Seconds as `0.84 s`, or `3 min 05 s` from a minute on.
