@@ -26,6 +26,8 @@ pub mod stage;
 pub mod statistics;
 pub mod study;
 pub mod trends;
+pub mod watch;
+pub mod watch_session;
 pub mod workspace;
 
 pub use error::{AppError, Context, Result};

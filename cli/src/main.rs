@@ -63,6 +63,9 @@ enum Command {
     Train(commands::model::TrainArgs),
     /// Classify new recordings with a saved model.
     Predict(commands::model::PredictArgs),
+    /// Recognise actions live in a stream of readings (stdin, a file or loopback TCP) with a
+    /// saved model: one decision per action, with its scores and whether it is sure.
+    Watch(commands::watch::WatchArgs),
     /// List the plugins found (name, version, kind, path, checksum, parameters), check one, or
     /// run one on a dataset.
     Plugins(commands::plugins::PluginsArgs),
@@ -158,6 +161,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Features(args) => commands::features::run(&ctx, args).await,
         Command::Train(args) => commands::model::train_command(&ctx, args).await,
         Command::Predict(args) => commands::model::predict_command(&ctx, args).await,
+        Command::Watch(args) => commands::watch::run(&ctx, args).await,
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
         Command::Doctor(args) => commands::doctor::run(&ctx, args).await,

@@ -20,6 +20,7 @@ pub mod runs;
 pub mod simulate;
 pub mod sql;
 pub mod trends;
+pub mod watch;
 
 /// What every command gets from the global options.
 #[derive(Debug)]
