@@ -152,7 +152,7 @@ fn verbose_logs_one_plain_line_per_step_on_stderr() {
     for step in [
         "fitted the normalise stage on 'again'",
         "mining 3 objects × 1 pairs × 3 time points",
-        "trends.parquet (6 rows,",
+        "(6 trend rows summarised,",
         "summaries.parquet (",
     ] {
         assert!(log.lines().any(|l| l.contains(" INFO ") && l.contains(step)), "'{step}':\n{log}");

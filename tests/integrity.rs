@@ -167,19 +167,22 @@ fn damaged_run_files_stop_trends_and_plot_and_doctor_names_them() {
     let recorded = t.dfr().args(["sql", "SELECT file, bytes FROM run_files", "--json"]).json();
     let recorded: Vec<&str> =
         recorded.as_array().expect("rows").iter().filter_map(|r| r["file"].as_str()).collect();
-    assert_eq!(recorded, ["runs/1/summaries.parquet", "runs/1/trends.parquet"]);
+    // A mining run keeps its summaries and the fitted chain its trends are recomputed from.
+    assert_eq!(recorded, ["runs/1/chain.json", "runs/1/summaries.parquet"]);
 
     damage_a_data_page(&run.join("summaries.parquet"));
     let err = t.dfr().args(["trends", "1", "--level", "object"]).fails();
     assert!(err.contains("summaries.parquet") && err.contains("dfr doctor"), "{err}");
-    damage_a_data_page(&run.join("trends.parquet"));
+    let chain = run.join("chain.json");
+    let text = std::fs::read_to_string(&chain).expect("the chain");
+    std::fs::write(&chain, text.replacen("\"whole\"", "\"train\"", 1)).expect("edit it");
     let svg = t.path().join("trend.svg");
     let err = t.dfr().args(["plot", "1", "--pair", "lift_m,gripper", "--out"]).arg(&svg).fails();
-    assert!(err.contains("trends.parquet") && err.contains("dfr doctor"), "{err}");
+    assert!(err.contains("chain.json") && err.contains("dfr doctor"), "{err}");
     assert!(!svg.exists(), "no figure of damaged trends");
 
     let (subjects, report) = doctor(&t);
-    for name in ["summaries.parquet", "trends.parquet"] {
+    for name in ["summaries.parquet", "chain.json"] {
         assert!(subjects.iter().any(|s| s.contains(&format!("runs/1/{name}"))), "{report}");
     }
     assert!(report["run_files_checked"].as_u64() >= Some(2), "{report}");

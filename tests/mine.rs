@@ -313,3 +313,72 @@ fn plot_writes_svg_and_png_of_the_requested_size() {
     let err = t.dfr().args(["plot", "9", "--pair", "lift_m,gripper"]).fails();
     assert!(err.contains("no run 9"), "{err}");
 }
+
+#[test]
+fn a_repeated_mine_reuses_its_run_unless_forced_and_recomputes_the_same_trends() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
+    let first_out = t.path().join("first.csv");
+    let first = t.dfr().args(["mine", "BasicMotions", "--json", "--out"]).arg(&first_out).json();
+    assert_eq!(first["run"], 1);
+    assert!(first.get("reused").is_none(), "{first}");
+    // The run keeps its summaries and fitted chain; the full trends are not stored.
+    let mut files: Vec<String> = std::fs::read_dir(t.workspace().join("runs/1"))
+        .expect("the run's folder")
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["chain.json", "summaries.parquet"]);
+
+    // The same dataset, plugins and parameters: the stored run answers, and says so.
+    let again = t.dfr().args(["mine", "BasicMotions", "--json"]).json();
+    assert_eq!((again["run"].clone(), again["reused"].clone()), (1.into(), true.into()));
+    assert_eq!(again["dfr_values"], first["dfr_values"]);
+    let text = t.dfr().args(["mine", "BasicMotions"]).ok();
+    assert!(text.contains("run 1: reused") && text.contains("--force"), "{text}");
+    // Its trends asked for again are recomputed from the stored chain: the same values.
+    let second_out = t.path().join("second.csv");
+    let reused = t.dfr().args(["mine", "BasicMotions", "--json", "--out"]).arg(&second_out).json();
+    assert_eq!(reused["run"], 1);
+    let (a, b) =
+        (std::fs::read(&first_out).expect("first"), std::fs::read(&second_out).expect("2"));
+    assert_eq!(a.len(), b.len());
+    assert!(a == b, "the recomputed trends are the mined ones, byte for byte");
+
+    // --force mines again; another parameter is another run.
+    assert_eq!(t.dfr().args(["mine", "BasicMotions", "--json", "--force"]).json()["run"], 2);
+    let other = t.dfr().args(["mine", "BasicMotions", "--json", "--epsilon", "0.02"]).json();
+    assert_eq!((other["run"].clone(), other.get("reused")), (3.into(), None));
+    let other = t.dfr().args(["mine", "BasicMotions", "--json", "--pair", "dim_0,dim_1"]).json();
+    assert_eq!(other["run"], 4);
+    assert_eq!(
+        t.dfr().args(["mine", "BasicMotions", "--json", "--epsilon", "0.02"]).json()["run"],
+        3
+    );
+}
+
+#[test]
+fn a_run_whose_dataset_changed_refuses_to_recompute_its_trends() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    let rows = "object_id,label,t,x,y\na,c,0,0.0,1.0\na,c,1,0.5,0.2\na,c,2,1.0,0.0\n";
+    let csv = t.write("d.csv", rows);
+    t.dfr().args(["import"]).arg(&csv).ok();
+    t.dfr().args(["mine", "d", "--timepoints", "all"]).ok();
+    t.dfr().args(["plot", "1", "--pair", "x,y", "--out"]).arg(t.path().join("ok.svg")).ok();
+    // The dataset replaced by other readings: its trends would no longer be the run's.
+    t.write("d.csv", rows.replace("0.5,0.2", "0.7,0.1"));
+    t.dfr().args(["import", "--replace"]).arg(&csv).ok();
+    let svg = t.path().join("no.svg");
+    let err = t.dfr().args(["plot", "1", "--pair", "x,y", "--out"]).arg(&svg).fails();
+    assert!(err.contains("dataset 'd' has changed since it was mined"), "{err}");
+    assert!(err.contains("--force"), "says how to mine it again: {err}");
+    assert!(!svg.exists(), "no figure of other trends");
+    let out = t.path().join("no.csv");
+    // Mining again is a new run (the dataset's content differs), whose trends are recomputed.
+    let again =
+        t.dfr().args(["mine", "d", "--timepoints", "all", "--json", "--out"]).arg(&out).json();
+    assert_eq!((again["run"].clone(), again.get("reused")), (2.into(), None));
+    t.dfr().args(["plot", "2", "--pair", "x,y", "--out"]).arg(&svg).ok();
+}

@@ -150,7 +150,12 @@ fn a_run_killed_mid_way_is_marked_failed_and_the_same_command_succeeds() {
     let t = TestDir::new();
     t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
     for (point, id) in [("mine:started", 1), ("run:finishing", 3)] {
-        let out = t.dfr().args(["mine", "BasicMotions", "--json"]).env("DFR_FAULT", point).output();
+        // --force: the same command mines again rather than reusing the earlier run.
+        let out = t
+            .dfr()
+            .args(["mine", "BasicMotions", "--json", "--force"])
+            .env("DFR_FAULT", point)
+            .output();
         assert!(killed(&out), "{point}: {:?}", out.status);
         assert_sound(&t, point);
         // The next process to open the workspace sees that the run's process has ended and
@@ -161,7 +166,7 @@ fn a_run_killed_mid_way_is_marked_failed_and_the_same_command_succeeds() {
         let report = t.dfr().args(["doctor", "--json"]).json();
         assert_eq!(report["healthy"], true, "{point}: {report}");
         // Mining again succeeds.
-        let done = t.dfr().args(["mine", "BasicMotions", "--json"]).json();
+        let done = t.dfr().args(["mine", "BasicMotions", "--json", "--force"]).json();
         let status = t
             .dfr()
             .args(["sql", &format!("SELECT status, error FROM runs WHERE id = {id}"), "--json"])

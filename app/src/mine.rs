@@ -1,8 +1,14 @@
 //! Mining a dataset with any miner: the stock normaliser, then a plugin whose output is a
-//! trends table (`dfr` by default), streamed into a recorded run's `trends.parquet` and
-//! summarised on the way (object summaries and class-level trends, what trend queries and
-//! figures read); the counts of the paper's eq. 6 are taken from the normalised panel as it
-//! passes into the miner.
+//! trends table (`dfr` by default), summarised as it streams (object summaries and class-level
+//! trends, what trend queries read) into a recorded run; the counts of the paper's eq. 6 are
+//! taken from the normalised panel as it passes into the miner.
+//!
+//! A run stores what queries need, not the full trends: those are a pure function of the
+//! dataset and the fitted chain, which the run keeps (`chain.json`: each plugin's checksum,
+//! parameters and fitted state), and [`recomputed_trends`] mines them again for the pairs a
+//! figure or an export asks for — faster than they could be read back (docs/trends.md). A
+//! repeated `dfr mine` of the same dataset with the same plugins and parameters reuses the
+//! stored run.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -16,18 +22,19 @@ use dfr_core::resample::{Resampler, present_counts};
 use dfr_core::sources::PanelSource;
 use dfr_core::sources::parquet::ParquetSource;
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
-use dfr_host::pipeline::{FittedChain, StageSpec, plan};
-use dfr_host::plugin_host::{Discovery, PluginLibrary};
+use dfr_host::pipeline::{FittedChain, ModelSchema, SavedModel, SavedStep, StageSpec, plan};
+use dfr_host::plugin_host::{Discovery, FoundPlugin, PluginLibrary, SearchOrigin};
 use dfr_plugin_sdk::{BatchReader, TableKind, parse_pair};
 use dfr_store::{
-    NewRun, SummaryWriter, Workspace, open_panel_file, write_table_file, write_trends_file,
+    NewRun, RUN_CHAIN, StagedTable, SummaryWriter, Workspace, open_panel_file, stage_table_file,
+    write_table_file,
 };
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
 use crate::error::{AppError, Context as _, Result, bail};
 use crate::progress::{Progress, StageProgress};
-use crate::runs::{MINE_TRENDS, RUN_SUMMARIES, Run};
+use crate::runs::{RUN_SUMMARIES, Run};
 
 /// The miner `dfr mine` uses unless told otherwise.
 pub const DEFAULT_MINER: &str = "dfr";
@@ -63,6 +70,9 @@ pub struct MineRequest {
     pub pairs: Vec<String>,
     /// Also write the trends here (`object_id,label,a,b,t,dfr`; .csv or .parquet).
     pub out: Option<PathBuf>,
+    /// Mine again even when a finished run of the same dataset with the same plugins and
+    /// parameters is stored (otherwise that run is the answer).
+    pub force: bool,
 }
 
 impl MineRequest {
@@ -78,6 +88,7 @@ impl MineRequest {
             normalise: "whole".to_string(),
             pairs: Vec::new(),
             out: None,
+            force: false,
         }
     }
 }
@@ -87,6 +98,9 @@ impl MineRequest {
 pub struct Mined {
     /// The run's id (`None` for a dry run).
     pub run: Option<i64>,
+    /// Whether the run is an earlier one of the same dataset, plugins and parameters, reused
+    /// rather than mined again.
+    pub reused: bool,
     /// The miner's name.
     pub miner: String,
     /// How its values are named ("dFr" for the stock miner).
@@ -308,18 +322,25 @@ pub async fn mine(
         params.insert("pairs".into(), json!(request.pairs));
     }
     // The host checks the parameters against what the miner declares, once, naming it.
-    miner
-        .metadata()
-        .resolve_params(&params)
-        .map_err(|message| AppError::from(dfr_host::plugin_host::HostError::Params { message }))?;
+    let resolve = |plugin: &PluginLibrary, given: &Map<String, Value>| {
+        plugin
+            .metadata()
+            .resolve_params(given)
+            .map_err(|message| AppError::from(dfr_host::plugin_host::HostError::Params { message }))
+    };
+    let miner_params = resolve(&miner, &params)?;
+    let normaliser = plugins.get(NORMALISER)?;
+    let normaliser_params =
+        param_map(json!({"timepoints": t, "resample": resample, "mode": request.normalise}));
+    // What makes two runs the same: the dataset's content (checked beside this), each plugin's
+    // file and every resolved parameter.
+    let reuse_key = json!({
+        "normaliser": {"sha256": normaliser.sha256(),
+                       "params": resolve(&normaliser, &normaliser_params)?},
+        "miner": {"name": miner.metadata().name, "sha256": miner.sha256(), "params": miner_params},
+    });
     let stages = vec![
-        StageSpec {
-            plugin: plugins.get(NORMALISER)?,
-            params: param_map(json!({
-                "timepoints": t, "resample": resample,
-                "mode": request.normalise
-            })),
-        },
+        StageSpec { plugin: normaliser, params: normaliser_params },
         StageSpec { plugin: miner.clone(), params: params.clone() },
     ];
     let steps = plan(stages, TableKind::Panel)?;
@@ -342,6 +363,7 @@ pub async fn mine(
         });
         return Ok(Mined {
             run: None,
+            reused: false,
             miner: request.miner.clone(),
             value_label: label,
             objects: counts.objects,
@@ -353,6 +375,12 @@ pub async fn mine(
             seconds: estimate,
             report,
         });
+    }
+    if !request.force
+        && let Some(id) =
+            ws.reusable_mine_run(&request.dataset, &summary.content_hash, &reuse_key).await?
+    {
+        return reuse(ws, id, request, progress).await;
     }
     let source = {
         let file = file.clone();
@@ -398,8 +426,16 @@ pub async fn mine(
          '{}' with {}",
         request.dataset, request.miner
     ));
-    let outcome =
-        mine_into(&run, &mut chain, &source, request.out.as_deref(), objects, pairs, progress);
+    let schema = ModelSchema { sensors, timepoints: t };
+    let outcome = mine_into(
+        &run,
+        &mut chain,
+        &source,
+        &Stored { dataset: &request.dataset, schema: &schema, out: request.out.as_deref() },
+        objects,
+        pairs,
+        progress,
+    );
     let (rows, class_trends, counts) = match outcome {
         Ok(done) => done,
         Err(e) => return Err(run.fail(e).await),
@@ -411,10 +447,11 @@ pub async fn mine(
     let miner_meta = miner.metadata();
     let mut report = json!({
         "run": run_id, "dataset": request.dataset, "objects": counts.objects,
-        "sensors": sensors.len(), "pairs": pairs, "timepoints": timepoints,
+        "sensors": schema.sensors.len(), "pairs": pairs, "timepoints": timepoints,
         "ratios": counts.ratios, "dfr_values": counts.dfr_values, "values": counts.dfr_values,
         "rows": rows, "normalise": request.normalise, "resample": resample,
-        "seconds": seconds, "trends_file": run.relative(&run.file(MINE_TRENDS)),
+        "seconds": seconds, "chain_file": run.relative(&run.file(RUN_CHAIN)),
+        "summaries_file": run.relative(&run.file(RUN_SUMMARIES)), "reuse_key": reuse_key,
         "miner": {"name": miner_meta.name, "version": miner_meta.version,
                   "sha256": miner.sha256(), "params": params},
         "value_column": VALUE_COLUMN, "value_label": label,
@@ -436,10 +473,11 @@ pub async fn mine(
     run.finish(&timings, &report, &metrics).await?;
     Ok(Mined {
         run: Some(run_id),
+        reused: false,
         miner: request.miner.clone(),
         value_label: label,
         objects: counts.objects,
-        sensors: sensors.len(),
+        sensors: schema.sensors.len(),
         pairs,
         timepoints,
         ratios: counts.ratios,
@@ -447,6 +485,181 @@ pub async fn mine(
         seconds,
         report,
     })
+}
+
+/// The answer of a repeated `dfr mine`: the stored run `id` of the same dataset, plugins and
+/// parameters, its report marked `reused`; with `--out`, its trends recomputed into that file.
+async fn reuse(
+    ws: &Workspace,
+    id: i64,
+    request: &MineRequest,
+    progress: &dyn Progress,
+) -> Result<Mined> {
+    let started = Instant::now();
+    let record = ws.run_record(id).await?.with_context(|| format!("run {id} is gone"))?;
+    progress.step(&format!(
+        "run {id}: '{}' was mined with the same plugins and parameters; reusing it (--force \
+         mines again)",
+        request.dataset
+    ));
+    let mut report = record.outputs;
+    if let Some(object) = report.as_object_mut() {
+        object.remove("out");
+        object.insert("reused".into(), json!(true));
+    }
+    if let Some(out) = &request.out {
+        let mut trends = contract_columns(recomputed_trends(ws, id, None, None).await?)?;
+        write_table_file(out, &mut trends)?;
+        report["out"] = json!(out.display().to_string());
+    }
+    let count = |key: &str| report[key].as_u64().unwrap_or(0);
+    Ok(Mined {
+        run: Some(id),
+        reused: true,
+        miner: request.miner.clone(),
+        value_label: value_label(&request.miner),
+        objects: count("objects"),
+        sensors: count("sensors") as usize,
+        pairs: count("pairs"),
+        timepoints: report["timepoints"].clone(),
+        ratios: count("ratios"),
+        values: count("dfr_values"),
+        seconds: started.elapsed().as_secs_f64(),
+        report,
+    })
+}
+
+/// The columns of a trends table `dfr mine --out` writes: `object_id,label,a,b,t,dfr` (the
+/// contract's layout; the run's own tables keep `split` too).
+fn contract_columns(trends: BatchReader) -> Result<BatchReader> {
+    let schema = trends.schema();
+    let keep: Vec<usize> = ["object_id", "label", "a", "b", "t", VALUE_COLUMN]
+        .iter()
+        .filter_map(|n| schema.index_of(n).ok())
+        .collect();
+    let projected: SchemaRef = Arc::new(schema.project(&keep)?);
+    let batches = trends.map(move |b| b.and_then(|b| b.project(&keep)));
+    Ok(Box::new(RecordBatchIterator::new(batches, projected)))
+}
+
+/// The full trends of mining run `run`, mined again from its dataset with its stored chain
+/// (the normaliser's fitted ranges and the miner's parameters, each plugin checked to be the
+/// very file the run used), for `pairs` only when given (in either order) and the objects of
+/// `class` only when given — or read in full from its `trends.parquet` when it is a run stored
+/// before trends were recomputed (the caller filters). Since the normaliser's ranges are the
+/// run's fitted ones, mining a subset of the objects gives exactly their values in the run.
+/// Refused, naming what changed, when the dataset or a plugin is no longer what the run was
+/// mined from: the trends would not be the run's.
+pub async fn recomputed_trends(
+    ws: &Workspace,
+    run: i64,
+    pairs: Option<&[(String, String)]>,
+    class: Option<&str>,
+) -> Result<BatchReader> {
+    let found = ws.trends_run(run).await?;
+    if found.trends_file.is_file() {
+        return Ok(Box::new(open_panel_file(&found.trends_file)?));
+    }
+    let record = ws.run_record(run).await?.with_context(|| format!("no run {run}"))?;
+    let cannot = |why: String| {
+        AppError::invalid(format!(
+            "run {run}: its trends cannot be recomputed: {why}; mine '{}' again (dfr mine {} \
+             --force)",
+            record.dataset, record.dataset
+        ))
+    };
+    let summary = ws.require(&record.dataset).await?;
+    if summary.content_hash != record.dataset_hash {
+        return Err(cannot(format!("dataset '{}' has changed since it was mined", record.dataset)));
+    }
+    let chain_file = ws.root().join("runs").join(run.to_string()).join(RUN_CHAIN);
+    let text = ws.read_run_file(run, &chain_file).await?;
+    let mut model: SavedModel = serde_json::from_slice(&text)
+        .map_err(|e| cannot(format!("{}: {e}", chain_file.display())))?;
+    // The plugins are the files the run recorded, each checked against its checksum.
+    let mut libraries = Discovery::default();
+    for used in record.plugins.as_array().map(Vec::as_slice).unwrap_or_default() {
+        let (Some(name), Some(path), Some(sha256)) =
+            (used["name"].as_str(), used["path"].as_str(), used["sha256"].as_str())
+        else {
+            return Err(cannot("the run does not record its plugins' files".into()));
+        };
+        let library = PluginLibrary::load(Path::new(path))
+            .map_err(|e| cannot(format!("plugin '{name}': {e}")))?;
+        if library.sha256() != sha256 {
+            return Err(cannot(format!(
+                "plugin '{name}' ({path}) has changed since: sha256 {}…, the run used {}…",
+                &library.sha256()[..12.min(library.sha256().len())],
+                &sha256[..12.min(sha256.len())]
+            )));
+        }
+        libraries.plugins.push(FoundPlugin { library, origin: SearchOrigin::Flag });
+    }
+    if let Some(pairs) = pairs {
+        restrict_pairs(&mut model, &libraries, pairs);
+    }
+    let file = ws.dataset_file(&record.dataset).await?;
+    let mut chain = FittedChain::restore(&model, &libraries)?;
+    let class = class.map(str::to_string);
+    let source = move || -> Result<BatchReader, String> {
+        let panel: BatchReader = Box::new(open_panel_file(&file).map_err(|e| e.to_string())?);
+        Ok(match &class {
+            None => panel,
+            Some(class) => of_class(panel, class.clone()),
+        })
+    };
+    Ok(chain.stream(&source)?)
+}
+
+/// The rows of a panel (or any table with a `label` column) whose label is `class`: whole
+/// objects, since an object's rows share its label.
+fn of_class(panel: BatchReader, class: String) -> BatchReader {
+    let schema = panel.schema();
+    let label = schema.index_of("label").ok();
+    let batches = panel.filter_map(move |batch| {
+        let kept = batch.and_then(|batch| {
+            let Some(labels) = label.and_then(|i| batch.column(i).as_string_opt::<i32>()) else {
+                return Ok(batch);
+            };
+            let keep: arrow::array::BooleanArray =
+                labels.iter().map(|l| Some(l == Some(class.as_str()))).collect();
+            arrow::compute::filter_record_batch(&batch, &keep)
+        });
+        match kept {
+            Ok(b) if b.num_rows() == 0 => None,
+            other => Some(other),
+        }
+    });
+    Box::new(RecordBatchIterator::new(batches, schema))
+}
+
+/// Mines only `pairs` (in the dataset's column order) when the miner declares the `pairs`
+/// parameter and the run mined more; a miner without it mines every pair and the caller
+/// filters.
+fn restrict_pairs(model: &mut SavedModel, libraries: &Discovery, pairs: &[(String, String)]) {
+    let Some(schema) = &model.schema else { return };
+    let position = |name: &str| schema.sensors.iter().position(|s| s.name == name);
+    let wanted: Vec<String> = pairs
+        .iter()
+        .filter_map(|(a, b)| {
+            let (i, j) = (position(a)?, position(b)?);
+            Some(if i < j { format!("{a},{b}") } else { format!("{b},{a}") })
+        })
+        .collect();
+    if wanted.is_empty() {
+        return;
+    }
+    let Some(SavedStep::Plugin { plugin, params, .. }) = model.steps.last_mut() else { return };
+    let declares = libraries
+        .get(plugin)
+        .is_ok_and(|l| l.metadata().parameters.iter().any(|p| p.name == "pairs"));
+    let mined: Option<Vec<String>> = params.get("pairs").and_then(|p| {
+        p.as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
+    });
+    let within = mined.is_none_or(|m| wanted.iter().all(|w| m.contains(w)));
+    if declares && within {
+        params.insert("pairs".into(), json!(wanted));
+    }
 }
 
 fn param_map(value: Value) -> Map<String, Value> {
@@ -464,27 +677,45 @@ const IN_FLIGHT: usize = 3;
 /// Batches between two returns of free memory to the system (about a second of mining).
 const TRIM_EVERY_BATCHES: usize = 64;
 
-/// Streams the trends into the run's folder (and `out`); returns the rows, the stored file, the
-/// class-level trends and the counts of eq. 6 (taken from the normalised panel on its way into
-/// the miner).
+/// What a mining run keeps besides its summaries: the fitted chain (with the dataset's name
+/// and schema, to recompute the trends from) and, when asked, the trends in a user's file.
+struct Stored<'a> {
+    dataset: &'a str,
+    schema: &'a ModelSchema,
+    out: Option<&'a Path>,
+}
+
+/// Summarises the trends into the run's folder (and writes them to `out`); returns the rows,
+/// the class-level trends and the counts of eq. 6 (taken from the normalised panel on its way
+/// into the miner).
 ///
-/// Three threads share the work: this one pulls the trends out of the plugins (the miner mines
-/// each chunk on every core), one writes `trends.parquet`, and one summarises the trends
-/// (object summaries to `summaries.parquet`, class-level trends for the catalog). Each batch
-/// goes to both consumers; a bounded channel to each keeps memory to a few batches. The first
-/// error anywhere stops the stream, and the consumers that did not fail are told to drop what
-/// they wrote.
+/// This thread pulls the trends out of the plugins (the miner mines each chunk on every core);
+/// one thread summarises them (object summaries to `summaries.parquet`, class-level trends for
+/// the catalog) and, with `out`, one writes that file. Each batch goes to every consumer; a
+/// bounded channel to each keeps memory to a few batches. The first error anywhere stops the
+/// stream, and the consumers that did not fail are told to drop what they wrote; the `out`
+/// file is put in place only once everything succeeded. The full trends are not stored: the
+/// run keeps its fitted chain (`chain.json`), from which [`recomputed_trends`] mines them
+/// again.
 fn mine_into(
     run: &Run<'_>,
     chain: &mut FittedChain,
     source: &dyn Fn() -> Result<BatchReader, String>,
-    out: Option<&Path>,
+    stored: &Stored<'_>,
     objects: u64,
     pairs: u64,
     progress: &dyn Progress,
 ) -> Result<(u64, Vec<ClassPairTrend>, Counts)> {
-    let stored = run.file(MINE_TRENDS);
     let summaries_file = run.file(RUN_SUMMARIES);
+    let model = chain.to_model(
+        stored.dataset,
+        json!({"run": run.id(), "what": "the fitted chain of a mining run"}),
+        stored.schema.clone(),
+    );
+    let chain_file = run.file(RUN_CHAIN);
+    let text = serde_json::to_vec(&model).map_err(|e| AppError::invalid(e.to_string()))?;
+    std::fs::write(&chain_file, text)
+        .with_context(|| format!("cannot write {}", chain_file.display()))?;
     progress.start("mining", Some(objects), "objects");
     let counter = Arc::new(std::sync::Mutex::new(Counter::new(pairs)));
     let tap = {
@@ -502,29 +733,39 @@ fn mine_into(
     let summaries = SummaryWriter::create(&summaries_file)?;
     let started = Instant::now();
     let outcome = std::thread::scope(|scope| {
-        let (to_writer, for_writer) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
         let (to_collector, for_collector) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
-        let writer = {
-            let stored = &stored;
-            std::thread::Builder::new().name("trends-writer".into()).spawn_scoped(
-                scope,
-                move || {
-                    let mut batches = RecordBatchIterator::new(for_writer, schema);
-                    let rows = write_trends_file(stored, &mut batches)?;
-                    Ok::<_, dfr_store::StoreError>((rows, started.elapsed().as_secs_f64()))
-                },
-            )?
+        let mut to_writer = None;
+        let writer = match stored.out {
+            None => None,
+            Some(out) => {
+                let (to, from) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);
+                to_writer = Some(to);
+                let batches: BatchReader = Box::new(RecordBatchIterator::new(from, schema));
+                let mut batches = contract_columns(batches)?;
+                let write = move || -> Result<(StagedTable, f64)> {
+                    let staged = stage_table_file(out, &mut batches)?;
+                    Ok((staged, started.elapsed().as_secs_f64()))
+                };
+                Some(
+                    std::thread::Builder::new()
+                        .name("trends-writer".into())
+                        .spawn_scoped(scope, write)?,
+                )
+            }
         };
         let collector = {
-            let work = move || -> Result<(Vec<ClassPairTrend>, f64)> {
+            let work = move || -> Result<(u64, Vec<ClassPairTrend>, f64)> {
                 let mut collector = TrendCollector::new(0.0, summaries);
+                let mut rows = 0u64;
                 for delivery in for_collector {
-                    collector.observe(&delivery?)?;
+                    let batch = delivery?;
+                    rows += batch.num_rows() as u64;
+                    collector.observe(&batch)?;
                     progress.advance(collector.objects());
                 }
                 let (summaries, classes) = collector.finish()?;
                 summaries.finish()?;
-                Ok((classes, started.elapsed().as_secs_f64()))
+                Ok((rows, classes, started.elapsed().as_secs_f64()))
             };
             std::thread::Builder::new().name("trend-summaries".into()).spawn_scoped(scope, work)?
         };
@@ -536,7 +777,8 @@ fn mine_into(
             match item {
                 Ok(batch) => {
                     // A consumer that hung up has failed; its error comes from its join.
-                    if to_writer.send(Ok(batch.clone())).is_err()
+                    let to_out = to_writer.as_ref().map(|w| w.send(Ok(batch.clone())));
+                    if to_out.is_some_and(|sent| sent.is_err())
                         || to_collector.send(Ok(batch)).is_err()
                     {
                         break;
@@ -548,60 +790,43 @@ fn mine_into(
                 }
             }
         }
-        let written = match failed {
-            Some(e) => {
-                let abandon = || Err(ArrowError::ExternalError("the run failed".into()));
-                let _ = to_writer.send(abandon());
-                let _ = to_collector.send(abandon());
-                drop((to_writer, to_collector));
-                let _ = (writer.join(), collector.join());
-                return Err(AppError::from(e));
+        let abandon = || Err(ArrowError::ExternalError("the run failed".into()));
+        if let Some(e) = failed {
+            if let Some(w) = &to_writer {
+                let _ = w.send(abandon());
             }
-            None => {
-                drop(to_writer);
-                // If the writer failed, the collector must not commit: tell it first.
-                let written =
-                    writer.join().map_err(|_| AppError::invalid("the trends writer panicked"))?;
-                if written.is_err() {
-                    let _ = to_collector.send(Err(ArrowError::ExternalError(
-                        "the trends file was not written".into(),
-                    )));
-                }
-                drop(to_collector);
-                let classes = collector
-                    .join()
-                    .map_err(|_| AppError::invalid("the trend collector panicked"))?;
-                (written?, classes?)
-            }
-        };
-        Ok(written)
+            let _ = to_collector.send(abandon());
+            drop((to_writer, to_collector));
+            let _ = (writer.map(|w| w.join()), collector.join());
+            return Err(AppError::from(e));
+        }
+        drop((to_writer, to_collector));
+        let written = writer
+            .map(|w| w.join().map_err(|_| AppError::invalid("the trends writer panicked")))
+            .transpose()?
+            .transpose()?;
+        let summarised =
+            collector.join().map_err(|_| AppError::invalid("the trend collector panicked"))??;
+        // Both succeeded: the user's file goes in place (dropped on any error above).
+        Ok((written, summarised))
     });
     progress.finish();
-    let ((rows, written_seconds), (classes, summarised_seconds)) = outcome?;
+    let (written, (rows, classes, summarised_seconds)) = outcome?;
     progress.step(&format!(
-        "wrote {} ({rows} rows, {}) in {written_seconds:.2} s",
-        stored.display(),
-        file_size(&stored)
-    ));
-    progress.step(&format!(
-        "wrote {} ({}) and {} class-level trends in {summarised_seconds:.2} s",
+        "wrote {} ({rows} trend rows summarised, {}) and {} class-level trends in \
+         {summarised_seconds:.2} s",
         summaries_file.display(),
         file_size(&summaries_file),
         classes.len()
     ));
-    if let Some(out) = out {
-        // The contract's layout: object_id,label,a,b,t,dfr (the stored file keeps split too).
-        let mut back = open_panel_file(&stored)?;
-        let schema = back.schema();
-        let keep: Vec<usize> = ["object_id", "label", "a", "b", "t", "dfr"]
-            .iter()
-            .filter_map(|n| schema.index_of(n).ok())
-            .collect();
-        let projected: SchemaRef = Arc::new(schema.project(&keep)?);
-        let batches =
-            std::iter::from_fn(move || back.next()).map(move |b| b.and_then(|b| b.project(&keep)));
-        let mut reader = RecordBatchIterator::new(batches, projected);
-        write_table_file(out, &mut reader)?;
+    if let (Some((staged, seconds)), Some(out)) = (written, stored.out) {
+        let out_rows = staged.rows();
+        staged.commit()?;
+        progress.step(&format!(
+            "wrote {} ({out_rows} rows, {}) in {seconds:.2} s",
+            out.display(),
+            file_size(out)
+        ));
     }
     let counts = Arc::try_unwrap(counter)
         .ok()

@@ -59,21 +59,58 @@ struct Line {
 }
 
 /// Trends by (class, object, a, b), each its values by t − 1.
-type TrendsByObject = BTreeMap<(String, String, String, String), Vec<Option<f64>>>;
+pub(crate) type TrendsByObject = BTreeMap<(String, String, String, String), Vec<Option<f64>>>;
 
-/// Reads the trends of the run for the pairs wanted: (class, object, pair) → values by t.
-fn read_trends(
+/// The trends of run `run` for the pairs wanted (of `class` only, when given): (class,
+/// object, pair) → values by t. A mining run's are mined again from its stored chain for just
+/// those pairs and objects ([`crate::mine::recomputed_trends`]); a pipeline run's, or an older
+/// mining run's, are read from its stored trends.
+pub(crate) async fn run_trends(
+    ws: &Workspace,
+    run: i64,
+    pairs: &[(String, String)],
+    class: Option<&str>,
+) -> Result<TrendsByObject> {
+    let trends = crate::mine::recomputed_trends(ws, run, Some(pairs), class).await?;
+    collect_trends(trends, pairs, class)
+}
+
+/// Reads the trends of a stored trends table for the pairs wanted: (class, object, pair) →
+/// values by t.
+pub(crate) fn read_trends(
     path: &Path,
     pairs: &[(String, String)],
     class: Option<&str>,
 ) -> Result<TrendsByObject> {
+    collect_trends(Box::new(open_panel_file(path)?), pairs, class)
+}
+
+/// The trends of a trends table (`object_id, label, split, a, b, t, dfr`) for the pairs
+/// wanted, of `class` only when given.
+fn collect_trends(
+    trends: dfr_plugin_sdk::BatchReader,
+    pairs: &[(String, String)],
+    class: Option<&str>,
+) -> Result<TrendsByObject> {
     let mut out = TrendsByObject::new();
-    for batch in open_panel_file(path)? {
+    let schema = trends.schema();
+    let column = |name: &str| {
+        schema.index_of(name).with_context(|| format!("the trends have no column '{name}'"))
+    };
+    let columns = [
+        column("object_id")?,
+        column("label")?,
+        column("a")?,
+        column("b")?,
+        column("t")?,
+        column(crate::mine::VALUE_COLUMN)?,
+    ];
+    for batch in trends {
         let batch = batch?;
-        let s = |i: usize| batch.column(i).as_string::<i32>().clone();
-        let (ids, labels, a, b) = (s(0), s(1), s(3), s(4));
-        let t = batch.column(5).as_primitive::<Int64Type>().clone();
-        let v = batch.column(6).as_primitive::<Float64Type>().clone();
+        let s = |i: usize| batch.column(columns[i]).as_string::<i32>().clone();
+        let (ids, labels, a, b) = (s(0), s(1), s(2), s(3));
+        let t = batch.column(columns[4]).as_primitive::<Int64Type>().clone();
+        let v = batch.column(columns[5]).as_primitive::<Float64Type>().clone();
         for r in 0..batch.num_rows() {
             if class.is_some_and(|c| c != labels.value(r)) {
                 continue;
@@ -123,7 +160,7 @@ pub async fn plot(ws: &Workspace, request: &PlotRequest) -> Result<Drawn> {
         class: request.class.clone(),
         ..TrendQuery::default()
     };
-    let path = ws.checked_trends_run(request.run, &asked).await?.trends_file;
+    ws.checked_trends_run(request.run, &asked).await?;
     let pairs: Vec<(String, String)> = match (&request.pair, &request.class, request.top) {
         (Some(p), _, _) => vec![p.clone()],
         (None, Some(class), Some(k)) => {
@@ -134,7 +171,7 @@ pub async fn plot(ws: &Workspace, request: &PlotRequest) -> Result<Drawn> {
         _ => bail!("give --pair A,B, or --class C with --top K"),
     };
     let value_label = run_value_label(ws, request.run).await?;
-    let trends = read_trends(&path, &pairs, request.class.as_deref())?;
+    let trends = run_trends(ws, request.run, &pairs, request.class.as_deref()).await?;
     if trends.is_empty() {
         bail!(
             "run {} has no trends for {:?}{}",

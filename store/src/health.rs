@@ -352,8 +352,10 @@ impl Workspace {
                     }
                 }
                 "done" => {
+                    // A mining run stores its summaries (its full trends are recomputed on
+                    // demand; a run mined before that also has `trends.parquet`).
                     let expected = match kind.as_str() {
-                        "mine" => Some("trends.parquet"),
+                        "mine" => Some(crate::RUN_SUMMARIES),
                         "pipeline" => Some("output.parquet"),
                         _ => None,
                     };
@@ -544,6 +546,28 @@ impl Workspace {
             }
         }
         Ok(())
+    }
+
+    /// The bytes of run `id`'s small file `path` (a mining run's `chain.json`), checked against
+    /// the SHA-256 and size the catalog recorded for it: a damaged file is an error naming it
+    /// (and `dfr doctor`), never read as if it were the run's.
+    pub async fn read_run_file(&self, id: i64, path: &Path) -> Result<Vec<u8>, StoreError> {
+        let name = relative(self.root(), path);
+        let recorded = self.run_files(id).await?.into_iter().find(|(file, _)| *file == name);
+        let damaged = |detail| StoreError::Damaged { path: path.to_path_buf(), detail };
+        let Some((_, digest)) = recorded else {
+            return Err(damaged("the catalog records no such file of the run".into()));
+        };
+        let bytes = std::fs::read(path).map_err(|e| damaged(format!("cannot read it: {e}")))?;
+        let sha256 = hex::encode(<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+        if bytes.len() as u64 != digest.bytes || sha256 != digest.sha256 {
+            return Err(damaged(format!(
+                "its SHA-256 is {}…, the catalog recorded {}…",
+                &sha256[..12],
+                digest.sha256.chars().take(12).collect::<String>()
+            )));
+        }
+        Ok(bytes)
     }
 
     /// Forgets the digest recorded for run `id`'s file `path` (a file built again), in `tx`.

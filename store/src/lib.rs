@@ -25,13 +25,15 @@ pub use page_checksums::{CHECKSUMS_KEY, CheckedFile, FileDigest, open_checked};
 pub use parallel_parquet::ParallelParquetWriter;
 pub use read_only_sql::ALLOWED_FUNCTIONS;
 pub use runs::{
-    NewRun, PIPELINE_OUTPUT, PluginUse, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,
+    NewRun, PIPELINE_OUTPUT, PluginUse, RUN_CHAIN, RUN_SUMMARIES, RunListing, RunRecord, TrendsRun,
 };
 pub use summaries::{
     ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,
     read_object_summaries, write_object_summaries,
 };
-pub use table_file::{TableFormat, write_table_file, write_trends_file};
+pub use table_file::{
+    StagedTable, TableFormat, stage_table_file, write_table_file, write_trends_file,
+};
 pub use trends::{ClassTrendRow, ObjectTrendRow, TrendQuery, TrendSummariser};
 pub use workspace::{
     ClassCount, DatasetDetail, DatasetSummary, ImportOutcome, Workspace, check_dataset_name,

@@ -182,6 +182,30 @@ impl Workspace {
         .map_err(self.catalog_error())
     }
 
+    /// The latest finished mining run of `dataset` (with content hash `dataset_hash`) whose
+    /// outputs record `key` as their `reuse_key` (the plugins' checksums and every resolved
+    /// parameter) and whose summaries are still in its folder: a repeated `dfr mine` with the
+    /// same inputs answers with it instead of mining again.
+    pub async fn reusable_mine_run(
+        &self,
+        dataset: &str,
+        dataset_hash: &str,
+        key: &Value,
+    ) -> Result<Option<i64>, StoreError> {
+        let ids: Vec<i64> = sqlx::query_scalar(
+            "SELECT id FROM runs WHERE kind = 'mine' AND status = 'done' AND dataset = ? AND \
+             dataset_hash = ? AND json_extract(outputs, '$.reuse_key') = ? ORDER BY id DESC",
+        )
+        .bind(dataset)
+        .bind(dataset_hash)
+        .bind(key.to_string())
+        .fetch_all(self.pool())
+        .await
+        .map_err(self.catalog_error())?;
+        let dir = |id: i64| self.root().join("runs").join(id.to_string());
+        Ok(ids.into_iter().find(|&id| dir(id).join(RUN_SUMMARIES).is_file()))
+    }
+
     /// The trends of run `id` — a `mine` run, or a `dfr run` pipeline whose output is a
     /// trends table — or an error saying why it has none: it does not exist, did not finish,
     /// or its output is another kind of table. A pipeline run stored without its summaries
@@ -219,6 +243,18 @@ impl Workspace {
             }
             (_, None) => return Err(no_trends("without a trends table".into())),
         };
+        if !run.summaries_file.is_file() && !run.trends_file.is_file() {
+            // A mining run keeps its summaries and recomputes its full trends: without the
+            // summaries there is nothing to build them from here.
+            return Err(StoreError::Run {
+                id,
+                message: format!(
+                    "run {id}'s {} is missing (`dfr doctor` checks the workspace); mine the \
+                     dataset again to answer trend queries",
+                    run.summaries_file.display()
+                ),
+            });
+        }
         if !run.summaries_file.is_file() {
             // The summaries are derived from the trends: missing, they are built again (and
             // their new digest recorded), from trends checked first.
@@ -290,6 +326,11 @@ impl Workspace {
     }
 }
 
+/// The file a mining run keeps its fitted chain in, under `runs/<id>/` (a saved model: each
+/// stage's plugin, checksum, parameters and fitted state), from which its full trends are
+/// recomputed on demand instead of being stored.
+pub const RUN_CHAIN: &str = "chain.json";
+
 /// The file a pipeline run keeps its output table in, under `runs/<id>/`.
 pub const PIPELINE_OUTPUT: &str = "output.parquet";
 
@@ -311,7 +352,9 @@ fn output_kind(kind: &str, outputs: &Value) -> Option<String> {
 pub struct TrendsRun {
     /// The run's id.
     pub id: i64,
-    /// The trends table, `object_id, label, split, a, b, t, dfr`.
+    /// The trends table, `object_id, label, split, a, b, t, dfr`: a pipeline run's output, or
+    /// a mining run's `trends.parquet` — which only a run mined before dfr recomputed trends on
+    /// demand has (`is_file()` says; a newer run has its [`RUN_CHAIN`] instead).
     pub trends_file: PathBuf,
     /// Its object-level summaries (see [`crate::summaries`]).
     pub summaries_file: PathBuf,

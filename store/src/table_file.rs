@@ -35,6 +35,41 @@ pub fn write_table_file(
     path: &Path,
     reader: &mut dyn RecordBatchReader,
 ) -> Result<u64, StoreError> {
+    let staged = stage_table_file(path, reader)?;
+    let rows = staged.rows();
+    staged.commit()?;
+    Ok(rows)
+}
+
+/// A table written in full under a temporary name beside its path, not yet in place: `dfr
+/// mine` writes its `--out` file while the trends stream and puts it in place only once the
+/// whole run has succeeded (dropped, it is removed).
+#[derive(Debug)]
+pub struct StagedTable {
+    temp: dfr_core::atomic::AtomicFile,
+    path: std::path::PathBuf,
+    rows: u64,
+}
+
+impl StagedTable {
+    /// The rows written.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Puts the file in place.
+    pub fn commit(self) -> Result<(), StoreError> {
+        let path = self.path;
+        self.temp.commit().map_err(|source| StoreError::Io { path, source })
+    }
+}
+
+/// As [`write_table_file`], but the file is left staged: in place only once
+/// [`StagedTable::commit`] is called.
+pub fn stage_table_file(
+    path: &Path,
+    reader: &mut dyn RecordBatchReader,
+) -> Result<StagedTable, StoreError> {
     write_with(path, reader, default_properties())
 }
 
@@ -62,7 +97,10 @@ pub fn write_trends_file(
         props =
             props.set_column_statistics_enabled(ColumnPath::from(column), EnabledStatistics::None);
     }
-    write_with(path, reader, props.build())
+    let staged = write_with(path, reader, props.build())?;
+    let rows = staged.rows();
+    staged.commit()?;
+    Ok(rows)
 }
 
 /// Parquet's properties for a user's table: zstd, the rest parquet's defaults.
@@ -74,7 +112,7 @@ fn write_with(
     path: &Path,
     reader: &mut dyn RecordBatchReader,
     props: WriterProperties,
-) -> Result<u64, StoreError> {
+) -> Result<StagedTable, StoreError> {
     let format = TableFormat::from_path(path).ok_or_else(|| StoreError::Io {
         path: path.to_path_buf(),
         source: std::io::Error::new(
@@ -118,6 +156,5 @@ fn write_with(
             writer.close().map_err(parquet_err)?;
         }
     }
-    temp.commit().map_err(io)?;
-    Ok(rows)
+    Ok(StagedTable { temp, path: path.to_path_buf(), rows })
 }

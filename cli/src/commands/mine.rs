@@ -52,7 +52,9 @@ pub struct MineArgs {
     /// Also write the trends to this file: `object_id,label,a,b,t,dfr` (.csv or .parquet).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
-    /// Replace the `--out` file if it exists.
+    /// Replace the `--out` file if it exists, and mine again even when a finished run of the
+    /// same dataset with the same plugins and parameters is stored (without it, that run is
+    /// reused and said so).
     #[arg(long)]
     force: bool,
     /// Print one JSON object (run id and counts) instead of text.
@@ -86,6 +88,7 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
         normalise: args.normalise.clone(),
         pairs: args.pairs.clone(),
         out: args.out.clone(),
+        force: args.force,
     };
     let ws = ctx.workspace_holding(format!("no dataset named '{}'", args.dataset)).await?;
     let plugins = ctx.discover_plugins();
@@ -112,6 +115,16 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
             m.values,
             m.seconds
         ),
+        Some(run) if m.reused => {
+            println!(
+                "run {run}: reused — '{}' was mined with the same plugins and parameters ({} \
+                 objects × {} pairs × {} time points → {} {values}); --force mines again",
+                args.dataset, m.objects, m.pairs, m.timepoints, m.values
+            );
+            if let Some(out) = &args.out {
+                println!("wrote {}", out.display());
+            }
+        }
         Some(run) => {
             println!(
                 "run {run}: mined {} objects × {} pairs × {} time points of '{}' with {} → {} {values} ({} ratios) in {:.2} s",
