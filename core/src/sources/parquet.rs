@@ -61,24 +61,36 @@ impl ParquetSource {
     /// Opens and validates `path`.
     pub fn open(path: &Path, options: &ImportOptions) -> Result<Self, SourceError> {
         let (schema, mut reader) = open_reader(path)?;
-        let columns = find_columns(path, &schema, options)?;
-        let declared = declarations(path, &schema, &columns, options)?;
-        let names = columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
-        let mut scan = LongScan::new(path, names, &declared)?;
-        let mut row_number = 0u64;
-        while let Some(batch) = guarded(path, || Ok(reader.next()))? {
-            let batch = batch.map_err(|e| arrow_error(path, e))?;
-            let decoded = decode(path, &batch, &columns)?;
-            for r in 0..batch.num_rows() {
-                row_number += 1;
-                let pos = RowPos::Row(row_number);
-                let row = decoded.row(r, pos);
-                let cells = decoded.cells(path, r, pos, &schema, &columns)?;
-                scan.row(&row, cells)?;
-            }
-        }
-        let (sensors, objects) = scan.finish()?;
+        let batches = std::iter::from_fn(|| {
+            guarded(path, || Ok(reader.next()))
+                .map(|next| next.map(|b| b.map_err(|e| arrow_error(path, e))))
+                .transpose()
+                .map(|checked| checked.and_then(|batch| batch))
+        });
+        let (columns, sensors, objects) = validate(path, &schema, batches, options)?;
         Self::streaming(path, columns, sensors, Some(objects))
+    }
+
+    /// Opens and validates record batches held in memory in the long layout (a DataFrame
+    /// handed over through Arrow), exactly as [`ParquetSource::open`] validates a file; `name`
+    /// names the table in messages. The batches are read twice (validated, then streamed),
+    /// never copied.
+    pub fn from_memory(
+        schema: &Schema,
+        batches: Vec<RecordBatch>,
+        name: &str,
+        options: &ImportOptions,
+    ) -> Result<Self, SourceError> {
+        let path = Path::new(name);
+        let checked = batches.iter().map(|b| Ok(b.clone()));
+        let (columns, sensors, objects) = validate(path, schema, checked, options)?;
+        let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
+        let reader = arrow::array::RecordBatchIterator::new(
+            batches.into_iter().map(Ok),
+            std::sync::Arc::new(schema.clone()),
+        );
+        source.reader = Some(Box::new(reader));
+        Ok(source)
     }
 
     /// Opens a panel file dfr wrote itself (already validated when it was imported).
@@ -191,6 +203,34 @@ impl PanelSource for ParquetSource {
     fn origin(&self) -> String {
         format!("parquet file {}", self.path.display())
     }
+}
+
+/// Validates a long-layout stream (`path` names it): finds the key columns, checks every row
+/// and returns the columns, the sensors and the number of objects.
+fn validate(
+    path: &Path,
+    schema: &Schema,
+    batches: impl Iterator<Item = Result<RecordBatch, SourceError>>,
+    options: &ImportOptions,
+) -> Result<(KeyColumns, Vec<SensorMeta>, usize), SourceError> {
+    let columns = find_columns(path, schema, options)?;
+    let declared = declarations(path, schema, &columns, options)?;
+    let names = columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
+    let mut scan = LongScan::new(path, names, &declared)?;
+    let mut row_number = 0u64;
+    for batch in batches {
+        let batch = batch?;
+        let decoded = decode(path, &batch, &columns)?;
+        for r in 0..batch.num_rows() {
+            row_number += 1;
+            let pos = RowPos::Row(row_number);
+            let row = decoded.row(r, pos);
+            let cells = decoded.cells(path, r, pos, schema, &columns)?;
+            scan.row(&row, cells)?;
+        }
+    }
+    let (sensors, objects) = scan.finish()?;
+    Ok((columns, sensors, objects))
 }
 
 fn open_reader(path: &Path) -> Result<(Schema, ParquetRecordBatchReader), SourceError> {
