@@ -2,7 +2,8 @@
 //! class's accuracy per method, and each method against the first (the baseline) with the
 //! corrected resampled t-test, marked as Weka's Experimenter marks it.
 
-use crate::study::Study;
+use crate::statistics::Friedman;
+use crate::study::{Protocol, Study};
 
 /// The significance level of the marks.
 pub const ALPHA: f64 = 0.05;
@@ -76,13 +77,49 @@ pub fn class_accuracy_rows(study: &Study, decimals: usize) -> (Vec<String>, Vec<
     (header, rows)
 }
 
+/// What a study was, in one sentence: the dataset, the protocol with its train and test sizes,
+/// what the figures are (mean ± sd over what), and how long it took.
+pub fn caption(study: &Study) -> String {
+    let (train, test) = study.sizes;
+    let protocol = match study.protocol {
+        Protocol::Cv { folds } => format!(
+            "stratified {folds}-fold cross-validation ({train} train, {test} test objects in \
+             fold 0; mean ± sd over the folds)"
+        ),
+        Protocol::Holdout => {
+            let total = (train + test).max(1) as f64;
+            format!(
+                "{} repetitions of a stratified {:.0} % / {:.0} % split ({train} train, {test} \
+                 test objects; mean ± sd on the test part)",
+                study.reps,
+                100.0 * train as f64 / total,
+                100.0 * test as f64 / total
+            )
+        }
+    };
+    format!("{}: {protocol}, {:.1} s", study.dataset, study.seconds)
+}
+
+/// The ranking test across datasets in one sentence: Friedman's χ², Iman–Davenport's F and
+/// Nemenyi's critical difference (which its table gives for at most 10 methods).
+pub fn friedman_line(f: &Friedman) -> String {
+    let cd = f
+        .critical_difference
+        .map_or("n/a (more than 10 feature sets)".into(), |cd| format!("{cd:.3}"));
+    format!(
+        "Friedman χ² = {:.3} (p = {:.4}), Iman–Davenport F = {:.3} (p = {:.4}); Nemenyi critical \
+         difference at α = 0.05: {cd}",
+        f.chi_square, f.p_chi_square, f.f, f.p_f
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use dfr_host::evaluation::{Scored, evaluate};
     use serde_json::json;
 
     use super::*;
-    use crate::study::{Protocol, Repetition};
+    use crate::study::Repetition;
 
     /// A study of two methods over three splits of four objects (classes a and b): `raw`
     /// predicts one object of each class right, `dfr` every object but in the last split.
@@ -134,6 +171,18 @@ mod tests {
         assert_eq!(header, ["class", "raw", "dfr"]);
         assert_eq!(rows, [["a", "50.0 ± 0.0", "83.3 ± 28.9"], ["b", "50.0 ± 0.0", "83.3 ± 28.9"]]);
         assert_eq!(class_accuracy_rows(&study(), 0).1[0][1], "50 ± 0");
+    }
+
+    #[test]
+    fn the_caption_says_the_protocol_and_its_sizes() {
+        let mut s = study();
+        assert_eq!(
+            caption(&s),
+            "d: 3 repetitions of a stratified 75 % / 25 % split (12 train, 4 test objects; mean \
+             ± sd on the test part), 0.0 s"
+        );
+        s.protocol = Protocol::Cv { folds: 4 };
+        assert!(caption(&s).starts_with("d: stratified 4-fold cross-validation (12 train"));
     }
 
     #[test]

@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use dfr_store::{Health, Workspace};
+use serde_json::{Value, json};
 
 use crate::error::{Result, bail};
 
@@ -37,6 +38,22 @@ pub async fn check(root: &Path, fix: bool) -> Result<(Health, Vec<String>)> {
     }
 }
 
+/// A check's findings as one JSON object (what `dfr doctor --json` prints): the workspace,
+/// whether it is healthy, the health's counts, problems and work in progress, and the repairs.
+pub fn to_json(root: &Path, health: &Health, repaired: &[String]) -> Value {
+    json!({
+        "workspace": root.display().to_string(),
+        "healthy": health.problems.is_empty(),
+        "integrity": health.integrity,
+        "datasets_checked": health.datasets_checked,
+        "run_files_checked": health.run_files_checked,
+        "runs_checked": health.runs_checked,
+        "problems": health.problems,
+        "in_progress": health.in_progress,
+        "repaired": repaired,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,5 +67,10 @@ mod tests {
         let (health, repaired) = check(dir.path(), true).await.expect("checked");
         assert!(health.problems.is_empty(), "{:?}", health.problems);
         assert!(repaired.is_empty());
+        let report = to_json(dir.path(), &health, &repaired);
+        assert_eq!(
+            (report["healthy"].as_bool(), report["integrity"][0].as_str()),
+            (Some(true), Some("ok"))
+        );
     }
 }

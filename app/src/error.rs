@@ -97,6 +97,25 @@ impl From<String> for AppError {
     }
 }
 
+/// An error and its causes in one line, `error: cause: cause`, each cause shown only if the
+/// message so far does not already say it (a library error often repeats its source's message):
+/// how every front end words a failure.
+pub fn message(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = String::new();
+    let mut cause = Some(error);
+    while let Some(e) = cause {
+        let part = e.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+        cause = e.source();
+    }
+    text
+}
+
 /// Adds what was being done to an error (or to a missing value), as the message's prefix.
 pub trait Context<T> {
     /// `context: error`.
@@ -152,5 +171,17 @@ mod tests {
         assert!(std::error::Error::source(&e).is_some());
         let none: Option<u8> = None;
         assert_eq!(none.context("no run 9").expect_err("an error").to_string(), "no run 9");
+    }
+
+    #[test]
+    fn a_message_says_each_cause_once() {
+        let failed: std::result::Result<(), std::io::Error> =
+            Err(std::io::Error::other("disk full"));
+        let e = failed.context("run 4 failed").expect_err("an error");
+        assert_eq!(message(&e), "run 4 failed: disk full", "the cause is in the message once");
+        let io = std::io::Error::other(AppError::invalid("bad header"));
+        let wrapped =
+            AppError::Context { context: "reading x.csv".into(), source: Box::new(io.into()) };
+        assert_eq!(message(&wrapped), "reading x.csv: bad header");
     }
 }

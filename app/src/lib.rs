@@ -27,6 +27,7 @@ pub mod runs;
 pub mod stage;
 pub mod statistics;
 pub mod study;
+pub mod study_run;
 pub mod trends;
 pub mod watch;
 pub mod watch_session;

@@ -431,6 +431,17 @@ pub fn check_json(file: &PipelineFile, resolved: &ResolvedPipeline, objects: usi
     })
 }
 
+/// How a pipeline splits its dataset, in words (what a plan shows of it).
+pub fn split_description(split: &SplitSpec) -> String {
+    match split {
+        SplitSpec::AllTrain => "no split (every object is train)".to_string(),
+        SplitSpec::Dataset => "the dataset's own split".to_string(),
+        SplitSpec::Stratified { test_share, seed } => {
+            format!("stratified split (test share {test_share}, seed {seed})")
+        }
+    }
+}
+
 /// A step as the run's outputs list it: the plugin's name, or the host's pivot.
 fn step_name(step: &Step) -> String {
     match step {
@@ -520,6 +531,14 @@ mod tests {
         assert_eq!(e.objects, 2);
         assert_eq!(e.accuracy, 0.5);
         assert_eq!(e.boundary_01, 0.5);
+    }
+
+    #[test]
+    fn each_split_is_said_in_words() {
+        let stratified = SplitSpec::Stratified { test_share: 0.25, seed: 3 };
+        assert_eq!(split_description(&stratified), "stratified split (test share 0.25, seed 3)");
+        assert_eq!(split_description(&SplitSpec::Dataset), "the dataset's own split");
+        assert!(split_description(&SplitSpec::AllTrain).starts_with("no split"));
     }
 
     #[test]

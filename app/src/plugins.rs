@@ -56,6 +56,16 @@ pub fn listing(found: &Discovery) -> Vec<Value> {
         .collect()
 }
 
+/// What a search turned up that a user should hear of beside the listing: each file refused
+/// (with why), then each plugin shadowed by an earlier one of the same name.
+pub fn warnings(found: &Discovery) -> Vec<String> {
+    let refused = found.refused.iter().map(ToString::to_string);
+    let shadowed = found.shadowed.iter().map(|s| {
+        format!("plugin '{}' at {} is shadowed by {}", s.name, s.path.display(), s.by.display())
+    });
+    refused.chain(shadowed).collect()
+}
+
 /// A plugin's parameters in one line, each `name=default` (or `name` when it has no default):
 /// what a listing shows of them.
 pub fn parameters_line(metadata: &dfr_plugin_sdk::PluginMetadata) -> String {

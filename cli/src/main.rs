@@ -138,7 +138,7 @@ fn main() -> ExitCode {
     match runtime.block_on(run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            logging::error(format_args!("{}", error_chain(&e)));
+            logging::error(format_args!("{}", dfr_app::error::message(e.as_ref())));
             ExitCode::FAILURE
         }
     }
@@ -171,19 +171,4 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(dfr_host::plugin_host::isolated::serve(std::io::stdin(), std::io::stdout().lock())?)
         }
     }
-}
-
-/// The error and its causes, each cause shown only if the message so far does not already say it.
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let part = cause.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-    }
-    text
 }

@@ -36,48 +36,28 @@ pub fn suspend<R>(write: impl FnOnce() -> R) -> R {
     }
 }
 
-/// A spinner with a message, for work whose size is unknown.
-pub fn spinner(message: impl Into<String>) -> ProgressBar {
-    let bar = on_stderr(None);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-    );
-    bar.set_message(message.into());
-    bar.enable_steady_tick(Duration::from_millis(120));
-    bar
-}
-
-/// A bar counting `total` units of work (fits, repetitions) done in any order, each taking
-/// seconds: it ticks between them so that the elapsed time and the ETA stay current.
-pub fn counter(message: impl Into<String>, total: usize, unit: &str) -> ProgressBar {
-    let bar = on_stderr(Some(total as u64));
-    let template =
-        format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{elapsed}}, {{eta}} left)");
-    bar.set_style(
-        ProgressStyle::with_template(&template)
-            .map(|s| s.progress_chars("=> "))
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.set_message(message.into());
-    bar.enable_steady_tick(Duration::from_millis(500));
-    bar
-}
-
-/// A bar counting objects, for work whose size is known (or a counter when it is not).
-pub fn objects(message: impl Into<String>, total: Option<usize>) -> ProgressBar {
-    let bar = on_stderr(total.map(|t| t as u64));
-    let template = if total.is_some() {
-        "{msg} [{bar:40}] {pos}/{len} objects ({per_sec}, {eta} left)"
-    } else {
-        "{spinner} {msg} {pos} objects ({per_sec})"
+/// A bar for `what`: counting `total` units when the size is known (objects with their rate;
+/// other units, each taking seconds, with a steady tick so that the elapsed time and the ETA
+/// stay current), else a counter of objects or a spinner.
+fn bar(what: &str, total: Option<u64>, unit: &str) -> ProgressBar {
+    let bar = on_stderr(total);
+    let (template, tick) = match (total, unit) {
+        (Some(_), "objects") => {
+            ("{msg} [{bar:40}] {pos}/{len} objects ({per_sec}, {eta} left)".into(), None)
+        }
+        (None, "objects") => ("{spinner} {msg} {pos} objects ({per_sec})".into(), None),
+        (Some(_), unit) => (
+            format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{elapsed}}, {{eta}} left)"),
+            Some(500),
+        ),
+        (None, _) => ("{spinner} {msg} ({elapsed})".to_string(), Some(120)),
     };
-    bar.set_style(
-        ProgressStyle::with_template(template)
-            .map(|s| s.progress_chars("=> "))
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.set_message(message.into());
+    let style = ProgressStyle::with_template(&template).map(|s| s.progress_chars("=> "));
+    bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
+    bar.set_message(what.to_string());
+    if let Some(ms) = tick {
+        bar.enable_steady_tick(Duration::from_millis(ms));
+    }
     bar
 }
 
@@ -90,12 +70,7 @@ pub struct Bars {
 
 impl dfr_app::Progress for Bars {
     fn start(&self, what: &str, total: Option<u64>, unit: &str) {
-        let bar = match (total, unit) {
-            (Some(n), "objects") => objects(what, Some(n as usize)),
-            (None, "objects") => objects(what, None),
-            (Some(n), unit) => counter(what, n as usize, unit),
-            (None, _) => spinner(what),
-        };
+        let bar = bar(what, total, unit);
         if let Ok(mut current) = self.current.lock()
             && let Some(old) = current.replace(bar)
         {

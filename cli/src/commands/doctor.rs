@@ -7,7 +7,6 @@
 
 use anyhow::bail;
 use clap::Args;
-use serde_json::json;
 
 use super::Context;
 use crate::output;
@@ -29,17 +28,7 @@ pub async fn run(ctx: &Context, args: DoctorArgs) -> anyhow::Result<()> {
     let (health, repaired) = dfr_app::doctor::check(&ctx.workspace, args.fix).await?;
     let problems = health.problems.len();
     if args.json {
-        output::json(&json!({
-            "workspace": ctx.workspace.display().to_string(),
-            "healthy": problems == 0,
-            "integrity": health.integrity,
-            "datasets_checked": health.datasets_checked,
-            "run_files_checked": health.run_files_checked,
-            "runs_checked": health.runs_checked,
-            "problems": health.problems,
-            "in_progress": health.in_progress,
-            "repaired": repaired,
-        }))?;
+        output::json(&dfr_app::doctor::to_json(&ctx.workspace, &health, &repaired))?;
     } else {
         println!(
             "workspace {}: catalog integrity {}; {} dataset file(s), {} run(s) and {} run file(s) \

@@ -5,9 +5,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::comparison::{against_first, class_accuracy_rows};
+use dfr_app::comparison::{against_first, caption, class_accuracy_rows, friedman_line};
 use dfr_app::statistics::Friedman;
-use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, run_study_with, table_rows};
+use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, table_rows};
+use dfr_app::study_run::run_at;
 use dfr_host::plugin_host::Discovery;
 
 use super::Context;
@@ -89,25 +90,20 @@ pub async fn study(
     json: bool,
     report: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let first = request.datasets.first().map_or("", String::as_str);
-    let ws = ctx.workspace_holding(format!("no dataset named '{first}'")).await?;
     let mut show = |study: &Study| {
         if !json {
             print_study(study);
         }
     };
-    let studies =
-        run_study_with(&ws, plugins, request, protocol, &Bars::default(), &mut show).await;
-    ws.close().await;
-    let studies = studies?;
+    let (root, bars) = (&ctx.workspace, Bars::default());
+    let studies = run_at(root, plugins, request, protocol, report, &bars, &mut show).await?;
     if !json && let Some(f) = &studies.ranking {
         print_ranking(f, &studies.methods, studies.studies.len());
     }
-    if let Some(dir) = report {
-        dfr_app::report::write(dir, &studies)?;
-        if !json {
-            println!("wrote the report to {}", dir.display());
-        }
+    if let Some(dir) = report
+        && !json
+    {
+        println!("wrote the report to {}", dir.display());
     }
     if json {
         return output::json(&studies.to_json());
@@ -118,26 +114,7 @@ pub async fn study(
 /// Prints a study: the Table I analogue, per-class accuracy and the t-tests against the first
 /// method (Weka's Experimenter's layout: v better, * worse at p < 0.05).
 fn print_study(study: &Study) {
-    let total = (study.sizes.0 + study.sizes.1).max(1) as f64;
-    if let Protocol::Cv { folds } = study.protocol {
-        println!(
-            "{}: stratified {folds}-fold cross-validation ({} train, {} test objects in fold 0; \
-             mean ± sd over the folds), {:.1} s",
-            study.dataset, study.sizes.0, study.sizes.1, study.seconds
-        );
-    } else {
-        println!(
-            "{}: {} repetitions of a stratified {:.0} % / {:.0} % split ({} train, {} test objects; \
-         mean ± sd on the test part), {:.1} s",
-            study.dataset,
-            study.reps,
-            100.0 * study.sizes.0 as f64 / total,
-            100.0 * study.sizes.1 as f64 / total,
-            study.sizes.0,
-            study.sizes.1,
-            study.seconds
-        );
-    }
+    println!("{}", caption(study));
     let mut table = output::table(TABLE_HEADER);
     for row in table_rows(study) {
         table.add_row(row);
@@ -173,14 +150,5 @@ fn print_ranking(f: &Friedman, methods: &[String], datasets: usize) {
         table.add_row(vec![set.clone(), format!("{rank:.2}")]);
     }
     println!("ranks by mean accuracy across {datasets} datasets (1 is best)\n{table}");
-    println!(
-        "Friedman χ² = {:.3} (p = {:.4}), Iman–Davenport F = {:.3} (p = {:.4}); Nemenyi critical \
-         difference at α = 0.05: {}",
-        f.chi_square,
-        f.p_chi_square,
-        f.f,
-        f.p_f,
-        f.critical_difference
-            .map_or("n/a (more than 10 feature sets)".into(), |cd| format!("{cd:.3}"))
-    );
+    println!("{}", friedman_line(f));
 }

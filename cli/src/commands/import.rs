@@ -49,13 +49,21 @@ pub struct ImportArgs {
     /// Replace a dataset of the same name that holds other content.
     #[arg(long)]
     replace: bool,
-    /// Declare a sensor discrete, optionally with its states in order: NAME or NAME:s1,s2,…
+    #[command(flatten)]
+    columns: Columns,
+}
+
+/// How a file's columns are read (`dfr import`, `dfr predict`).
+#[derive(Debug, Args)]
+pub struct Columns {
+    /// Declare a sensor discrete (its values read as states, numbers too, e.g. a 0/1 gripper),
+    /// optionally with its states in order: NAME or NAME:s1,s2,…
     #[arg(long, value_name = "NAME[:STATES]", value_parser = DiscreteDeclaration::parse)]
     discrete: Vec<DiscreteDeclaration>,
     /// The column holding object ids (long CSV and Parquet).
     #[arg(long, default_value = "object_id")]
     id_column: String,
-    /// The column holding class labels.
+    /// The column holding class labels (`dfr predict`: read when present).
     #[arg(long, default_value = "label")]
     label_column: String,
     /// The column holding reading times.
@@ -66,6 +74,21 @@ pub struct ImportArgs {
     split_column: String,
 }
 
+impl Columns {
+    /// The import options of these columns; `label_optional`: whether an object may lack its
+    /// class (new recordings to classify) or not (a dataset, for classifying).
+    pub fn options(self, label_optional: bool) -> ImportOptions {
+        ImportOptions {
+            id_column: self.id_column,
+            label_column: self.label_column,
+            label_optional,
+            time_column: self.time_column,
+            split_column: self.split_column,
+            discrete: self.discrete,
+        }
+    }
+}
+
 /// Imports the file through `dfr_app::datasets` and tells what it did.
 pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
     let request = ImportRequest {
@@ -73,15 +96,7 @@ pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
         name: args.name,
         format: args.format.map(Format::from),
         replace: args.replace,
-        options: ImportOptions {
-            id_column: args.id_column,
-            label_column: args.label_column,
-            // A dataset is for classifying: every object needs its class.
-            label_optional: false,
-            time_column: args.time_column,
-            split_column: args.split_column,
-            discrete: args.discrete,
-        },
+        options: args.columns.options(false),
     };
     report(&datasets::import_file(&ctx.workspace, &request, &Bars::default()).await?);
     Ok(())

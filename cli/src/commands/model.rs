@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use clap::Args;
 use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec};
 use dfr_app::model::{PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train};
-use dfr_core::sources::{DiscreteDeclaration, ImportOptions};
 use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::json;
@@ -119,22 +118,8 @@ pub struct PredictArgs {
     /// The file's format (default: from its extension).
     #[arg(long, value_enum)]
     format: Option<super::import::FormatArg>,
-    /// Read a sensor's values as states (numbers too, e.g. a 0/1 gripper), as `dfr import
-    /// --discrete` does: NAME or NAME:s1,s2,…
-    #[arg(long, value_name = "NAME[:STATES]", value_parser = DiscreteDeclaration::parse)]
-    discrete: Vec<DiscreteDeclaration>,
-    /// The column holding object ids (long CSV and Parquet).
-    #[arg(long, default_value = "object_id")]
-    id_column: String,
-    /// The column holding class labels, read when present.
-    #[arg(long, default_value = "label")]
-    label_column: String,
-    /// The column holding reading times.
-    #[arg(long, default_value = "t")]
-    time_column: String,
-    /// The column holding the split (train/test), read when present.
-    #[arg(long, default_value = "split")]
-    split_column: String,
+    #[command(flatten)]
+    columns: super::import::Columns,
     /// Print a JSON array instead of a table.
     #[arg(long)]
     json: bool,
@@ -180,14 +165,7 @@ pub async fn predict_command(ctx: &Context, args: PredictArgs) -> anyhow::Result
         model: args.model.clone(),
         file: args.file.clone(),
         format: args.format.map(Into::into),
-        options: ImportOptions {
-            id_column: args.id_column,
-            label_column: args.label_column,
-            time_column: args.time_column,
-            split_column: args.split_column,
-            label_optional: true,
-            discrete: args.discrete,
-        },
+        options: args.columns.options(true),
     };
     let plugins = ctx.discover_plugins();
     let predicted = predict(&plugins, &request, &Bars::default())?;

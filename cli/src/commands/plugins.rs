@@ -111,16 +111,8 @@ pub async fn run(ctx: &Context, args: PluginsArgs) -> anyhow::Result<()> {
 
 fn list(ctx: &Context, json_out: bool) -> anyhow::Result<()> {
     let found = ctx.discover_plugins();
-    for refused in &found.refused {
-        eprintln!("warning: {refused}");
-    }
-    for s in &found.shadowed {
-        eprintln!(
-            "warning: plugin '{}' at {} is shadowed by {}",
-            s.name,
-            s.path.display(),
-            s.by.display()
-        );
+    for warning in dfr_app::plugins::warnings(&found) {
+        eprintln!("warning: {warning}");
     }
     if json_out {
         return output::json(&dfr_app::plugins::listing(&found));

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::pipeline_run::{PipelineRun, RunOutcome, RunRequest, run_file};
-use dfr_host::pipeline_file::{PipelineFile, SplitSpec};
+use dfr_app::pipeline_run::{PipelineRun, RunOutcome, RunRequest, run_file, split_description};
+use dfr_host::pipeline_file::PipelineFile;
 use serde_json::Value;
 
 use super::Context;
@@ -62,37 +62,33 @@ pub async fn run(ctx: &Context, args: RunArgs) -> anyhow::Result<()> {
     }
 }
 
+/// A plan's or a run's steps, `a → b → c`.
+fn steps(steps: &Value) -> String {
+    let names: Vec<&str> =
+        steps.as_array().into_iter().flatten().filter_map(Value::as_str).collect();
+    names.join(" → ")
+}
+
 fn print_check(file: &PipelineFile, plan: &Value) {
-    let steps: Vec<&str> =
-        plan["steps"].as_array().into_iter().flatten().filter_map(Value::as_str).collect();
     println!(
         "{}: valid — dataset '{}' ({} objects), {}; {} → {} tables (not run: --check)",
         file.path().display(),
         file.dataset(),
         plan["objects"],
-        match file.split() {
-            SplitSpec::AllTrain => "no split (every object is train)".to_string(),
-            SplitSpec::Dataset => "the dataset's own split".to_string(),
-            SplitSpec::Stratified { test_share, seed } => {
-                format!("stratified split (test share {test_share}, seed {seed})")
-            }
-        },
-        steps.join(" → "),
+        split_description(file.split()),
+        steps(&plan["steps"]),
         plan["output"].as_str().unwrap_or("?")
     );
 }
 
 fn print_report(run: &PipelineRun, file: &PipelineFile) {
     let report = &run.report;
-    let steps = report["outputs"]["steps"]
-        .as_array()
-        .map(|s| s.iter().filter_map(Value::as_str).collect::<Vec<_>>().join(" → "))
-        .unwrap_or_default();
     println!(
-        "run {}: {} on '{}' ({steps}) → {} rows of {} ({} objects) in {:.2} s",
+        "run {}: {} on '{}' ({}) → {} rows of {} ({} objects) in {:.2} s",
         report["run"],
         file.path().display(),
         file.dataset(),
+        steps(&report["outputs"]["steps"]),
         run.rows,
         report["outputs"]["kind"].as_str().unwrap_or("?"),
         run.objects,
