@@ -1,0 +1,32 @@
+"""dfr: differential ratios (dFr) for robot sensor time series, from Python.
+
+The package calls dfr's application library, the one the ``dfr`` command-line tool calls, so
+its numbers are the CLI's:
+
+>>> import dfr
+>>> ws = dfr.Workspace("work")
+>>> ws.simulate_mira()                      # or ws.import_frame(df, name="robot")
+>>> run = ws.mine("mira")
+>>> run.trends(peak_at=6, class_="lift").to_pandas()
+
+Tables (:class:`Table`) are Arrow record batches handed over through the Arrow PyCapsule
+interface, so ``pyarrow.table(t)``, ``polars.DataFrame(t)`` and ``t.to_pandas()`` read them
+without copying; no DataFrame library is required. :class:`DfrTransformer` is a scikit-learn
+transformer on 3-D arrays (objects × sensors × readings). Errors raise :class:`DfrError` with
+the CLI's message. See docs/python.md.
+"""
+
+from dfr._native import DfrError
+from dfr._table import Table
+from dfr._workspace import Figure, Run, StudyResults, Workspace
+from dfr.transformer import DfrTransformer
+
+__all__ = [
+    "DfrError",
+    "DfrTransformer",
+    "Figure",
+    "Run",
+    "StudyResults",
+    "Table",
+    "Workspace",
+]
