@@ -102,6 +102,25 @@ pub async fn explore(root: &Path, run: i64, out: &Path) -> Result<Explored> {
     Ok(Explored { queries, sql, columns, rows, figures })
 }
 
+/// The title of the demo's first step: what is simulated (the recordings per action are
+/// [`SIMULATION`]'s).
+pub fn simulation_title() -> String {
+    format!(
+        "simulating the MIRA robot (14 actions × {} recordings, 12 sensors) and importing it",
+        SIMULATION.reps
+    )
+}
+
+/// The title of the demo's mining step, with the T the normaliser plugin declares (what
+/// [`mine_dataset`] mines with), so that the title never says another T than is used.
+pub fn mining_title(plugins: &Discovery) -> Result<String> {
+    let options = FeatureOptions::resolve(plugins, None, None, None)?;
+    Ok(format!(
+        "mining every sensor pair's dFr trends (normalised on the whole dataset, T = {})",
+        options.timepoints
+    ))
+}
+
 /// The title of the demo's study step: `reps` splits, an MLP per feature set, and with early
 /// stopping (`tol` above 0) how to run the paper's protocol instead.
 pub fn study_title(reps: u64, tol: f64) -> String {
@@ -272,6 +291,9 @@ mod tests {
         assert!(steps.iter().any(|(c, _)| c == "dfr experiment mira --reps 10 --tol 0"));
         assert!(next_steps(4, 0.0).iter().any(|(c, _)| c == "dfr experiment mira --reps 10"));
         assert!(study_title(3, 1e-5).contains("tol 0.00001; `--reps 10 --tol 0`"));
+        assert!(simulation_title().contains("14 actions × 20 recordings"));
+        let none = Discovery::search(&[]);
+        assert!(mining_title(&none).is_err(), "no T without the normaliser's declaration");
         assert!(!study_title(10, 0.0).contains("tol"), "{}", study_title(10, 0.0));
     }
 

@@ -46,13 +46,13 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     let root = &ctx.workspace;
     demo::prepare_folder(&args.out, root)?;
 
-    step(1, "simulating the MIRA robot (14 actions × 20 recordings, 12 sensors) and importing it");
+    step(1, &demo::simulation_title());
     let mira = demo::SIMULATION;
     let bars = Bars::default();
     import::report(&datasets::simulate_mira(root, mira, demo::DATASET, false, &bars).await?);
 
-    step(2, "mining every sensor pair's dFr trends (normalised on the whole dataset, T = 10)");
     let plugins = ctx.discover_plugins();
+    step(2, &demo::mining_title(&plugins)?);
     let (run, m) = demo::mine_dataset(root, &plugins, &bars).await?;
     println!(
         "run {run}: mined {} objects × {} pairs × {} time points of 'mira' → {} dFr values ({} ratios) in {:.2} s",
