@@ -97,6 +97,21 @@ pub async fn train(
     Ok(Trained { eval: fitted.eval, description })
 }
 
+/// [`train`] on the workspace at `root`, opened for it and closed after (a missing catalog
+/// said as the dataset missing).
+pub async fn train_at(
+    root: &Path,
+    plugins: &Discovery,
+    request: &TrainRequest,
+    progress: &dyn Progress,
+) -> Result<Trained> {
+    let missing = format!("no dataset named '{}'", request.dataset);
+    let ws = crate::workspace::holding(root, missing).await?;
+    let trained = train(&ws, plugins, request, progress).await;
+    ws.close().await;
+    trained
+}
+
 fn write_model(path: &Path, model: &SavedModel) -> Result<()> {
     let cannot = || format!("cannot write {}", path.display());
     let temp = AtomicFile::create(path).with_context(cannot)?;
@@ -328,6 +343,34 @@ mod tests {
         let e = single(two).expect_err("a model has one");
         assert!(e.to_string().contains("one classifier (got 2)"), "{e}");
         assert!(classifiers_given(&[], &["epochs".into()], json!({})).is_err());
+    }
+
+    #[tokio::test]
+    async fn training_in_a_folder_with_no_catalog_names_the_dataset_and_saves_nothing() {
+        let dir = tempfile::tempdir().expect("a temp dir");
+        let model = dir.path().join("m.json");
+        let request = TrainRequest {
+            dataset: "bm".into(),
+            fit: FitSpec {
+                features: crate::features::Features::parse("raw").expect("a stock set"),
+                options: crate::features::FeatureOptions {
+                    timepoints: 10,
+                    resample: "pick".into(),
+                    theta: None,
+                },
+                classifier: Classifier::named(DEFAULT_CLASSIFIER),
+                hidden: None,
+                seed: 0,
+            },
+            test_share: 0.25,
+            model: model.clone(),
+        };
+        let none = Discovery::search(&[]);
+        let e = train_at(dir.path(), &none, &request, &crate::progress::NoProgress)
+            .await
+            .expect_err("no catalog");
+        assert!(e.to_string().starts_with("no dataset named 'bm': workspace"), "{e}");
+        assert!(!model.exists() && !dir.path().join("catalog.sqlite").exists());
     }
 
     #[test]

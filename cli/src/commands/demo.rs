@@ -80,9 +80,7 @@ pub async fn run(ctx: &Context, args: DemoArgs) -> anyhow::Result<()> {
     experiment::study(ctx, &plugins, &study, Protocol::Holdout, false, Some(&report)).await?;
 
     let mut paper = output::table(demo::PAPER_HEADER);
-    for row in demo::PAPER_ROWS {
-        paper.add_row(row);
-    }
+    paper.add_rows(demo::PAPER_ROWS);
     println!("\nthe paper's Table I, for comparison (real MIRA recordings, test data)\n{paper}");
     println!(
         "the simulator is not the paper's robot: compare the ranking and the gap between \

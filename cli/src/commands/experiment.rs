@@ -116,15 +116,11 @@ pub async fn study(
 fn print_study(study: &Study) {
     println!("{}", caption(study));
     let mut table = output::table(TABLE_HEADER);
-    for row in table_rows(study) {
-        table.add_row(row);
-    }
+    table.add_rows(table_rows(study));
     println!("{table}");
     let (header, rows) = class_accuracy_rows(study, 0);
     let mut classes = output::table(header);
-    for row in rows {
-        classes.add_row(row);
-    }
+    classes.add_rows(rows);
     println!("accuracy per class (%)\n{classes}");
     let versus = against_first(study);
     if let Some(base) = study.methods.first() {

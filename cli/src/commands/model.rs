@@ -6,7 +6,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec};
-use dfr_app::model::{PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train};
+use dfr_app::model::{
+    PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train_at,
+};
 use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::json;
@@ -143,10 +145,7 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
         test_share: args.test_share,
         model: args.model.clone(),
     };
-    let ws = ctx.workspace_holding(format!("no dataset named '{}'", args.dataset)).await?;
-    let trained = train(&ws, &plugins, &request, &Bars::default()).await;
-    ws.close().await;
-    let trained = trained?;
+    let trained = train_at(&ctx.workspace, &plugins, &request, &Bars::default()).await?;
     if args.json {
         let mut report = trained.description;
         report["model"] = json!(args.model.display().to_string());
