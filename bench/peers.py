@@ -13,6 +13,9 @@ Items (issue #7; docs/performance.md has the last figures and what each one meas
   b  the same panels through `dfr mine` as a whole process (after `dfr import`), against a
      Python script doing the same work (read, min-max, dFr, the trends and their summaries
      written to Parquet), with each process's peak memory;
+  k  the same panels through `dfr mine` beside a compact numpy peer (read, resample, min-max on
+     the whole dataset, dFr of every pair, one row per object with its values in a fixed-size
+     list column), three alternating runs each, medians, with the bytes written per value;
   m  `dfr mine` on a 1 000 000-object panel: peak memory (and against the 100 000-object run);
   c  PCA and the MLP on the BasicMotions and MIRA feature sets with the paper's architectures:
      scikit-learn's PCA and MLPClassifier against dfr's (the `peer` bench programs of
@@ -306,6 +309,99 @@ def mine_peer(args):
         )
     writer.close()
     pq.write_table(pa.concat_tables(summaries), args.out + ".summaries.parquet", compression="zstd")
+
+
+def mine_compact_peer(args):
+    """The compact Python peer of `dfr mine` (item k, issue #17): reads the long Parquet panel,
+    resamples every object to T points by picking round(linspace(0, L-1, T)), min-max scales
+    every sensor over all objects (`--normalise whole`), mines every pair and writes one row per
+    object (object_id, label, and its (T-1) x pairs dFr values, t-major, in one fixed-size list
+    column of float64), zstd, chunk by chunk."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    t_out = args.timepoints
+    table = pq.read_table(args.file)
+    sensors = [c for c in table.column_names if c not in ("object_id", "label", "split", "t")]
+    ids = table["object_id"].combine_chunks()
+    # Objects are contiguous (as dfr import stores them): their starts and lengths.
+    change = np.flatnonzero(pc.not_equal(ids[1:], ids[:-1]).to_numpy(zero_copy_only=False)) + 1
+    starts = np.concatenate([[0], change])
+    lengths = np.diff(np.concatenate([starts, [len(ids)]]))
+    picks = np.rint(np.linspace(0, 1, t_out)[None, :] * (lengths[:, None] - 1)).astype(np.int64)
+    rows = (starts[:, None] + picks).reshape(-1)
+    x = np.stack([table[c].to_numpy()[rows] for c in sensors], axis=1)
+    n, v = len(starts), len(sensors)
+    x = x.reshape(n, t_out, v)
+    lo, hi = np.nanmin(x, axis=(0, 1)), np.nanmax(x, axis=(0, 1))
+    span = np.where(hi > lo, hi - lo, 1.0)
+    x = np.where(hi > lo, np.clip((x - lo) / span, 0, 1), 0.0)
+    pairs = v * (v - 1) // 2
+    width = (t_out - 1) * pairs
+    object_ids = ids.take(pa.array(starts))
+    labels = table["label"].combine_chunks().take(pa.array(starts))
+    schema = pa.schema([("object_id", pa.string()), ("label", pa.string()),
+                        ("dfr", pa.list_(pa.float64(), width))])
+    chunk = max(1, 4_000_000 // width)
+    writer = pq.ParquetWriter(args.out, schema, compression="zstd")
+    for i in range(0, n, chunk):
+        c = x[i : i + chunk]
+        m = len(c)
+        y = np.empty((m, t_out - 1, pairs))
+        dfr_numpy(c, y, m)
+        values = pa.FixedSizeListArray.from_arrays(pa.array(y.reshape(-1)), width)
+        writer.write_table(pa.table({"object_id": object_ids[i : i + m],
+                                     "label": labels[i : i + m], "dfr": values}, schema=schema))
+    writer.close()
+
+
+def item_k(ctx, shapes):
+    """`dfr mine` as a whole process beside the compact peer (issue #17), three alternating runs
+    each (dfr with --force: it would otherwise reuse its run), medians; with the bytes each
+    writes (dfr: the run's folder and the catalog's growth)."""
+    import statistics
+
+    rows = []
+    for n, v, t in shapes:
+        name = f"{n}x{v}x{t}"
+        parquet = ctx.panels.get(name)
+        if parquet is None:
+            import numpy as np
+
+            parquet = ctx.work / f"panel{name}.parquet"
+            write_panel_parquet(np.random.default_rng(0).random((n, t, v)), parquet)
+        dataset = f"compact{name}"
+        ctx.dfr.measured("import", parquet, "--name", dataset)
+        catalog = ctx.work / "workspace" / "catalog.sqlite"
+        out = ctx.work / f"peer-compact{name}.parquet"
+        dfr_times, peer_times, written, rss = [], [], [], []
+        for _ in range(3):
+            before = catalog.stat().st_size
+            secs, mem, text = ctx.dfr.measured("mine", dataset, "--timepoints", t, "--json",
+                                               "--force")
+            report = json.loads(text)
+            run_dir = ctx.work / "workspace" / "runs" / str(report["run"])
+            files = sum(f.stat().st_size for f in run_dir.iterdir())
+            written.append((files + catalog.stat().st_size - before) / report["dfr_values"])
+            dfr_times.append(secs)
+            rss.append(mem)
+            forget_runs(ctx)
+            psecs, _, _ = run_measured([sys.executable, __file__, "mine-compact-peer", "--file",
+                                        parquet, "--out", out, "--timepoints", t])
+            peer_times.append(psecs)
+            peer_bytes = out.stat().st_size
+            out.unlink(missing_ok=True)
+        values = report["dfr_values"]
+        rows.append(
+            row(f"k  dfr mine {name} ({values / 1e6:.1f} M values) beside the compact peer, "
+                "whole process, median of 3 alternating", statistics.median(dfr_times),
+                statistics.median(peer_times),
+                f"dfr writes {statistics.median(written):.2f} bytes a value, the peer "
+                f"{peer_bytes / values:.2f}; peak memory dfr {max(rss):.0f} MiB")
+        )
+    return rows
 
 
 def item_b(ctx, shapes):
@@ -1002,6 +1098,10 @@ def main():
     p.add_argument("--features", default=",".join(STUDY_SETS))
     p.add_argument("--classifiers", default="mlp")
     p.add_argument("--jobs", type=int, default=2)
+    p = sub.add_parser("mine-compact-peer")
+    p.add_argument("--file", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--timepoints", type=int, default=10)
     p = sub.add_parser("experiment-peer")
     p.add_argument("--file", required=True)
     p.add_argument("--reps", type=int, default=10)
@@ -1020,6 +1120,8 @@ def main():
     args = parser.parse_args()
     if args.command == "mine-peer":
         return mine_peer(args)
+    if args.command == "mine-compact-peer":
+        return mine_compact_peer(args)
     if args.command == "experiment-peer":
         return experiment_peer(args)
     if args.command == "study-peer":
@@ -1056,6 +1158,7 @@ def main():
     steps = [
         ("a", lambda: item_a(ctx, shapes)),
         ("b", lambda: item_b(ctx, mine_shapes)),
+        ("k", lambda: item_k(ctx, mine_shapes)),
         ("m", lambda: item_m(ctx, args.big_objects)),
         ("c", lambda: item_c(ctx)),
         ("d", lambda: item_d(ctx)),

@@ -26,8 +26,8 @@ use dfr_host::pipeline::{FittedChain, ModelSchema, SavedModel, SavedStep, StageS
 use dfr_host::plugin_host::{Discovery, FoundPlugin, PluginLibrary, SearchOrigin};
 use dfr_plugin_sdk::{BatchReader, TableKind, parse_pair};
 use dfr_store::{
-    NewRun, RUN_CHAIN, StagedTable, SummaryWriter, Workspace, open_panel_file, stage_table_file,
-    write_table_file,
+    FileDigest, NewRun, RUN_CHAIN, StagedTable, SummaryWriter, Workspace, open_panel_file,
+    stage_table_file, write_table_file,
 };
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -431,7 +431,7 @@ pub async fn mine(
         &run,
         &mut chain,
         &source,
-        &Stored { dataset: &request.dataset, schema: &schema, out: request.out.as_deref() },
+        &Stored { ws, dataset: &request.dataset, schema: &schema, out: request.out.as_deref() },
         objects,
         pairs,
         progress,
@@ -680,6 +680,7 @@ const TRIM_EVERY_BATCHES: usize = 64;
 /// What a mining run keeps besides its summaries: the fitted chain (with the dataset's name
 /// and schema, to recompute the trends from) and, when asked, the trends in a user's file.
 struct Stored<'a> {
+    ws: &'a Workspace,
     dataset: &'a str,
     schema: &'a ModelSchema,
     out: Option<&'a Path>,
@@ -754,7 +755,7 @@ fn mine_into(
             }
         };
         let collector = {
-            let work = move || -> Result<(u64, Vec<ClassPairTrend>, f64)> {
+            let work = move || -> Result<(u64, Vec<ClassPairTrend>, FileDigest, f64)> {
                 let mut collector = TrendCollector::new(0.0, summaries);
                 let mut rows = 0u64;
                 for delivery in for_collector {
@@ -764,8 +765,8 @@ fn mine_into(
                     progress.advance(collector.objects());
                 }
                 let (summaries, classes) = collector.finish()?;
-                summaries.finish()?;
-                Ok((rows, classes, started.elapsed().as_secs_f64()))
+                let written = summaries.finish()?;
+                Ok((rows, classes, written.digest, started.elapsed().as_secs_f64()))
             };
             std::thread::Builder::new().name("trend-summaries".into()).spawn_scoped(scope, work)?
         };
@@ -811,7 +812,9 @@ fn mine_into(
         Ok((written, summarised))
     });
     progress.finish();
-    let (written, (rows, classes, summarised_seconds)) = outcome?;
+    let (written, (rows, classes, digest, summarised_seconds)) = outcome?;
+    // Recording the run takes the summaries' digest from their writer, not from a re-read.
+    stored.ws.remember_written(&summaries_file, digest);
     progress.step(&format!(
         "wrote {} ({rows} trend rows summarised, {}) and {} class-level trends in \
          {summarised_seconds:.2} s",

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use arrow::array::{Array, AsArray};
 use arrow::datatypes::{Float64Type, Int64Type};
 use dfr_core::trends::{ClassTrendBuilder, TrendSummary};
-use dfr_store::{TrendQuery, Workspace, open_panel_file};
+use dfr_store::{TrendQuery, Workspace};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -73,16 +73,6 @@ pub(crate) async fn run_trends(
 ) -> Result<TrendsByObject> {
     let trends = crate::mine::recomputed_trends(ws, run, Some(pairs), class).await?;
     collect_trends(trends, pairs, class)
-}
-
-/// Reads the trends of a stored trends table for the pairs wanted: (class, object, pair) →
-/// values by t.
-pub(crate) fn read_trends(
-    path: &Path,
-    pairs: &[(String, String)],
-    class: Option<&str>,
-) -> Result<TrendsByObject> {
-    collect_trends(Box::new(open_panel_file(path)?), pairs, class)
 }
 
 /// The trends of a trends table (`object_id, label, split, a, b, t, dfr`) for the pairs

@@ -570,6 +570,15 @@ impl Workspace {
         Ok(bytes)
     }
 
+    /// Notes that this process has just written `path` (a run's file) with `digest`, taken as
+    /// its bytes went out (the [`crate::ParallelParquetWriter`]'s): recording the run then
+    /// takes it instead of reading the file again (a file of another size is read).
+    pub fn remember_written(&self, path: &Path, digest: FileDigest) {
+        if let Ok(mut written) = self.written.lock() {
+            written.insert(path.to_path_buf(), digest);
+        }
+    }
+
     /// Forgets the digest recorded for run `id`'s file `path` (a file built again), in `tx`.
     pub(crate) async fn forget_run_file(
         &self,
@@ -601,8 +610,14 @@ impl Workspace {
             }
             let io = |source| StoreError::Io { path: path.clone(), source };
             let bytes = std::fs::metadata(&path).map_err(io)?.len();
-            let sha256 = dfr_core::digest::file_sha256(&path).map_err(io)?;
-            out.push((relative(self.root(), &path), FileDigest { sha256, bytes }));
+            let known = self.written.lock().ok().and_then(|mut w| w.remove(&path));
+            let digest = match known {
+                Some(digest) if digest.bytes == bytes => digest,
+                _ => {
+                    FileDigest { sha256: dfr_core::digest::file_sha256(&path).map_err(io)?, bytes }
+                }
+            };
+            out.push((relative(self.root(), &path), digest));
         }
         out.sort_by(|a, b| a.0.cmp(&b.0));
         Ok(out)

@@ -121,8 +121,10 @@ impl Default for SummaryLayout {
 }
 
 /// What [`SummaryWriter::finish`] wrote.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct WrittenSummaries {
+    /// The final file's SHA-256 and size, taken as it was written.
+    pub digest: crate::FileDigest,
     /// Rows (one per object and pair).
     pub rows: u64,
     /// Sorted runs spilled to temporary files and merged (0: sorted in memory).
@@ -500,8 +502,8 @@ impl SummaryWriter {
                 .buffer
                 .sorted_batches(&self.names)
                 .map(|b| b.and_then(|b| names.final_batch(b)).map_err(|e| arrow_error(&path, e)));
-            let row_groups = write_final(&path, &self.layout, batches)?;
-            return Ok(WrittenSummaries { rows: self.rows, spills: 0, row_groups });
+            let (row_groups, digest) = write_final(&path, &self.layout, batches)?;
+            return Ok(WrittenSummaries { digest, rows: self.rows, spills: 0, row_groups });
         }
         if self.buffer.len() > 0 {
             self.spill()?;
@@ -528,7 +530,7 @@ impl SummaryWriter {
             .map(|b| b.and_then(|b| names.final_batch(b).map_err(|e| arrow_error(&path, e))));
         // The merge and the final file's encoding (zstd, statistics) run on two threads.
         let layout = self.layout;
-        let row_groups = std::thread::scope(|scope| {
+        let (row_groups, digest) = std::thread::scope(|scope| {
             let (to_writer, batches) = std::sync::mpsc::sync_channel(2);
             let writer = scope.spawn(|| write_final(&path, &layout, batches.into_iter()));
             for batch in merged {
@@ -545,7 +547,7 @@ impl SummaryWriter {
                 })
             })
         })?;
-        Ok(WrittenSummaries { rows: self.rows, spills, row_groups })
+        Ok(WrittenSummaries { digest, rows: self.rows, spills, row_groups })
     }
 }
 
@@ -583,12 +585,13 @@ impl ObjectTrendSink for SummaryWriter {
     }
 }
 
-/// Writes sorted batches to `path` atomically with the final layout; returns the row groups.
+/// Writes sorted batches to `path` atomically with the final layout; returns the row groups
+/// and the file's digest.
 fn write_final(
     path: &Path,
     layout: &SummaryLayout,
     batches: impl Iterator<Item = Result<RecordBatch, StoreError>>,
-) -> Result<usize, StoreError> {
+) -> Result<(usize, crate::FileDigest), StoreError> {
     let io = |source| StoreError::Io { path: path.to_path_buf(), source };
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
@@ -599,9 +602,9 @@ fn write_final(
     for batch in batches {
         writer.write(&batch?).map_err(parquet_err)?;
     }
-    let (groups, _) = writer.close().map_err(parquet_err)?;
+    let (groups, digest) = writer.close().map_err(parquet_err)?;
     temp.commit().map_err(io)?;
-    Ok(groups.len())
+    Ok((groups.len(), digest))
 }
 
 /// One sorted run being merged: its reader, the batch it is in, and that batch's key

@@ -133,6 +133,9 @@ pub struct Workspace {
     pool: SqlitePool,
     /// The catalog's quick check, run before the first write (`Workspace::ensure_writable`).
     pub(crate) write_check: std::sync::OnceLock<Result<(), String>>,
+    /// Digests of run files this process has just written, taken as their bytes went out
+    /// ([`Workspace::remember_written`]), so that recording the run does not read them again.
+    pub(crate) written: std::sync::Mutex<std::collections::HashMap<PathBuf, crate::FileDigest>>,
 }
 
 /// Checks that `name` can name a dataset: it becomes part of a file name, so it may hold only
@@ -219,7 +222,12 @@ impl Workspace {
             .run(&pool)
             .await
             .map_err(|source| StoreError::Migrate { path: path.clone(), source })?;
-        Ok(Workspace { root: root.to_path_buf(), pool, write_check: Default::default() })
+        Ok(Workspace {
+            root: root.to_path_buf(),
+            pool,
+            write_check: Default::default(),
+            written: Default::default(),
+        })
     }
 
     /// The workspace folder.
