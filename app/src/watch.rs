@@ -559,19 +559,26 @@ pub fn watch(
     };
     let mut streams: HashMap<Option<String>, Stream> = HashMap::new();
     let mut fed = 0u64;
+    let mut bytes = Vec::new();
     loop {
-        line.clear();
-        let read =
-            input.read_line(&mut line).with_context(|| format!("cannot read {input_name}"))?;
+        bytes.clear();
+        let read = input
+            .read_until(b'\n', &mut bytes)
+            .with_context(|| format!("cannot read {input_name}"))?;
         if read == 0 {
             break;
         }
         number += 1;
         let arrived = Instant::now();
+        let Ok(line) = std::str::from_utf8(&bytes) else {
+            summary.skipped += 1;
+            skipped(&SkippedLine { line: number, message: "not UTF-8 text".to_string() });
+            continue;
+        };
         if line.trim().is_empty() {
             continue;
         }
-        let (id, reading) = match layout.parse(&line, &sensors) {
+        let (id, reading) = match layout.parse(line, &sensors) {
             Ok(parsed) => parsed,
             Err(message) => {
                 summary.skipped += 1;
