@@ -24,7 +24,6 @@ mod predict;
 mod reliability;
 mod run;
 mod runs;
-mod serve;
 mod simulate;
 mod study_protocols;
 mod trust;
