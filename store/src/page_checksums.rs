@@ -87,7 +87,8 @@ pub struct FileDigest {
 pub(crate) struct ChecksumSink<W> {
     inner: W,
     position: u64,
-    hasher: Sha256,
+    /// The SHA-256 of everything written (`None` for a temporary file nobody records).
+    hasher: Option<Sha256>,
     /// The current row group's bytes and where they start.
     kept: Option<(u64, Vec<u8>)>,
     blocks: Vec<Block>,
@@ -96,7 +97,9 @@ pub(crate) struct ChecksumSink<W> {
 impl<W: Write> Write for ChecksumSink<W> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.inner.write(buf)?;
-        self.hasher.update(&buf[..n]);
+        if let Some(hasher) = self.hasher.as_mut() {
+            hasher.update(&buf[..n]);
+        }
         if let Some((_, kept)) = self.kept.as_mut() {
             kept.extend_from_slice(&buf[..n]);
         }
@@ -110,8 +113,11 @@ impl<W: Write> Write for ChecksumSink<W> {
 }
 
 impl<W: Write> ChecksumSink<W> {
-    pub(crate) fn new(inner: W) -> Self {
-        ChecksumSink { inner, position: 0, hasher: Sha256::new(), kept: None, blocks: Vec::new() }
+    /// A sink that takes the file's SHA-256 as it goes when `digest` (the pages' checksums
+    /// always).
+    pub(crate) fn hashing(inner: W, digest: bool) -> Self {
+        let hasher = digest.then(Sha256::new);
+        ChecksumSink { inner, position: 0, hasher, kept: None, blocks: Vec::new() }
     }
 
     /// Starts keeping bytes: a row group begins here (the writer above is flushed).
@@ -167,10 +173,11 @@ impl<W: Write> ChecksumSink<W> {
         KeyValue::new(CHECKSUMS_KEY.to_string(), encode(&self.blocks))
     }
 
-    /// The underlying writer and the digest of everything written.
+    /// The underlying writer and the digest of everything written (an empty SHA-256 for a
+    /// sink made without one).
     pub(crate) fn finish(self) -> (W, FileDigest) {
-        let digest =
-            FileDigest { sha256: hex::encode(self.hasher.finalize()), bytes: self.position };
+        let sha256 = self.hasher.map(|h| hex::encode(h.finalize())).unwrap_or_default();
+        let digest = FileDigest { sha256, bytes: self.position };
         (self.inner, digest)
     }
 }

@@ -49,13 +49,28 @@ impl<W: Write + Send> std::fmt::Debug for ParallelParquetWriter<W> {
 impl<W: Write + Send> ParallelParquetWriter<W> {
     /// A writer of `schema`'s batches to `sink` with `props`.
     pub fn try_new(sink: W, schema: SchemaRef, props: WriterProperties) -> Result<Self> {
+        Self::with_digest(sink, schema, props, true)
+    }
+
+    /// As [`try_new`](Self::try_new), taking the file's SHA-256 as it is written only when
+    /// `digest` (a temporary file, such as the summaries' spill files, is never recorded: its
+    /// digest would be work thrown away; its pages' checksums are kept all the same).
+    pub fn with_digest(
+        sink: W,
+        schema: SchemaRef,
+        props: WriterProperties,
+        digest: bool,
+    ) -> Result<Self> {
         let max_rows =
             props.max_row_group_row_count().unwrap_or(DEFAULT_MAX_ROW_GROUP_ROW_COUNT).max(1);
         // ArrowWriter sets up the file (the Arrow schema in the key-value metadata, the Parquet
         // schema converted as it would) and hands over its low-level parts before writing.
-        let (file, factory) =
-            ArrowWriter::try_new(ChecksumSink::new(sink), Arc::clone(&schema), Some(props))?
-                .into_serialized_writer()?;
+        let (file, factory) = ArrowWriter::try_new(
+            ChecksumSink::hashing(sink, digest),
+            Arc::clone(&schema),
+            Some(props),
+        )?
+        .into_serialized_writer()?;
         Ok(ParallelParquetWriter {
             file,
             factory,

@@ -568,8 +568,9 @@ fn write_spill(
         .try_clone()
         .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
     let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
-    let mut writer = ParallelParquetWriter::try_new(file, spill_schema(), spill_properties())
-        .map_err(parquet_err)?;
+    let mut writer =
+        ParallelParquetWriter::with_digest(file, spill_schema(), spill_properties(), false)
+            .map_err(parquet_err)?;
     for batch in batches {
         writer.write(&batch?).map_err(parquet_err)?;
     }
