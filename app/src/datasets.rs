@@ -16,7 +16,7 @@ use dfr_store::{
 };
 use serde_json::{Value, json};
 
-use crate::error::{Result, bail};
+use crate::error::{Context as _, Result, bail};
 use crate::progress::Progress;
 
 /// What to import: a file, or standard input (`-`, then `format` is needed).
@@ -32,6 +32,17 @@ pub struct ImportRequest {
     pub replace: bool,
     /// The columns to read and the discrete sensors declared.
     pub options: ImportOptions,
+}
+
+/// Every input format, in the order a front end lists them.
+pub const FORMATS: [Format; 4] = [Format::Csv, Format::Parquet, Format::Ts, Format::Arff];
+
+/// The format named `name` ([`Format::name`]: `csv`, `parquet`, `ts`, `arff`).
+pub fn format_named(name: &str) -> Result<Format> {
+    FORMATS.into_iter().find(|f| f.name() == name).with_context(|| {
+        let names: Vec<&str> = FORMATS.iter().map(|f| f.name()).collect();
+        format!("unknown format '{name}' (formats: {})", names.join(", "))
+    })
 }
 
 /// How messages name an input: `stdin` for `-`.
@@ -233,6 +244,15 @@ mod tests {
                 discrete: Vec::new(),
             },
         }
+    }
+
+    #[test]
+    fn every_format_is_found_by_its_name_and_no_other() {
+        for f in FORMATS {
+            assert_eq!(format_named(f.name()).expect("a format"), f);
+        }
+        let e = format_named("xlsx").expect_err("not a format");
+        assert!(e.to_string().contains("formats: csv, parquet, ts, arff"), "{e}");
     }
 
     #[test]

@@ -2,37 +2,14 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, ValueEnum};
-use dfr_app::datasets::{self, ImportRequest};
+use clap::Args;
+use clap::builder::{PossibleValuesParser, TypedValueParser as _};
+use dfr_app::datasets::{self, FORMATS, ImportRequest, format_named};
 use dfr_core::sources::{DiscreteDeclaration, Format, ImportOptions};
 use dfr_store::ImportOutcome;
 
 use super::Context;
 use crate::progress::Bars;
-
-/// The formats `--format` names.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum FormatArg {
-    /// Long CSV: `object_id,label,t,<sensors…>`.
-    Csv,
-    /// Parquet in the long layout.
-    Parquet,
-    /// UEA/UCR `.ts`.
-    Ts,
-    /// Weka ARFF (flat or relational).
-    Arff,
-}
-
-impl From<FormatArg> for Format {
-    fn from(f: FormatArg) -> Self {
-        match f {
-            FormatArg::Csv => Format::Csv,
-            FormatArg::Parquet => Format::Parquet,
-            FormatArg::Ts => Format::Ts,
-            FormatArg::Arff => Format::Arff,
-        }
-    }
-}
 
 /// Options of `dfr import`.
 #[derive(Debug, Args)]
@@ -43,9 +20,6 @@ pub struct ImportArgs {
     /// The dataset's name (default: the file name without its extension).
     #[arg(long)]
     name: Option<String>,
-    /// The file's format (default: from its extension).
-    #[arg(long, value_enum)]
-    format: Option<FormatArg>,
     /// Replace a dataset of the same name that holds other content.
     #[arg(long)]
     replace: bool,
@@ -53,9 +27,15 @@ pub struct ImportArgs {
     columns: Columns,
 }
 
-/// How a file's columns are read (`dfr import`, `dfr predict`).
+/// How a file is read (`dfr import`, `dfr predict`): its format and its columns.
 #[derive(Debug, Args)]
 pub struct Columns {
+    /// The file's format: csv (long CSV, `object_id,label,t,<sensors…>`), parquet (the same
+    /// long layout), ts (UEA/UCR) or arff (Weka, flat or relational); default: from its
+    /// extension.
+    #[arg(long, value_parser = PossibleValuesParser::new(FORMATS.map(Format::name))
+        .try_map(|name| format_named(&name)))]
+    pub format: Option<Format>,
     /// Declare a sensor discrete (its values read as states, numbers too, e.g. a 0/1 gripper),
     /// optionally with its states in order: NAME or NAME:s1,s2,…
     #[arg(long, value_name = "NAME[:STATES]", value_parser = DiscreteDeclaration::parse)]
@@ -94,7 +74,7 @@ pub async fn run(ctx: &Context, args: ImportArgs) -> anyhow::Result<()> {
     let request = ImportRequest {
         file: args.file,
         name: args.name,
-        format: args.format.map(Format::from),
+        format: args.columns.format,
         replace: args.replace,
         options: args.columns.options(false),
     };

@@ -117,9 +117,6 @@ pub struct PredictArgs {
     /// and an empty label means unknown). Their sensors are matched to the model's by name, and
     /// a discrete sensor's states by name to the model's state order.
     file: PathBuf,
-    /// The file's format (default: from its extension).
-    #[arg(long, value_enum)]
-    format: Option<super::import::FormatArg>,
     #[command(flatten)]
     columns: super::import::Columns,
     /// Print a JSON array instead of a table.
@@ -163,7 +160,7 @@ pub async fn predict_command(ctx: &Context, args: PredictArgs) -> anyhow::Result
     let request = PredictRequest {
         model: args.model.clone(),
         file: args.file.clone(),
-        format: args.format.map(Into::into),
+        format: args.columns.format,
         options: args.columns.options(true),
     };
     let plugins = ctx.discover_plugins();
