@@ -24,6 +24,7 @@ mod predict;
 mod reliability;
 mod run;
 mod runs;
+mod serve;
 mod simulate;
 mod study_protocols;
 mod trust;

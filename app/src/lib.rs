@@ -11,6 +11,7 @@ pub mod datasets;
 pub mod demo;
 pub mod doctor;
 pub mod error;
+pub mod explore;
 pub mod feature_transform;
 pub mod features;
 pub mod figure;

@@ -72,6 +72,8 @@ enum Command {
     /// The paper's whole study on the embedded MIRA simulator, no download: simulate, import,
     /// mine, query, plot, then the comparative study's Table I beside the paper's.
     Demo(commands::demo::DemoArgs),
+    /// Explore the workspace's trends in the browser: a read-only web server on loopback.
+    Serve(commands::serve::ServeArgs),
     /// Check a workspace: catalog integrity, dataset files against their recorded checksums,
     /// runs' outputs, interrupted runs, orphans and leftovers (`--fix` repairs what it can).
     Doctor(commands::doctor::DoctorArgs),
@@ -165,6 +167,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plugins(args) => commands::plugins::run(&ctx, args).await,
         Command::Demo(args) => commands::demo::run(&ctx, args).await,
         Command::Doctor(args) => commands::doctor::run(&ctx, args).await,
+        Command::Serve(args) => commands::serve::run(&ctx, args).await,
         Command::Completions(args) => commands::completions::completions(Cli::command(), &args),
         Command::Man => commands::completions::man(Cli::command()),
         Command::PluginWorker => {

@@ -17,6 +17,7 @@ pub mod plot;
 pub mod plugins;
 pub mod run;
 pub mod runs;
+pub mod serve;
 pub mod simulate;
 pub mod sql;
 pub mod trends;
