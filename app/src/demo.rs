@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use dfr_core::simulator::MiraConfig;
+use dfr_host::pipeline_file::DEFAULT_TEST_SHARE;
 use dfr_host::plugin_host::Discovery;
 use dfr_store::{TrendQuery, Workspace};
 use serde_json::{Value, json};
@@ -129,8 +130,11 @@ pub fn study_title(reps: u64, tol: f64) -> String {
     } else {
         String::new()
     };
+    let test = 100.0 * DEFAULT_TEST_SHARE;
     format!(
-        "the comparative study: {reps} stratified 75 % / 25 % splits, an MLP per feature set{stopping}"
+        "the comparative study: {reps} stratified {:.0} % / {test:.0} % splits, an MLP per feature \
+         set{stopping}",
+        100.0 - test
     )
 }
 
@@ -243,7 +247,7 @@ pub fn study_request(
         classifiers: vec![classifier],
         keyed_by_classifier: false,
         hidden: Vec::new(),
-        test_share: 0.25,
+        test_share: DEFAULT_TEST_SHARE,
         options,
     })
 }
@@ -291,6 +295,7 @@ mod tests {
         assert!(steps.iter().any(|(c, _)| c == "dfr experiment mira --reps 10 --tol 0"));
         assert!(next_steps(4, 0.0).iter().any(|(c, _)| c == "dfr experiment mira --reps 10"));
         assert!(study_title(3, 1e-5).contains("tol 0.00001; `--reps 10 --tol 0`"));
+        assert!(study_title(3, 0.0).contains("3 stratified 75 % / 25 % splits"));
         assert!(simulation_title().contains("14 actions × 20 recordings"));
         let none = Discovery::search(&[]);
         assert!(mining_title(&none).is_err(), "no T without the normaliser's declaration");

@@ -9,6 +9,7 @@ use dfr_app::comparison::{against_first, caption, class_accuracy_rows, friedman_
 use dfr_app::statistics::Friedman;
 use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, table_rows};
 use dfr_app::study_run::run_at;
+use dfr_host::pipeline_file::DEFAULT_TEST_SHARE;
 use dfr_host::plugin_host::Discovery;
 
 use super::Context;
@@ -36,7 +37,7 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub hidden: Vec<String>,
     /// The share of each class held out for testing.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = DEFAULT_TEST_SHARE)]
     pub test_share: f64,
     /// Stratified K-fold cross-validation instead of the repeated hold-out: every object is
     /// tested once, the results are per fold (`--reps` and `--test-share` are then unused).

@@ -9,6 +9,7 @@ use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec};
 use dfr_app::model::{
     PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train_at,
 };
+use dfr_host::pipeline_file::DEFAULT_TEST_SHARE;
 use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::json;
@@ -37,7 +38,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The share of each class held out for testing.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = DEFAULT_TEST_SHARE)]
     test_share: f64,
     /// Hidden layer sizes, e.g. `60` or `60,30` (Weka's wildcards a, i, o, t, or a share of the
     /// inputs such as `0.7i`); the network may have at most 100,000,000 weights. Default: half
