@@ -242,14 +242,13 @@ impl RecordBatchReader for SourceBatches {
     }
 }
 
-/// Classifies the recordings of a file with a saved model: the whole file is checked against
-/// the model's sensors first, so a reading the model cannot take is refused before any output.
-pub fn predict(
+/// Reads and restores a saved model: its format and schema checked, every plugin found by name
+/// and version and given its fitted state. Returns the model, the sensors its input must have
+/// and the chain (what `predict` and `dfr watch` classify with).
+pub fn load(
+    path: &Path,
     plugins: &Discovery,
-    request: &PredictRequest,
-    progress: &dyn Progress,
-) -> Result<Predicted> {
-    let path = &request.model;
+) -> Result<(SavedModel, Vec<dfr_core::SensorMeta>, FittedChain)> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read model {}", path.display()))?;
     let model: SavedModel = serde_json::from_str(&text)
@@ -262,8 +261,20 @@ pub fn predict(
         );
     }
     let sensors = model.schema().with_context(|| path.display().to_string())?.sensors.clone();
-    let mut chain = FittedChain::restore(&model, plugins)
+    let chain = FittedChain::restore(&model, plugins)
         .with_context(|| format!("cannot restore model {}", path.display()))?;
+    Ok((model, sensors, chain))
+}
+
+/// Classifies the recordings of a file with a saved model: the whole file is checked against
+/// the model's sensors first, so a reading the model cannot take is refused before any output.
+pub fn predict(
+    plugins: &Discovery,
+    request: &PredictRequest,
+    progress: &dyn Progress,
+) -> Result<Predicted> {
+    let path = &request.model;
+    let (model, sensors, mut chain) = load(path, plugins)?;
     progress.step(&format!(
         "restored the model {} (trained on '{}', {} steps)",
         path.display(),

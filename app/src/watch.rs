@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use arrow::array::RecordBatchIterator;
 use dfr_core::panel::{PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series};
 use dfr_host::evaluation::within_boundary;
-use dfr_host::pipeline::{FittedChain, MODEL_FORMAT, SavedModel};
+use dfr_host::pipeline::FittedChain;
 use dfr_host::plugin_host::Discovery;
 use dfr_plugin_sdk::BatchReader;
 use serde_json::{Map, Value, json};
@@ -50,20 +50,7 @@ impl Recogniser {
     /// Loads a model saved by `dfr train` (its format, schema and every plugin checked, as
     /// `dfr predict` does).
     pub fn load(path: &Path, plugins: &Discovery) -> Result<Recogniser> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read model {}", path.display()))?;
-        let model: SavedModel = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a dfr model", path.display()))?;
-        if model.format != MODEL_FORMAT {
-            bail!(
-                "{}: model format '{}', this dfr reads '{MODEL_FORMAT}'",
-                path.display(),
-                model.format
-            );
-        }
-        let sensors = model.schema().with_context(|| path.display().to_string())?.sensors.clone();
-        let chain = FittedChain::restore(&model, plugins)
-            .with_context(|| format!("cannot restore model {}", path.display()))?;
+        let (model, sensors, chain) = crate::model::load(path, plugins)?;
         Ok(Recogniser { chain, sensors, dataset: model.dataset })
     }
 
