@@ -36,6 +36,10 @@ pub const LAYERS_METADATA: &str = "dfr.classifier.layers";
 /// study's setting, which is not the filter plugin's default (0.1, for analysis).
 pub const SELECTION_THETA: f64 = 0.05;
 
+/// Every stock set's name, comma-separated in the study's order ([`FeatureSet::ALL`]): the
+/// default list of a study's feature sets.
+pub const STOCK_NAMES: &str = "raw,pca,dfr,dfr+raw,summary,summary+raw";
+
 /// The stock feature sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum FeatureSet {
@@ -552,6 +556,7 @@ mod tests {
         let e = "dft".parse::<FeatureSet>().expect_err("unknown");
         assert!(e.to_string().contains("summary+raw, or NAME=FILE.toml"), "{e}");
         assert_eq!(Features::parse("dfr+raw").expect("parses").name(), "dfr+raw");
+        assert_eq!(STOCK_NAMES, FeatureSet::ALL.map(FeatureSet::name).join(","));
     }
 
     #[test]

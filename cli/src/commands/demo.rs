@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use clap::Args;
 use dfr_app::datasets;
 use dfr_app::demo;
+use dfr_app::features::STOCK_NAMES;
 use dfr_app::study::Protocol;
 
 use super::{Context, experiment, import, sql, trends};
@@ -30,7 +31,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1e-5)]
     tol: f64,
     /// Feature sets of the study, comma-separated.
-    #[arg(long, default_value = "raw,pca,dfr,dfr+raw,summary,summary+raw")]
+    #[arg(long, default_value = STOCK_NAMES)]
     features: String,
     /// Where the figures and the study's report go (replaced if an earlier demo wrote it).
     #[arg(long, default_value = "dfr-demo")]

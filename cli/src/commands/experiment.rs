@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use dfr_app::comparison::{against_first, caption, class_accuracy_rows, friedman_line};
+use dfr_app::features::STOCK_NAMES;
 use dfr_app::statistics::Friedman;
 use dfr_app::study::{Protocol, Study, StudyRequest, TABLE_HEADER, table_rows};
 use dfr_app::study_run::run_at;
@@ -28,7 +29,7 @@ pub struct ExperimentArgs {
     pub reps: u64,
     /// Feature sets, comma-separated: raw, pca, dfr, dfr+raw, summary, summary+raw, or
     /// NAME=FILE.toml (`[[stage]]` tables, the normaliser first, ending in features or trends).
-    #[arg(long, value_delimiter = ',', default_value = "raw,pca,dfr,dfr+raw,summary,summary+raw")]
+    #[arg(long, value_delimiter = ',', default_value = STOCK_NAMES)]
     pub features: Vec<String>,
     /// Hidden layers for every feature set (default: the paper's ratios, half the inputs for
     /// raw and PCA, 0.7 × inputs for the dFr sets), e.g. `60`, `60,30` or `0.7i`. Repeat it to
