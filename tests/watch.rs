@@ -265,6 +265,24 @@ fn watch_refuses_what_the_model_cannot_read() {
     }
     let e = t.dfr().args(["watch"]).arg(&model).args(["--input", "tcp://192.0.2.1:7000"]).fails();
     assert!(e.contains("loopback"), "{e}");
+    // A reader that stops after the first decision ends dfr watch quietly.
+    let (session, truth) = (t.path().join("s.csv"), t.path().join("truth.csv"));
+    t.dfr()
+        .args(["simulate", "mira", "--stream", "--actions", "40", "--out"])
+        .arg(&session)
+        .arg("--truth")
+        .arg(&truth)
+        .ok();
+    let mut child =
+        t.dfr().args(["watch"]).arg(&model).arg("--input").arg(&session).arg("--json").spawn();
+    let mut first = String::new();
+    let stdout = child.stdout.take().expect("stdout");
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut first).expect("a line");
+    assert!(first.contains("\"action\""), "{first}");
+    let out = child.wait_with_output().expect("dfr watch ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !stderr.contains("error"), "{stderr}");
+
     let e = t.dfr().args(["simulate", "mira", "--stream", "--out", "-"]).fails();
     assert!(e.contains("--truth"), "{e}");
     assert!(!t.path().join("-").exists());

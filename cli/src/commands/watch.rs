@@ -69,8 +69,22 @@ pub async fn run(ctx: &Context, args: WatchArgs) -> anyhow::Result<()> {
     };
     let mut skipped = |s: &dfr_app::watch::SkippedLine| eprintln!("{}: {s}", input.name());
     let request = WatchRequest { segmentation };
-    let summary =
-        watch(&mut recogniser, &mut reader, &input.name(), &request, &mut print, &mut skipped)?;
+    let summary = match watch(
+        &mut recogniser,
+        &mut reader,
+        &input.name(),
+        &request,
+        &mut print,
+        &mut skipped,
+    ) {
+        Ok(summary) => summary,
+        // The reader of the decisions has gone (`dfr watch … | head`): stop quietly, as
+        // every dfr command does.
+        Err(dfr_app::AppError::Io(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            return Ok(());
+        }
+        Err(e) => return Err(e.into()),
+    };
     let per = |d: std::time::Duration, n: u64| 1e3 * d.as_secs_f64() / n.max(1) as f64;
     let undecided = summary.readings.saturating_sub(summary.decided_readings);
     eprintln!(
