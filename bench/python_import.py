@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Importing a 100,000-object DataFrame with `dfr.Workspace.import_frame`, beside writing the
+same table to Parquet with pyarrow (docs/performance.md, "The Python package").
+
+Each repetition runs the four timings one after the other, alternating, so that a shared
+machine's load falls on all of them: pyarrow's `write_table` of the Arrow table (its default
+Snappy compression), `import_frame` of that table (validation and the dataset's Parquet file
+with its catalog row), and the same two from the pandas DataFrame (pyarrow's conversion
+included in both). Usage: DFR_PLUGIN_PATH is not needed (no plugin runs);
+
+    python bench/python_import.py [--objects 100000] [--readings 20] [--sensors 4] [--reps 3]
+"""
+
+import argparse
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import dfr
+
+
+def frame(objects: int, readings: int, sensors: int, seed: int = 0) -> pa.Table:
+    rng = np.random.default_rng(seed)
+    rows = objects * readings
+    ids = np.repeat(np.arange(objects), readings)
+    columns = {
+        "object_id": pa.array([f"o{i}" for i in range(objects)]).take(pa.array(ids)),
+        "label": pa.array([f"c{i % 10}" for i in range(objects)]).take(pa.array(ids)),
+        "t": pa.array(np.tile(np.arange(1, readings + 1, dtype=np.int64), objects)),
+    }
+    for s in range(sensors):
+        columns[f"s{s}"] = pa.array(rng.normal(size=rows).cumsum())
+    return pa.table(columns)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--objects", type=int, default=100_000)
+    ap.add_argument("--readings", type=int, default=20)
+    ap.add_argument("--sensors", type=int, default=4)
+    ap.add_argument("--reps", type=int, default=3)
+    args = ap.parse_args()
+    table = frame(args.objects, args.readings, args.sensors)
+    df = table.to_pandas()
+    print(f"{args.objects} objects × {args.readings} readings × {args.sensors} sensors: "
+          f"{table.num_rows} rows, {table.nbytes / 1e6:.0f} MB in Arrow")
+    scratch = Path(tempfile.mkdtemp(prefix="dfr-bench-"))
+    runs = {"pyarrow write_table (Arrow)": [], "dfr import_frame (Arrow)": [],
+            "pyarrow write_table (pandas)": [], "dfr import_frame (pandas)": []}
+    try:
+        for rep in range(args.reps):
+            def timed(name, call):
+                started = time.perf_counter()
+                call()
+                runs[name].append(time.perf_counter() - started)
+
+            timed("pyarrow write_table (Arrow)",
+                  lambda: pq.write_table(table, scratch / f"a{rep}.parquet"))
+            timed("dfr import_frame (Arrow)",
+                  lambda: dfr.Workspace(scratch / f"wa{rep}", progress=False)
+                  .import_frame(table, name="bench"))
+            timed("pyarrow write_table (pandas)",
+                  lambda: pq.write_table(pa.Table.from_pandas(df), scratch / f"p{rep}.parquet"))
+            timed("dfr import_frame (pandas)",
+                  lambda: dfr.Workspace(scratch / f"wp{rep}", progress=False)
+                  .import_frame(df, name="bench"))
+        for name, seconds in runs.items():
+            print(f"{name:30s} median {statistics.median(seconds):6.2f} s  "
+                  f"(runs: {', '.join(f'{s:.2f}' for s in seconds)})")
+        for source in ("Arrow", "pandas"):
+            ratio = (statistics.median(runs[f"dfr import_frame ({source})"])
+                     / statistics.median(runs[f"pyarrow write_table ({source})"]))
+            print(f"import_frame / write_table ({source}): {ratio:.2f}")
+        sizes = {p.name: p.stat().st_size for p in (scratch / "wa0" / "datasets").iterdir()}
+        print(f"sizes: pyarrow {(scratch / 'a0.parquet').stat().st_size / 1e6:.1f} MB, "
+              f"dfr dataset {sum(sizes.values()) / 1e6:.1f} MB")
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
