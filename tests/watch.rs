@@ -218,7 +218,9 @@ fn watch_keeps_one_stream_per_recording_id() {
     let t = TestDir::new();
     let model = quick_model(&t);
     let recordings = t.path().join("r.csv");
-    t.dfr().args(["simulate", "mira", "--reps", "1", "--seed", "9", "--out"]).arg(&recordings).ok();
+    // 70 recordings: more than the 64 streams kept at once, so the oldest are decided as new
+    // ones come.
+    t.dfr().args(["simulate", "mira", "--reps", "5", "--seed", "9", "--out"]).arg(&recordings).ok();
     let stdout = t
         .dfr()
         .args(["watch"])
@@ -229,9 +231,10 @@ fn watch_keeps_one_stream_per_recording_id() {
         .ok();
     let decided = decisions(&stdout);
     let streams: Vec<&str> = decided.iter().filter_map(|d| d["stream"].as_str()).collect();
-    assert_eq!(streams.len(), 14, "{stdout}");
+    assert_eq!(streams.len(), 70, "{stdout}");
     assert_eq!(streams[0], "turn_left-00");
     assert_eq!(streams[13], "touch-00");
+    assert_eq!(streams[69], "touch-04");
     assert!(decided.iter().all(|d| d["cut"] == "end" && num(d, "start_t") == 0.0));
     // Each recording's window is the recording: dfr predict's pipeline gives the same scores.
     let predicted = t
@@ -243,7 +246,7 @@ fn watch_keeps_one_stream_per_recording_id() {
         .args(["--discrete=touch:none,contact", "--json"])
         .json();
     let predicted = predicted.as_array().expect("an array");
-    assert_eq!(predicted.len(), 14);
+    assert_eq!(predicted.len(), 70);
     for (d, p) in decided.iter().zip(predicted) {
         assert_eq!(d["stream"], p["object_id"]);
         assert_eq!(d["action"], p["predicted"]);
