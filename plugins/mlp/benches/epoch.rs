@@ -2,7 +2,8 @@
 //! on 210 objects — the training part of the simulated MIRA robot's 280 recordings — with the
 //! paper's architectures: 120-60-14 (the normalised readings, 12 sensors × 10 points) and
 //! 240-166-14 (dFr trends after selection); and, for scale, the same 240-166-14 network with
-//! batches of 210 (the GEMM path) and with Adam.
+//! batches of 210 (the GEMM path) and with Adam; and a study-sized 714-500-14 network on 483
+//! objects on one thread and on two.
 //!
 //! Inputs are uniform in [0, 1] from a seeded ChaCha8 stream, labels cycle through the 14
 //! classes. Each iteration is `Mlp::fit` with `epochs = 1` (the initialisation is ~0.1 % of it).
@@ -45,6 +46,24 @@ fn epoch(c: &mut Criterion) {
         let name = format!("{inputs}-{hidden}-{classes}/{optimizer}/batch{batch}");
         group.bench_function(name, |b| {
             b.iter(|| black_box(Mlp::fit(&params, x.view(), &t, classes).expect("fits")))
+        });
+    }
+    // The dfr+raw set of a 644-object study (594 dFr + 120 raw inputs, 0.7 × 714 hidden units),
+    // 483 training objects, online SGD: one thread against two (Mlp::fit_with_threads; the
+    // networks are the same bits).
+    let (objects, inputs) = (483, 714);
+    let (x, t) = data(objects, inputs, classes);
+    let params =
+        MlpParams::new().hidden("500").epochs(1).seed(0).check().expect("valid parameters");
+    for threads in [1, 2] {
+        let name = format!("{inputs}-500-{classes}/sgd/batch1/{objects}objects/threads{threads}");
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                black_box(
+                    Mlp::fit_with_threads(&params, x.view(), &t, classes, &|| threads)
+                        .expect("fits"),
+                )
+            })
         });
     }
     group.finish();

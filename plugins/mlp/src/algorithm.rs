@@ -31,11 +31,14 @@
 //! SGD online, ≈ 20 ms with Adam online, ≈ 1.2 ms with batches of 200 (GEMM-bound); a busy
 //! machine adds up to half again.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use ndarray::linalg::general_mat_mul;
 use ndarray::{Array1, Array2, ArrayView2, Axis, Zip, s};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::errors::MlpError;
 use crate::hyperparams::{
@@ -148,6 +151,35 @@ impl Mlp {
         targets: &[usize],
         classes: usize,
     ) -> Result<(Mlp, TrainingReport), MlpError> {
+        let _running = RunningFit::start();
+        Mlp::fit_with_threads(params, x, targets, classes, &threads_now)
+    }
+
+    /// [`fit`](Self::fit) with the threads of each epoch given by `threads` (the result does not
+    /// depend on them: see [`parallel_block`]). When more than one is offered, the fit runs on a
+    /// thread of the plugin's pool, so that handing half a pass to another costs a steal, not a
+    /// wake-up from outside the pool.
+    pub fn fit_with_threads(
+        params: &MlpValidParams,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        classes: usize,
+        threads: &(dyn Fn() -> usize + Sync),
+    ) -> Result<(Mlp, TrainingReport), MlpError> {
+        if threads() > 1 && rayon::current_thread_index().is_none() {
+            return rayon::scope(|_| Mlp::train(params, x, targets, classes, threads));
+        }
+        Mlp::train(params, x, targets, classes, threads)
+    }
+
+    /// [`fit_with_threads`](Self::fit_with_threads) on the calling thread.
+    fn train(
+        params: &MlpValidParams,
+        x: ArrayView2<'_, f64>,
+        targets: &[usize],
+        classes: usize,
+        threads: &(dyn Fn() -> usize + Sync),
+    ) -> Result<(Mlp, TrainingReport), MlpError> {
         let (n, inputs) = x.dim();
         if targets.len() != n {
             return Err(MlpError::Shape(format!("{n} objects but {} targets", targets.len())));
@@ -202,6 +234,7 @@ impl Mlp {
         };
         let mut best_layers: Option<Vec<Layer>> = None;
         for _ in 0..params.epochs() {
+            ws.threads = threads();
             order.shuffle(&mut rng);
             let mut total = 0.0;
             for chunk in order.chunks(batch) {
@@ -337,7 +370,7 @@ impl Mlp {
                     }
                 }
             } else {
-                general_mat_mul(1.0, &a_in, &layer.weights, 1.0, &mut z);
+                gemm(ws.threads, 1.0, a_in, layer.weights.view(), 1.0, z.view_mut());
             }
             let f = if l + 1 == depth { Activation::Sigmoid } else { self.activation };
             match f {
@@ -367,7 +400,7 @@ impl Mlp {
                     *d = w.dot(&d_next);
                 }
             } else {
-                general_mat_mul(1.0, &d_next, &w_next.t(), 0.0, &mut d);
+                gemm(ws.threads, 1.0, d_next, w_next.t(), 0.0, d.view_mut());
             }
             let f = self.activation;
             Zip::from(&mut d)
@@ -395,7 +428,7 @@ impl Mlp {
                             });
                         }
                     } else {
-                        general_mat_mul(-lr * scale, &a.t(), &d, mu, &mut vw[l]);
+                        gemm(ws.threads, -lr * scale, a.t(), d, mu, vw[l].view_mut());
                         layer.weights += &vw[l];
                     }
                     vb[l] *= mu;
@@ -427,7 +460,7 @@ impl Mlp {
                                 .for_each(|w, m1, m2, &d| adam_step(w, m1, m2, a * d, step));
                         }
                     } else {
-                        general_mat_mul(scale, &a.t(), &d, 0.0, &mut gw[l]);
+                        gemm(ws.threads, scale, a.t(), d, 0.0, gw[l].view_mut());
                         adam_update(&mut layer.weights, &gw[l], &mut mw[l], &mut vw[l], step);
                     }
                     gb[l].fill(0.0);
@@ -619,10 +652,13 @@ fn online_step(
         };
         let z = &mut z[..units];
         z.copy_from_slice(b);
-        for (&a, w) in a_in.iter().zip(w.chunks_exact(units)) {
-            if a != 0.0 {
-                axpy(z, a, w);
-            }
+        let block = parallel_block(ws.threads, w.len(), units);
+        if block < units {
+            z.par_chunks_mut(block)
+                .enumerate()
+                .for_each(|(c, z)| forward_columns_dispatched(z, a_in, w, units, c * block));
+        } else {
+            forward_columns(z, a_in, w, units, 0);
         }
         let f = if l + 1 == depth { Activation::Sigmoid } else { activation };
         match f {
@@ -660,9 +696,15 @@ fn online_step(
             unreachable_layout();
             return f64::NAN;
         };
-        let d_next = &d_next[..next_units];
-        for ((d, w), &a) in d[..units].iter_mut().zip(w.chunks_exact(next_units)).zip(a) {
-            *d = dot8(w, d_next) * activation.derivative_from_output(a);
+        let (d, d_next, a) = (&mut d[..units], &d_next[..next_units], &a[..units]);
+        let block = parallel_block(ws.threads, w.len(), units);
+        if block < units {
+            d.par_chunks_mut(block)
+                .zip(w.par_chunks(block * next_units))
+                .zip(a.par_chunks(block))
+                .for_each(|((d, w), a)| backward_rows_dispatched(d, w, d_next, a, activation));
+        } else {
+            backward_rows(d, w, d_next, a, activation);
         }
     }
     // Update.
@@ -682,13 +724,15 @@ fn online_step(
                     return f64::NAN;
                 };
                 let d = &d[..units];
-                for ((v, w), &a) in v.chunks_exact_mut(units).zip(w.chunks_exact_mut(units)).zip(a)
-                {
-                    let g = -lr * a;
-                    for ((v, w), &d) in v.iter_mut().zip(w.iter_mut()).zip(d) {
-                        *v = mu * *v + g * d;
-                        *w += *v;
-                    }
+                let inputs = w.len() / units;
+                let block = parallel_block(ws.threads, w.len(), inputs);
+                if block < inputs {
+                    v.par_chunks_mut(block * units)
+                        .zip(w.par_chunks_mut(block * units))
+                        .zip(a[..inputs].par_chunks(block))
+                        .for_each(|((v, w), a)| sgd_rows_dispatched(v, w, a, d, lr, mu));
+                } else {
+                    sgd_rows(v, w, a, d, lr, mu);
                 }
                 vb[l] *= mu;
                 vb[l].scaled_add(-lr, &ws.deltas[l].row(0));
@@ -712,11 +756,16 @@ fn online_step(
                     return f64::NAN;
                 };
                 let d = &d[..units];
-                let rows = w.chunks_exact_mut(units).zip(m1.chunks_exact_mut(units));
-                for (((w, m1), m2), &a) in rows.zip(m2.chunks_exact_mut(units)).zip(a) {
-                    for (((w, m1), m2), &d) in w.iter_mut().zip(m1).zip(m2).zip(d) {
-                        adam_step(w, m1, m2, a * d, step);
-                    }
+                let inputs = w.len() / units;
+                let block = parallel_block(ws.threads, w.len(), inputs);
+                if block < inputs {
+                    w.par_chunks_mut(block * units)
+                        .zip(m1.par_chunks_mut(block * units))
+                        .zip(m2.par_chunks_mut(block * units))
+                        .zip(a[..inputs].par_chunks(block))
+                        .for_each(|(((w, m1), m2), a)| adam_rows_dispatched(w, m1, m2, a, d, step));
+                } else {
+                    adam_rows(w, m1, m2, a, d, step);
                 }
                 gb[l].fill(0.0);
                 gb[l].scaled_add(1.0, &ws.deltas[l].row(0));
@@ -725,6 +774,160 @@ fn online_step(
         }
     }
     0.5 * loss
+}
+
+/// Layers with fewer weights than this take their online pass on one thread: handing half of
+/// a pass to another thread costs a few microseconds of synchronisation, worth it only when the
+/// pass over the weights takes tens (a 594 × 416 layer: ≈ 60 µs a pass).
+pub const PARALLEL_MIN_WEIGHTS: usize = 65_536;
+
+/// The block of rows (or columns) each thread takes of a pass over a layer of `weights` weights
+/// split along a dimension of `len`: `len` itself (one block, no parallelism) for one thread or
+/// a small layer. Every element is computed by the same operations in the same order whatever
+/// the blocks, so the threads change the time, never the bits.
+fn parallel_block(threads: usize, weights: usize, len: usize) -> usize {
+    if threads <= 1 || weights < PARALLEL_MIN_WEIGHTS || len < 2 {
+        return len.max(1);
+    }
+    len.div_ceil(threads.min(len))
+}
+
+/// `z[j] += Σ_i a_i · w[i, col0 + j]` over the nonzero inputs `a_in`, for the columns of `z`
+/// (`w` row-major with `units` columns): the forward pass of one object through one layer.
+#[inline(always)]
+fn forward_columns(z: &mut [f64], a_in: &[f64], w: &[f64], units: usize, col0: usize) {
+    let len = z.len();
+    for (&a, row) in a_in.iter().zip(w.chunks_exact(units)) {
+        if a != 0.0 {
+            axpy(z, a, &row[col0..col0 + len]);
+        }
+    }
+}
+
+/// `d_i = (w[i, :] · d_next) · f′(a_i)` for the rows of `w` (`d_next.len()` columns): the
+/// backward pass of one object through one layer.
+#[inline(always)]
+fn backward_rows(d: &mut [f64], w: &[f64], d_next: &[f64], a: &[f64], f: Activation) {
+    for ((d, w), &a) in d.iter_mut().zip(w.chunks_exact(d_next.len())).zip(a) {
+        *d = dot8(w, d_next) * f.derivative_from_output(a);
+    }
+}
+
+/// SGD with momentum on the rows of one layer for one object: `V ← μV − η·a_i·δ`, `W ← W + V`
+/// (`d.len()` columns; `a` the rows' inputs).
+#[inline(always)]
+fn sgd_rows(v: &mut [f64], w: &mut [f64], a: &[f64], d: &[f64], lr: f64, mu: f64) {
+    let units = d.len();
+    for ((v, w), &a) in v.chunks_exact_mut(units).zip(w.chunks_exact_mut(units)).zip(a) {
+        let g = -lr * a;
+        for ((v, w), &d) in v.iter_mut().zip(w.iter_mut()).zip(d) {
+            *v = mu * *v + g * d;
+            *w += *v;
+        }
+    }
+}
+
+/// Adam on the rows of one layer for one object, the gradient `a_i·δ` fused in.
+#[inline(always)]
+fn adam_rows(w: &mut [f64], m1: &mut [f64], m2: &mut [f64], a: &[f64], d: &[f64], step: f64) {
+    let units = d.len();
+    let rows = w.chunks_exact_mut(units).zip(m1.chunks_exact_mut(units));
+    for (((w, m1), m2), &a) in rows.zip(m2.chunks_exact_mut(units)).zip(a) {
+        for (((w, m1), m2), &d) in w.iter_mut().zip(m1).zip(m2).zip(d) {
+            adam_step(w, m1, m2, a * d, step);
+        }
+    }
+}
+
+/// `$name` calls `$kernel` compiled for the CPU's widest vectors (AVX-512, AVX2, else the
+/// baseline): the parallel blocks run on other threads, outside the online step's own
+/// per-instruction-set copy. The copies compute the same bits (no fused multiply-adds).
+macro_rules! dispatched {
+    ($name:ident = $kernel:ident($($arg:ident: $ty:ty),*)) => {
+        #[doc = concat!("[`", stringify!($kernel), "`] on the CPU's widest vectors.")]
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                fn avx512($($arg: $ty),*) {
+                    $kernel($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                fn avx2($($arg: $ty),*) {
+                    $kernel($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the feature the function is compiled for.
+                    return unsafe { avx512($($arg),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: as above.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            $kernel($($arg),*)
+        }
+    };
+}
+
+dispatched!(forward_columns_dispatched = forward_columns(z: &mut [f64], a_in: &[f64], w: &[f64], units: usize, col0: usize));
+dispatched!(backward_rows_dispatched = backward_rows(d: &mut [f64], w: &[f64], d_next: &[f64], a: &[f64], f: Activation));
+dispatched!(sgd_rows_dispatched = sgd_rows(v: &mut [f64], w: &mut [f64], a: &[f64], d: &[f64], lr: f64, mu: f64));
+dispatched!(adam_rows_dispatched = adam_rows(w: &mut [f64], m1: &mut [f64], m2: &mut [f64], a: &[f64], d: &[f64], step: f64));
+
+/// `c ← α·a·b + β·c`, the rows of `c` (and `a`) split among `threads` (at multiples of 64 rows,
+/// so that every element falls in the same kind of matrixmultiply tile as in one product, and
+/// gets the same bits) when the product is large enough to repay a thread.
+fn gemm(
+    threads: usize,
+    alpha: f64,
+    a: ArrayView2<'_, f64>,
+    b: ArrayView2<'_, f64>,
+    beta: f64,
+    mut c: ndarray::ArrayViewMut2<'_, f64>,
+) {
+    const ALIGN: usize = 64;
+    let rows = c.nrows();
+    let work = rows * b.nrows() * b.ncols();
+    if threads <= 1 || rows < 2 * ALIGN || work < 64 * PARALLEL_MIN_WEIGHTS {
+        general_mat_mul(alpha, &a, &b, beta, &mut c);
+        return;
+    }
+    let half = threads / 2;
+    let mid = (rows * half / threads).div_ceil(ALIGN) * ALIGN;
+    let (a1, a2) = a.split_at(Axis(0), mid);
+    let (c1, c2) = c.split_at(Axis(0), mid);
+    rayon::join(
+        || gemm(half, alpha, a1, b, beta, c1),
+        || gemm(threads - half, alpha, a2, b, beta, c2),
+    );
+}
+
+/// Fits running in this process now, for [`threads_now`].
+static RUNNING_FITS: AtomicUsize = AtomicUsize::new(0);
+
+/// One fit counted in [`RUNNING_FITS`] while it lives.
+struct RunningFit;
+
+impl RunningFit {
+    fn start() -> Self {
+        RUNNING_FITS.fetch_add(1, Ordering::SeqCst);
+        RunningFit
+    }
+}
+
+impl Drop for RunningFit {
+    fn drop(&mut self) {
+        RUNNING_FITS.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// The threads one fit may use for its next epoch: the plugin's thread pool (one thread per core,
+/// or `RAYON_NUM_THREADS`) shared among the fits running in the process at that moment. A study
+/// running at least as many fits as cores gets one thread a fit (no synchronisation at all); a
+/// lone `dfr train`, a study of fewer fits than cores, and a study's last fits get the rest.
+pub fn threads_now() -> usize {
+    (rayon::current_num_threads() / RUNNING_FITS.load(Ordering::SeqCst).max(1)).max(1)
 }
 
 /// The online path's buffers and weights are all row-major (the workspace makes them so and
@@ -862,6 +1065,8 @@ struct Workspace {
     /// One-hot targets (batch × classes).
     target: Array2<f64>,
     optimizer: OptimizerState,
+    /// The threads a step may use (see [`threads_now`]; 1 in the tests' plain workspaces).
+    threads: usize,
 }
 
 /// The optimiser's memory, one entry per layer.
@@ -903,6 +1108,7 @@ impl Workspace {
             deltas: sizes[1..].iter().map(|&n| Array2::zeros((batch, n))).collect(),
             target: Array2::zeros((batch, sizes[sizes.len() - 1])),
             optimizer,
+            threads: 1,
         }
     }
 }
@@ -1395,5 +1601,51 @@ mod tests {
         }
         // And the steps moved the weights (the comparison is not between two starts).
         assert!((after.layers[1].weights[[0, 0]] - start.layers[1].weights[[0, 0]]).abs() > 1e-6);
+    }
+
+    /// A fit gives the same network bit for bit on 1, 2 or 3 threads — online and in batches
+    /// (the parallel blocks and the split matrix products), with SGD and Adam — on layers large
+    /// enough to be split.
+    #[test]
+    fn the_threads_change_nothing_but_the_time() {
+        let (inputs, hidden) = (300, 250);
+        assert!(inputs * hidden >= PARALLEL_MIN_WEIGHTS, "the first layer is split");
+        assert!(parallel_block(2, inputs * hidden, hidden) < hidden);
+        assert_eq!(parallel_block(1, inputs * hidden, hidden), hidden);
+        assert_eq!(parallel_block(2, 100, 10), 10, "a small layer stays on one thread");
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let x = Array2::from_shape_fn((160, inputs), |(i, j)| {
+            if (i + j) % 7 == 0 { 0.0 } else { rng.random::<f64>() }
+        });
+        let t: Vec<usize> = (0..160).map(|i| i % 3).collect();
+        for (optimizer, batch, objects) in [
+            (Optimizer::Sgd, 1, 24),
+            (Optimizer::Adam, 1, 24),
+            (Optimizer::Sgd, 160, 160),
+            (Optimizer::Adam, 150, 160),
+        ] {
+            let params = MlpParams::new()
+                .hidden(&hidden.to_string())
+                .optimizer(optimizer)
+                .learning_rate(0.05)
+                .momentum(0.5)
+                .epochs(2)
+                .batch_size(batch)
+                .seed(4)
+                .check()
+                .expect("valid");
+            let x = x.slice(s![..objects, ..]);
+            let fit = |threads: usize| {
+                Mlp::fit_with_threads(&params, x, &t[..objects], 3, &move || threads).expect("fits")
+            };
+            let one = fit(1);
+            for threads in [2, 3] {
+                let (net, report) = fit(threads);
+                assert_eq!(net, one.0, "{optimizer} batch {batch}, {threads} threads");
+                let bits =
+                    |r: &TrainingReport| r.loss.iter().map(|l| l.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&report), bits(&one.1), "{optimizer} batch {batch}");
+            }
+        }
     }
 }
