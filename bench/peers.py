@@ -959,7 +959,7 @@ def study_accuracies(d, p):
 def item_s(ctx, quick):
     """The whole study of a 644-object, 12-sensor dataset (the simulator at 46 recordings per
     action), six feature sets x 10 repetitions, the MLP with early stopping on both sides."""
-    reps_per_action, reps = (8, 3) if quick else (46, 10)
+    reps_per_action, reps = (8, 3) if quick else (46, ctx.study_reps)
     name = f"mira{reps_per_action}"
     csv = ctx.work / f"{name}.csv"
     if not csv.exists():
@@ -1112,6 +1112,8 @@ def main():
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--epochs", type=int, default=500)
     parser.add_argument("--big-objects", type=int, default=1_000_000)
+    parser.add_argument("--study-reps", type=int, default=10,
+                        help="item s: repetitions of the study (10: the whole study)")
     parser.add_argument("--mine-shapes", default="100000x12x10,10000x64x50",
                         help="the panels of item b, NxVxT, comma-separated")
     parser.add_argument("--work", default=str(ROOT / "target" / "peers"))
@@ -1130,7 +1132,7 @@ def main():
     ctx = Context()
     ctx.work = Path(args.work)
     ctx.work.mkdir(parents=True, exist_ok=True)
-    ctx.reps, ctx.epochs = args.reps, args.epochs
+    ctx.reps, ctx.epochs, ctx.study_reps = args.reps, args.epochs, args.study_reps
     ctx.panels, ctx.extra = {}, {}
     workspace = ctx.work / "workspace"
     if workspace.exists():
