@@ -321,29 +321,31 @@ async function trendPage(run, params) {
     return;
   }
   if (pair) {
-    const [rows, curves] = await Promise.all([
-      api(`/api/runs/${run}/trends${q({ class: cls, pair })}`),
-      api(`/api/runs/${run}/curves${q({ class: cls, pair })}`),
-    ]);
+    // The mean trend (an index read) is drawn at once; the objects' trends when they come.
+    const rows = await api(`/api/runs/${run}/trends${q({ class: cls, pair })}`);
     const mean = rows[0];
     if (!mean) throw new Error(`run ${run} has no class trend of ${pair} in ${cls}`);
-    const lines = curves.curves.map((c) => ({ name: c.object_id, values: c.values, kind: "object" }));
-    lines.push({ name: `${cls} mean`, values: mean.mean_trend, kind: "mean", color: COLORS[1], peak: { t: mean.peak_t, value: mean.peak_value } });
-    const c = chart({ lines, id: "trend", title: `${mean.a} / ${mean.b} during ${cls}`, yLabel: map.value_label });
-    const toggles = h("div", { class: "objects", id: "object-toggles" },
-      h("label", {}, h("input", { type: "checkbox", checked: true, id: "all-objects", onchange: (ev) => {
-        for (const box of document.querySelectorAll("#object-toggles input[data-object]")) {
-          box.checked = ev.target.checked; c.setVisible(box.dataset.object, box.checked);
-        }
-      } }), h("b", {}, `all ${curves.curves.length} objects`)),
-      curves.curves.map((o) => h("label", {}, h("input", { type: "checkbox", checked: true, "data-object": o.object_id,
-        onchange: (ev) => c.setVisible(o.object_id, ev.target.checked) }), " ",
-        h("a", { href: `/runs/${run}/compare${q({ pair: `${mean.a},${mean.b}`, object: o.object_id })}` }, o.object_id))));
-    app().replaceChildren(h("h1", {}, `Run ${run}: ${mean.a} / ${mean.b} during ${cls}`), controls,
-      h("p", { id: "summary" }, `Mean ${map.value_label} trend of ${mean.objects} objects: peak at t = ${mean.peak_t} (${fmt(mean.peak_value)}), support ${fmt(mean.support, 3)}.`,
-        curves.truncated ? ` Showing ${curves.curves.length} of ${curves.objects} objects.` : "",
-        " ", h("a", { href: `/runs/${run}/compare${q({ pair: `${mean.a},${mean.b}` })}` }, "compare across classes")),
-      h("div", { class: "row" }, c.svg, toggles));
+    const draw = (curves) => {
+      const lines = (curves ? curves.curves : []).map((c) => ({ name: c.object_id, values: c.values, kind: "object" }));
+      lines.push({ name: `${cls} mean`, values: mean.mean_trend, kind: "mean", color: COLORS[1], peak: { t: mean.peak_t, value: mean.peak_value } });
+      const c = chart({ lines, id: "trend", title: `${mean.a} / ${mean.b} during ${cls}`, yLabel: map.value_label });
+      const toggles = !curves ? h("div", { class: "objects muted" }, "loading the objects' trends…") : h("div", { class: "objects", id: "object-toggles" },
+        h("label", {}, h("input", { type: "checkbox", checked: true, id: "all-objects", onchange: (ev) => {
+          for (const box of document.querySelectorAll("#object-toggles input[data-object]")) {
+            box.checked = ev.target.checked; c.setVisible(box.dataset.object, box.checked);
+          }
+        } }), h("b", {}, `all ${curves.curves.length} objects`)),
+        curves.curves.map((o) => h("label", {}, h("input", { type: "checkbox", checked: true, "data-object": o.object_id,
+          onchange: (ev) => c.setVisible(o.object_id, ev.target.checked) }), " ",
+          h("a", { href: `/runs/${run}/compare${q({ pair: `${mean.a},${mean.b}`, object: o.object_id })}` }, o.object_id))));
+      app().replaceChildren(h("h1", {}, `Run ${run}: ${mean.a} / ${mean.b} during ${cls}`), controls,
+        h("p", { id: "summary" }, `Mean ${map.value_label} trend of ${mean.objects} objects: peak at t = ${mean.peak_t} (${fmt(mean.peak_value)}), support ${fmt(mean.support, 3)}.`,
+          curves && curves.truncated ? ` Showing ${curves.curves.length} of ${curves.objects} objects.` : "",
+          " ", h("a", { href: `/runs/${run}/compare${q({ pair: `${mean.a},${mean.b}` })}` }, "compare across classes")),
+        h("div", { class: "row" }, c.svg, toggles));
+    };
+    draw(null);
+    draw(await api(`/api/runs/${run}/curves${q({ class: cls, pair })}`));
     return;
   }
   const rows = await api(`/api/runs/${run}/trends${q({ class: cls, top })}`);
