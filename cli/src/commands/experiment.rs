@@ -77,7 +77,7 @@ fn request(args: &ExperimentArgs, plugins: &Discovery) -> anyhow::Result<StudyRe
         keyed_by_classifier: !args.training.classifier.is_empty(),
         hidden: args.hidden.clone(),
         test_share: args.test_share,
-        options: args.training.feature_options(plugins)?,
+        options: args.training.stages.options(plugins)?,
     })
 }
 

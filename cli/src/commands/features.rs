@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use dfr_app::features::{FeatureOptions, Features, write_matrix};
+use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 
 use super::Context;
@@ -26,17 +27,34 @@ pub struct FeaturesArgs {
     /// Replace `--out` if it exists.
     #[arg(long)]
     pub force: bool,
-    /// Time points per object: 2 to the dataset's longest object, or 0 to keep every reading
-    /// (default: the normaliser plugin's).
+    #[command(flatten)]
+    pub stages: StageFlags,
+}
+
+/// The stock stages' flags (`features`, `train`, `experiment`); T and the resampling default
+/// to what the normaliser plugin declares.
+#[derive(Debug, Clone, Args)]
+pub struct StageFlags {
+    /// Time points per object: 2 to the dataset's longest object (at most 1,000,000), or 0 to
+    /// keep every reading (default: the normaliser plugin's).
     #[arg(long)]
     pub timepoints: Option<i64>,
-    /// How the T points are taken: pick (the paper's), interpolate, or mean (default: the
-    /// normaliser plugin's).
+    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means;
+    /// default: the normaliser plugin's).
     #[arg(long, value_parser = ["pick", "interpolate", "mean"])]
     pub resample: Option<String>,
-    /// θ of the dFr feature sets' selection filter (default 0.05, the study's).
+    /// θ of the dFr feature sets' selection filter (threshold method, share 0.5; default 0.05,
+    /// the study's); a θ that keeps no sensor pair is an error.
     #[arg(long)]
     pub theta: Option<f64>,
+}
+
+impl StageFlags {
+    /// The stock stages' options these flags ask for (`FeatureOptions::resolve`).
+    pub fn options(&self, plugins: &Discovery) -> anyhow::Result<FeatureOptions> {
+        let (t, resample) = (self.timepoints, self.resample.as_deref());
+        Ok(FeatureOptions::resolve(plugins, t, resample, self.theta)?)
+    }
 }
 
 /// Runs `dfr features`. Every fitted stage (the normaliser's min-max ranges, the dFr filter's
@@ -46,8 +64,7 @@ pub async fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<()> {
     check_output_file(&args.out, OutputFormat::Table, &ctx.workspace, args.force)?;
     let features = Features::parse(&args.features)?;
     let plugins = ctx.discover_plugins();
-    let (t, resample) = (args.timepoints, args.resample.as_deref());
-    let options = FeatureOptions::resolve(&plugins, t, resample, args.theta)?;
+    let options = args.stages.options(&plugins)?;
     let written =
         write_matrix(&ctx.workspace, &plugins, &args.dataset, &features, &options, &args.out)
             .await?;

@@ -5,12 +5,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dfr_app::features::{Classifier, FeatureOptions, Features, FitSpec};
+use dfr_app::features::{Classifier, Features, FitSpec};
 use dfr_app::model::{
     PredictRequest, Predicted, TrainRequest, classifiers_given, predict, train_at,
 };
 use dfr_host::pipeline_file::DEFAULT_TEST_SHARE;
-use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::json;
 
@@ -57,14 +56,8 @@ pub struct TrainArgs {
 /// (`dfr plugins` lists them); only those given are passed, and the host checks them.
 #[derive(Debug, Clone, Args)]
 pub struct TrainingOptions {
-    /// Time points per object: 2 to the dataset's longest object (at most 1,000,000), or 0 to
-    /// keep every reading (default: the normaliser plugin's).
-    #[arg(long)]
-    pub timepoints: Option<i64>,
-    /// How the T points are taken: pick (the paper's), interpolate, or mean (segment means;
-    /// default: the normaliser plugin's).
-    #[arg(long, value_parser = ["pick", "interpolate", "mean"])]
-    pub resample: Option<String>,
+    #[command(flatten)]
+    pub stages: super::features::StageFlags,
     /// The classifier plugin (for `experiment`, a comma-separated list); default mlp.
     #[arg(long, value_delimiter = ',')]
     pub classifier: Vec<String>,
@@ -87,20 +80,9 @@ pub struct TrainingOptions {
     /// sgd (with momentum) or adam (default: the plugin's).
     #[arg(long)]
     pub optimizer: Option<String>,
-    /// θ of the dFr feature-selection filter (threshold method, share 0.5; default 0.05, the
-    /// study's); a θ that keeps no sensor pair is an error.
-    #[arg(long)]
-    pub theta: Option<f64>,
 }
 
 impl TrainingOptions {
-    /// The stock stages' options: T and the resampling as given, else the normaliser
-    /// plugin's defaults.
-    pub fn feature_options(&self, plugins: &Discovery) -> anyhow::Result<FeatureOptions> {
-        let (t, resample) = (self.timepoints, self.resample.as_deref());
-        Ok(FeatureOptions::resolve(plugins, t, resample, self.theta)?)
-    }
-
     /// The classifiers asked for (the stock MLP if none), each with the parameters given.
     pub fn classifiers(&self) -> anyhow::Result<Vec<Classifier>> {
         let flags = json!({"epochs": self.epochs, "tol": self.tol,
@@ -135,7 +117,7 @@ pub async fn train_command(ctx: &Context, args: TrainArgs) -> anyhow::Result<()>
         dataset: args.dataset.clone(),
         fit: FitSpec {
             features,
-            options: args.training.feature_options(&plugins)?,
+            options: args.training.stages.options(&plugins)?,
             classifier,
             hidden: args.hidden.clone(),
             seed: args.seed,
