@@ -492,7 +492,6 @@ struct FeatureFit {
     options: FeatureOptions,
     stage_params: Vec<(String, Map<String, Value>)>,
     fitted: std::sync::Mutex<Option<(FeatureTransform, usize)>>,
-    imported: u64,
 }
 
 /// The long layout of a 3-D array: object ids `o0…`, the labels, t = 1…length, and one
@@ -566,17 +565,18 @@ impl FeatureFit {
         self.fitted.lock().map_err(|_| DfrError::new_err("an earlier fit failed midway: fit again"))
     }
 
-    /// Imports an array as a new dataset of the private workspace; its file and objects.
+    /// Imports an array as dataset `name` of the private workspace, replacing the one of that
+    /// name (so repeated transforms keep one file); its file and objects.
     fn import(
-        &mut self,
+        &self,
         py: Python<'_>,
         x: &PyReadonlyArray3<'_, f64>,
         labels: &[String],
         sensors: &[String],
+        name: &str,
     ) -> PyResult<(PathBuf, Vec<(String, String)>)> {
         let reader = long_table(x, labels, sensors)?;
-        self.imported += 1;
-        let name = format!("array{}", self.imported);
+        let name = name.to_string();
         let root = self.dir.path().to_path_buf();
         block(py, || async move {
             frame_import::import_batches(
@@ -637,7 +637,6 @@ impl FeatureFit {
             options: FeatureOptions { timepoints, resample, theta },
             stage_params,
             fitted: std::sync::Mutex::new(None),
-            imported: 0,
         })
     }
 
@@ -649,7 +648,7 @@ impl FeatureFit {
         labels: Vec<String>,
         sensors: Vec<String>,
     ) -> PyResult<()> {
-        let (file, objects) = self.import(py, &x, &labels, &sensors)?;
+        let (file, objects) = self.import(py, &x, &labels, &sensors, "fitted")?;
         let (plugins, features, options, params) =
             (&self.plugins, &self.features, &self.options, &self.stage_params);
         let fitted = py
@@ -679,7 +678,7 @@ impl FeatureFit {
         }
         let n = x.as_array().dim().0;
         let labels = vec![String::from("?"); n];
-        let (file, objects) = self.import(py, &x, &labels, &sensors)?;
+        let (file, objects) = self.import(py, &x, &labels, &sensors, "transformed")?;
         let mut guard = self.lock_fitted()?;
         let Some((fitted, _)) = guard.as_mut() else {
             return Err(DfrError::new_err("the transformer is not fitted: call fit first"));

@@ -90,3 +90,20 @@ def test_bad_input_is_refused_clearly():
         fitted.transform(X[:, :2, :])
     with pytest.raises(dfr.DfrError, match="timepoints|T"):
         dfr.DfrTransformer(timepoints=50).fit(X, y)
+
+
+def test_the_dfr_feature_set_selects_with_the_labels():
+    X, y = recordings(n_per_class=20, length=30)
+    Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=0.3, random_state=0, stratify=y)
+    pipe = make_pipeline(dfr.DfrTransformer(features="dfr"), RidgeClassifierCV())
+    assert pipe.fit(Xtr, ytr).score(Xte, yte) >= 0.9
+    names = pipe[0].get_feature_names_out()
+    assert len(names) > 0 and all(n.count("|") == 2 for n in names)
+
+
+def test_repeated_transforms_give_the_same_features():
+    X, y = recordings(n_per_class=4, length=20)
+    fitted = dfr.DfrTransformer().fit(X, y)
+    first = fitted.transform(X[:3])
+    fitted.transform(X[3:])
+    np.testing.assert_array_equal(fitted.transform(X[:3]), first)
