@@ -79,11 +79,13 @@ t = np.linspace(0, 1, 40)
 arrays, labels = [], []
 for label, (a, b) in (("up", (0.3, 0.6)), ("down", (0.6, 0.3))):
     for _ in range(30):
-        s0 = 1 / (1 + np.exp(-(t - a - rng.normal(0, 0.03)) * 30))
-        s1 = 1 / (1 + np.exp(-(t - b - rng.normal(0, 0.03)) * 30))
-        arrays.append(np.stack([s0, s1]) + rng.normal(0, 0.02, (2, 40)))
+        s0 = 1 / (1 + np.exp(-(t - a - rng.normal(0, 0.03)) * 30))  # rises at a
+        s1 = 1 / (1 + np.exp(-(t - b - rng.normal(0, 0.03)) * 30))  # rises at b
+        s2 = rng.normal(0, 1, 40).cumsum()  # a random walk
+        arrays.append(np.stack([s0, s1, s2]) + rng.normal(0, 0.02, (3, 40)))
         labels.append(label)
 X3, y3 = np.asarray(arrays), np.asarray(labels)
 Xtr, Xte, ytr, yte = train_test_split(X3, y3, test_size=0.3, random_state=0, stratify=y3)
-pipe = make_pipeline(dfr.DfrTransformer(timepoints=10), RidgeClassifierCV()).fit(Xtr, ytr)
+pipe = make_pipeline(dfr.DfrTransformer(timepoints=10, features="dfr"), RidgeClassifierCV())
+pipe.fit(Xtr, ytr)
 print("accuracy on held-out recordings:", pipe.score(Xte, yte))
