@@ -81,6 +81,7 @@ def mine(
     normalise: str,
     pairs: Sequence[str],
     out: Optional[str],
+    force: bool,
     dry_run: bool,
     progress: Progress,
 ) -> str: ...

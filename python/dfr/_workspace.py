@@ -256,17 +256,20 @@ class Workspace:
         normalise: str = "whole",
         pairs: Iterable[Pair] = (),
         out: Optional[PathLike] = None,
+        force: bool = False,
         **params: Any,
     ) -> Run:
         """Mines every sensor pair of ``dataset`` with a miner plugin and records the run, as
         ``dfr mine``. ``timepoints`` is T (2 to the longest object, or ``"all"``; default the
         normaliser plugin's, 10); ``params`` are the miner's own (``epsilon=0.01``), checked
-        against what it declares. Returns the run; ``run.report`` is ``dfr mine --json``."""
+        against what it declares. A finished run of the same dataset, plugins and parameters
+        is the answer unless ``force`` (as ``--force``). Returns the run; ``run.report`` is
+        ``dfr mine --json``."""
         report = _native.mine(
             str(self.path), self.plugin_dirs, bundled_plugins(), dataset, miner,
             json.dumps(params), _timepoints(timepoints), resample, normalise,
             [p for p in (_pair(p) for p in pairs) if p is not None],
-            None if out is None else str(out), False, self._bar(),
+            None if out is None else str(out), force, False, self._bar(),
         )
         found = json.loads(report)
         return Run(self, int(found["run"]), found)

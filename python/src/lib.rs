@@ -257,7 +257,7 @@ async fn holding(root: &Path, what: String) -> dfr_app::Result<Workspace> {
 
 /// Mines a dataset, as `dfr mine` does; returns the report `dfr mine --json` prints, as JSON.
 #[pyfunction]
-#[pyo3(signature = (root, plugin_dirs, bundled, dataset, miner, params, timepoints, resample, normalise, pairs, out, dry_run, progress))]
+#[pyo3(signature = (root, plugin_dirs, bundled, dataset, miner, params, timepoints, resample, normalise, pairs, out, force, dry_run, progress))]
 #[allow(clippy::too_many_arguments)]
 fn mine(
     py: Python<'_>,
@@ -272,6 +272,7 @@ fn mine(
     normalise: String,
     pairs: Vec<String>,
     out: Option<PathBuf>,
+    force: bool,
     dry_run: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<String> {
@@ -289,6 +290,7 @@ fn mine(
     request.normalise = normalise;
     request.pairs = pairs;
     request.out = out;
+    request.force = force;
     let progress = PyProgress::new(progress);
     let mined = block(py, || async move {
         let ws = holding(&root, format!("no dataset named '{dataset}'")).await?;

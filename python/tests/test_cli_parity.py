@@ -110,3 +110,13 @@ def test_plot_draws_the_figure_dfr_plot_draws(mira, tmp_path):
                    str(tmp_path / "cli.svg"))
     assert f"({figure.lines} lines of dFr)" in done.stdout
     assert figure._repr_svg_() == (tmp_path / "cli.svg").read_text()
+
+
+def test_mining_again_reuses_the_run_unless_forced(mira):
+    ws, run, cli = mira
+    again = ws.mine("mira")
+    assert again.id == run.id
+    forced = ws.mine("mira", force=True)
+    assert forced.id != run.id
+    assert forced.trends(peak_at=6, class_="lift").to_pylist() == \
+        run.trends(peak_at=6, class_="lift").to_pylist()
