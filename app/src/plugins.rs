@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dfr_host::plugin_host::{Discovery, search_path};
+use dfr_host::plugin_host::{CheckResult, Discovery, check_plugin, search_path};
 use dfr_plugin_sdk::StageKind;
 use dfr_plugin_sdk::template::{NewPlugin, sdk_dir};
 use serde_json::{Value, json};
@@ -84,6 +84,14 @@ pub fn parameters_line(metadata: &dfr_plugin_sdk::PluginMetadata) -> String {
     params.join(" ")
 }
 
+/// The conformance suite run on the plugin library `file` (`dfr plugins check`): every check's
+/// result, and how many failed.
+pub fn check(file: &Path) -> (Vec<CheckResult>, usize) {
+    let results = check_plugin(file);
+    let failed = results.iter().filter(|r| !r.passed).count();
+    (results, failed)
+}
+
 /// The kinds of stage the SDK's template writes, by name (`dfr plugins new --kind`).
 pub const TEMPLATE_KINDS: [StageKind; 4] =
     [StageKind::Miner, StageKind::Filter, StageKind::Transform, StageKind::Classifier];
@@ -127,6 +135,16 @@ pub fn new_plugin(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_file_that_is_no_plugin_fails_the_suite() {
+        let dir = tempfile::tempdir().expect("a temp dir");
+        let file = dir.path().join("libdfr_plugin_fake.so");
+        std::fs::write(&file, b"not a library").expect("a file");
+        let (results, failed) = check(&file);
+        assert!(failed >= 1 && failed <= results.len(), "{results:?}");
+        assert_eq!(failed, results.iter().filter(|r| !r.passed).count());
+    }
 
     #[test]
     fn a_new_crate_is_written_against_the_sdk_it_names() {

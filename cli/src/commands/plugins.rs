@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use dfr_app::features::parse_settings;
 use dfr_app::plugins::{TEMPLATE_KINDS, new_plugin, parameters_line};
 use dfr_app::stage::{self, StageRun, summarise};
-use dfr_host::plugin_host::{Discovery, check_plugin};
+use dfr_host::plugin_host::Discovery;
 use dfr_store::{OutputFormat, check_output_file, write_table_file};
 
 use super::Context;
@@ -155,8 +155,7 @@ fn print_refused(found: &Discovery) -> anyhow::Result<()> {
 }
 
 fn check(file: &std::path::Path, json_out: bool) -> anyhow::Result<()> {
-    let results = check_plugin(file);
-    let failed = results.iter().filter(|r| !r.passed).count();
+    let (results, failed) = dfr_app::plugins::check(file);
     if json_out {
         output::json(&results)?;
     } else {
