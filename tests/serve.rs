@@ -141,6 +141,7 @@ fn the_api_answers_what_the_cli_prints_and_refuses_what_it_refuses() {
     let reversed = format!("{b},{a}");
     let queries: Vec<(String, Vec<&str>)> = vec![
         (String::new(), vec![]),
+        ("?class=&peak_at=&pair=&top=&min_support=&level=".to_string(), vec![]),
         (format!("?class={class}&peak_at={peak}"), vec!["--class", class, "--peak-at", &peak_text]),
         (format!("?pair={pair}"), vec!["--pair", &pair]),
         (format!("?pair={b},{a}&top=3"), vec!["--pair", &reversed, "--top", "3"]),

@@ -119,8 +119,9 @@ impl Params {
         Ok(Params(list))
     }
 
+    /// The parameter's value; an empty one (`?class=&top=5`, as a form sends it) is not given.
     fn text(&self, key: &str) -> Option<&str> {
-        self.0.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
+        self.0.iter().find(|(k, v)| k == key && !v.is_empty()).map(|(_, v)| v.as_str())
     }
 
     fn number<T: std::str::FromStr>(&self, key: &str, what: &str) -> Result<Option<T>, ApiError> {
