@@ -26,8 +26,8 @@ use dfr_host::pipeline::{FittedChain, ModelSchema, SavedModel, SavedStep, StageS
 use dfr_host::plugin_host::{Discovery, FoundPlugin, PluginLibrary, SearchOrigin};
 use dfr_plugin_sdk::{BatchReader, TableKind, parse_pair};
 use dfr_store::{
-    FileDigest, NewRun, RUN_CHAIN, StagedTable, SummaryWriter, Workspace, open_panel_file,
-    stage_table_file, write_table_file,
+    BackgroundSummaryWriter, FileDigest, NewRun, RUN_CHAIN, StagedTable, Workspace,
+    open_panel_file, stage_table_file, write_table_file,
 };
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -731,7 +731,8 @@ fn mine_into(
     let schema = reader.schema();
     // Object summaries go to the sorted writer as each object completes (bounded memory: it
     // spills sorted runs beside the file and merges them at the end).
-    let summaries = SummaryWriter::create(&summaries_file)?;
+    // The sorted writer runs on a thread of its own, beside the collector's.
+    let summaries = BackgroundSummaryWriter::create(&summaries_file)?;
     let started = Instant::now();
     let outcome = std::thread::scope(|scope| {
         let (to_collector, for_collector) = std::sync::mpsc::sync_channel::<Delivery>(IN_FLIGHT);

@@ -14,6 +14,7 @@ mod parallel_parquet;
 mod read_only_sql;
 mod runs;
 pub mod summaries;
+mod summary_thread;
 mod table_file;
 mod trends;
 mod workspace;
@@ -31,6 +32,7 @@ pub use summaries::{
     ObjectQuery, ScanStats, SummaryLayout, SummaryWriter, WrittenSummaries, query_object_summaries,
     read_object_summaries, write_object_summaries,
 };
+pub use summary_thread::BackgroundSummaryWriter;
 pub use table_file::{
     StagedTable, TableFormat, stage_table_file, write_table_file, write_trends_file,
 };
