@@ -15,11 +15,12 @@ use dfr_app::features::{Classifier, FeatureOptions, Features, feature_matrix, pa
 use dfr_app::mine::{MineRequest, normaliser_settings};
 use dfr_app::study::{Protocol, StudyRequest, run_study_with};
 use dfr_app::trends::{Level, TrendRows, parse_query_pair};
+use dfr_app::workspace::holding;
 use dfr_app::{AppError, datasets, frame_import, runs};
 use dfr_core::simulator::MiraConfig;
 use dfr_core::sources::{Format, ImportOptions};
 use dfr_host::plugin_host::{Discovery, SearchDir, SearchOrigin, search_path};
-use dfr_store::{ImportOutcome, TrendQuery, Workspace};
+use dfr_store::{ImportOutcome, TrendQuery};
 use numpy::PyReadonlyArray3;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyValueError};
@@ -242,17 +243,6 @@ fn simulate_mira(
     let config = MiraConfig { seed, reps };
     let outcome = block(py, || datasets::simulate_mira(&root, config, &name, replace, &progress))?;
     Ok(outcome_json(&outcome))
-}
-
-/// Opens the workspace of a call that reads `what`, or says it has no catalog (the CLI's
-/// message).
-async fn holding(root: &Path, what: String) -> dfr_app::Result<Workspace> {
-    match Workspace::open_existing(root).await? {
-        Some(ws) => Ok(ws),
-        None => {
-            Err(AppError::Invalid(format!("{what}: workspace {} has no catalog", root.display())))
-        }
-    }
 }
 
 /// Mines a dataset, as `dfr mine` does; returns the report `dfr mine --json` prints, as JSON.
