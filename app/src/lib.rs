@@ -19,6 +19,7 @@ pub mod frame_import;
 pub mod memory;
 pub mod mine;
 pub mod model;
+pub mod partition;
 pub mod pipeline_run;
 pub mod plot;
 pub mod plugins;

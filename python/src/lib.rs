@@ -4,6 +4,7 @@
 //! error into `dfr.DfrError` with the message the CLI prints. The Python part (`python/dfr/`)
 //! wraps these functions in `Workspace`, `Run` and `DfrTransformer`.
 
+mod partition;
 mod progress;
 mod table;
 
@@ -700,5 +701,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(features, m)?)?;
     m.add_function(wrap_pyfunction!(experiment, m)?)?;
     m.add_function(wrap_pyfunction!(table_from_json, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::partition_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::partition_chain, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::partition_mine, m)?)?;
     Ok(())
 }
