@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The Python package's check (docs/python.md), run by .ci/run after the Rust tests: a fresh
-# virtual environment with maturin, pytest and the libraries the tests read tables with, the
+# virtual environment with maturin, pytest, the libraries the tests read tables with and Dask
+# (the distributed-mining test starts a LocalCluster, docs/scale.md), the
 # wheel built (debug profile: it reuses what `cargo test --workspace` compiled) and installed,
 # then pytest against the `dfr` binary and the stock plugins of the same build.
 set -euo pipefail
@@ -14,7 +15,7 @@ trap 'rm -rf "$scratch"' EXIT
 python3 -m venv "$scratch/venv"
 py="$scratch/venv/bin/python"
 "$py" -m pip install --quiet --disable-pip-version-check \
-    maturin pytest numpy pyarrow polars pandas scikit-learn
+    maturin pytest numpy pyarrow polars pandas scikit-learn "dask[distributed]"
 # `cargo test` builds the plugins as test artifacts only; the tests load the built libraries.
 cargo build --workspace --locked
 "$scratch/venv/bin/maturin" build --locked -m python/Cargo.toml -i "$py" --out "$scratch/wheels"

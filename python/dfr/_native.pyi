@@ -134,3 +134,32 @@ def experiment(
     progress: Progress,
 ) -> str: ...
 def table_from_json(rows: str, first: Sequence[str]) -> Table: ...
+def partition_fit(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    table: Any,
+    shown: str,
+    timepoints: Optional[int],
+    resample: Optional[str],
+    normalise: str,
+) -> str: ...
+def partition_chain(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    fits: Sequence[str],
+    timepoints: Optional[int],
+    resample: Optional[str],
+    normalise: str,
+    miner: str,
+    params: str,
+) -> str: ...
+def partition_mine(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    table: Any,
+    shown: str,
+    chain: str,
+) -> Table: ...
