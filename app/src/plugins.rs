@@ -20,7 +20,18 @@ pub const PLUGIN_PATH_VAR: &str = "DFR_PLUGIN_PATH";
 /// plugins are installed beside `dfr`).
 pub fn discover(folders: &[PathBuf], workspace: &Path) -> Discovery {
     let exe_dir = std::env::current_exe().ok().and_then(|p| p.parent().map(PathBuf::from));
-    let dirs = search_path(folders, std::env::var_os(PLUGIN_PATH_VAR), Some(workspace), exe_dir);
+    discover_with(folders, workspace, exe_dir)
+}
+
+/// The same search with `installed` in place of the running program's folder: a front end
+/// that is not the `dfr` executable (the Python package) names the folder its stock plugins
+/// are installed in, or none.
+pub fn discover_with(
+    folders: &[PathBuf],
+    workspace: &Path,
+    installed: Option<PathBuf>,
+) -> Discovery {
+    let dirs = search_path(folders, std::env::var_os(PLUGIN_PATH_VAR), Some(workspace), installed);
     Discovery::search(&dirs)
 }
 

@@ -19,8 +19,8 @@ use dfr_app::trends::{Level, TrendRows, parse_query_pair};
 use dfr_app::workspace::holding;
 use dfr_app::{AppError, datasets, frame_import, runs};
 use dfr_core::simulator::MiraConfig;
-use dfr_core::sources::{Format, ImportOptions};
-use dfr_host::plugin_host::{Discovery, SearchDir, SearchOrigin, search_path};
+use dfr_core::sources::ImportOptions;
+use dfr_host::plugin_host::Discovery;
 use dfr_store::{ImportOutcome, TrendQuery};
 use numpy::PyReadonlyArray3;
 use pyo3::create_exception;
@@ -33,25 +33,8 @@ use crate::table::{Table, from_json_rows, read_stream};
 
 create_exception!(_native, DfrError, PyException, "An error of dfr, with the CLI's message.");
 
-/// The message the CLI prints for an error: each cause once, joined by ": ".
-fn message(error: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = String::new();
-    let mut cause = Some(error);
-    while let Some(e) = cause {
-        let part = e.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-        cause = e.source();
-    }
-    text
-}
-
 fn py_err(error: AppError) -> PyErr {
-    DfrError::new_err(message(&error))
+    DfrError::new_err(dfr_app::error::message(&error))
 }
 
 fn arrow_err(error: arrow::error::ArrowError) -> PyErr {
@@ -78,10 +61,7 @@ fn block<T: Send, F: Future<Output = dfr_app::Result<T>>>(
 /// folder (where a wheel built with the stock plugins bundles them) in place of the `dfr`
 /// executable's folder.
 fn discover(root: &Path, plugin_dirs: &[PathBuf], bundled: Option<PathBuf>) -> Discovery {
-    let dirs: Vec<SearchDir> =
-        search_path(plugin_dirs, std::env::var_os("DFR_PLUGIN_PATH"), Some(root), bundled);
-    let _ = SearchOrigin::Executable;
-    Discovery::search(&dirs)
+    dfr_app::plugins::discover_with(plugin_dirs, root, bundled)
 }
 
 /// What an import or a simulation stored, as a dict-ready JSON object: the dataset's catalog
@@ -204,18 +184,7 @@ fn import_file(
     replace: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<String> {
-    let format = match format.as_deref() {
-        None => None,
-        Some("csv") => Some(Format::Csv),
-        Some("parquet") => Some(Format::Parquet),
-        Some("ts") => Some(Format::Ts),
-        Some("arff") => Some(Format::Arff),
-        Some(other) => {
-            return Err(PyValueError::new_err(format!(
-                "format '{other}': expected csv, parquet, ts or arff"
-            )));
-        }
-    };
+    let format = format.as_deref().map(datasets::format_named).transpose().map_err(py_err)?;
     let request = datasets::ImportRequest {
         file,
         name,
