@@ -123,6 +123,30 @@ pub struct Mined {
     pub report: Value,
 }
 
+impl Mined {
+    /// What the values are called in a sentence: "dFr values" for the stock miner, else the
+    /// miner's label and the column they are stored in.
+    pub fn values_phrase(&self) -> String {
+        if self.value_label == "dFr" {
+            "dFr values".to_string()
+        } else {
+            format!("{} values (column {VALUE_COLUMN})", self.value_label)
+        }
+    }
+}
+
+/// T as a user gives it: a whole number of at least 2, or `all` (the original readings, no
+/// resampling), which a request carries as 0.
+pub fn parse_timepoints(text: &str) -> Result<i64> {
+    match text {
+        "all" => Ok(0),
+        t => match t.parse::<i64>() {
+            Ok(n) if n >= 2 => Ok(n),
+            _ => bail!("--timepoints must be a whole number of at least 2, or `all` (got '{t}')"),
+        },
+    }
+}
+
 /// The paper's eq. 6 counts over a normalised panel.
 #[derive(Debug, Default, Clone, Copy)]
 struct Counts {
@@ -886,4 +910,19 @@ fn calibrate(
         values += b?.num_rows();
     }
     Ok(started.elapsed().as_secs_f64() / values.max(1) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timepoints_are_a_number_of_at_least_two_or_all() {
+        assert_eq!(parse_timepoints("all").expect("all"), 0);
+        assert_eq!(parse_timepoints("10").expect("10"), 10);
+        for bad in ["1", "-3", "ten", ""] {
+            let e = parse_timepoints(bad).expect_err(bad).to_string();
+            assert!(e.contains(&format!("(got '{bad}')")), "{e}");
+        }
+    }
 }

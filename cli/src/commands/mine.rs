@@ -3,10 +3,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
 use clap::Args;
 use dfr_app::features::parse_settings;
-use dfr_app::mine::{DEFAULT_MINER, MineRequest, mine};
+use dfr_app::mine::{DEFAULT_MINER, MineRequest, mine, parse_timepoints};
 use dfr_store::{OutputFormat, check_output_file};
 use serde_json::json;
 
@@ -67,14 +66,7 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         check_output_file(out, OutputFormat::Table, &ctx.workspace, args.force)?;
     }
-    let timepoints = match args.timepoints.as_deref() {
-        None => None,
-        Some("all") => Some(0),
-        Some(t) => match t.parse::<i64>() {
-            Ok(n) if n >= 2 => Some(n),
-            _ => bail!("--timepoints must be a whole number of at least 2, or `all` (got '{t}')"),
-        },
-    };
+    let timepoints = args.timepoints.as_deref().map(parse_timepoints).transpose()?;
     let mut params = parse_settings(&args.set)?;
     if let Some(epsilon) = args.epsilon {
         params.insert("epsilon".into(), json!(epsilon));
@@ -98,11 +90,7 @@ pub async fn run(ctx: &Context, args: MineArgs) -> anyhow::Result<()> {
     if args.json {
         return output::json(&m.report);
     }
-    let values = if m.value_label == "dFr" {
-        "dFr values".to_string()
-    } else {
-        format!("{} values (column dfr)", m.value_label)
-    };
+    let values = m.values_phrase();
     match m.run {
         None => println!(
             "{}: {} objects, {} sensors, {} pairs, T = {}\nratios (eq. 6): {}\n{values}: {}\nestimated mining time: {:.3} s (not mined: --dry-run)",
