@@ -83,13 +83,19 @@ def test_dfr_through_the_cluster_is_dfr_mine(cluster, recordings):
     root, cli, table = recordings
     want_file = root / "dfr-mine.parquet"
     cli.run("mine", "mira", "--out", str(want_file), "--force")
-    # By class: each partition sees some states of the discrete sensors and its own ranges,
-    # so the reduction must unite and combine them to agree.
-    action = table.append_column("action", table.column("label"))
-    data = write_partitioned(action, root / "by-label", "action")
+    # By class and by the gripper states an object uses: each partition has its own ranges,
+    # and some never see a gripper state (found states ['open'] alone would encode 'open' as
+    # 0.5, not 0.75), so the reduction must combine the ranges and unite the states to agree.
+    used = table.group_by("object_id").aggregate([("gripper", "distinct")])
+    states = {o: "+".join(sorted(s)) for o, s in zip(used.column("object_id").to_pylist(),
+                                                    used.column("gripper_distinct").to_pylist())}
+    key = [f"{label}.{states[o]}" for o, label in zip(table.column("object_id").to_pylist(),
+                                                       table.column("label").to_pylist())]
+    assert {"open", "closed", "closed+open"} <= set(states.values())
+    data = write_partitioned(table.append_column("part", pa.array(key)), root / "parts", "part")
     out = root / "trends-dfr"
     done = dfr.distributed.mine(cluster, data, out, miner="dfr")
-    assert done["partitions"] == 14 and done["objects"] == 14 * REPS
+    assert done["partitions"] == len(set(key)) > 14 and done["objects"] == 14 * REPS
     got = read_out(out)
     assert done["rows"] == got.num_rows
     assert_same_trends(got, pq.read_table(want_file))
