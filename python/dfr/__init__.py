@@ -13,7 +13,8 @@ Tables (:class:`Table`) are Arrow record batches handed over through the Arrow P
 interface, so ``pyarrow.table(t)``, ``polars.DataFrame(t)`` and ``t.to_pandas()`` read them
 without copying; no DataFrame library is required. :class:`DfrTransformer` is a scikit-learn
 transformer on 3-D arrays (objects × sensors × readings). Errors raise :class:`DfrError` with
-the CLI's message. See docs/python.md.
+the CLI's message. See docs/python.md. :mod:`dfr.distributed` mines a partitioned Parquet
+dataset on a Dask cluster with the same plugins (docs/scale.md).
 """
 
 from dfr._native import DfrError
