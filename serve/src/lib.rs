@@ -96,22 +96,14 @@ pub async fn serve(
         .with_graceful_shutdown(stopped())
         .await
         .map_err(ServeError::Serve);
-    match served {
-        Ok(()) => {
-            if let Ok(explorer) = Arc::try_unwrap(ws) {
-                explorer.ws.close().await;
-            }
-            Ok(())
-        }
-        Err(e) => Err(close(ws, e).await),
-    }
+    // The catalog is closed even if a connection's task still holds the router's handle.
+    ws.ws.close().await;
+    served
 }
 
-/// Closes the workspace (when nothing else holds it) and returns `e`.
+/// Closes the workspace and returns `e`.
 async fn close(ws: Arc<Explorer>, e: ServeError) -> ServeError {
-    if let Ok(explorer) = Arc::try_unwrap(ws) {
-        explorer.ws.close().await;
-    }
+    ws.ws.close().await;
     e
 }
 

@@ -235,8 +235,10 @@ impl Workspace {
         &self.root
     }
 
-    /// Closes the catalog cleanly (checkpointing the WAL, so the folder holds one file).
-    pub async fn close(self) {
+    /// Closes the catalog cleanly (checkpointing the WAL, so the folder holds one file). It
+    /// takes a shared handle so that a server can close the catalog while tasks that ended
+    /// with the connection may still hold a clone; any later query of this workspace fails.
+    pub async fn close(&self) {
         self.pool.close().await;
     }
 
