@@ -18,6 +18,11 @@ dataset on a Dask cluster with the same plugins (docs/scale.md).
 """
 
 from dfr._native import DfrError
+
+# The extension names its exception's module `_native`, which no import finds: named by where it
+# is, a DfrError raised in another process (a Dask worker, a multiprocessing pool) unpickles as
+# this very class, so `except dfr.DfrError` catches it.
+DfrError.__module__ = "dfr._native"
 from dfr._table import Table
 from dfr._workspace import Figure, Run, StudyResults, Workspace
 from dfr.transformer import DfrTransformer

@@ -130,3 +130,17 @@ def test_an_object_split_across_partitions_is_refused_or_repartitioned(cluster, 
     done = dfr.distributed.mine(cluster, data, out, miner="lagdiff", repartition_into=3)
     assert done["partitions"] == 3
     assert_same_trends(read_out(out), pq.read_table(want_file))
+
+
+def test_a_bad_partition_is_refused_by_its_file_and_nothing_is_written(cluster, recordings):
+    root, _, table = recordings
+    data = root / "bad"
+    data.mkdir()
+    pq.write_table(table.slice(0, 100), data / "good.parquet")
+    # The same reading twice: t repeats within an object.
+    pq.write_table(pa.concat_tables([table.slice(100, 1), table.slice(100, 5)]),
+                   data / "bad.parquet")
+    out = root / "bad-out"
+    with pytest.raises(dfr.DfrError, match=r"bad\.parquet"):
+        dfr.distributed.mine(cluster, data, out, miner="dfr")
+    assert not out.exists()
