@@ -9,11 +9,16 @@ with its catalog row), and the same two from the pandas DataFrame (pyarrow's con
 included in both). Usage: DFR_PLUGIN_PATH is not needed (no plugin runs);
 
     python bench/python_import.py [--objects 100000] [--readings 20] [--sensors 4] [--reps 3]
+                                  [--cli target/release/dfr]
+
+With `--cli`, each repetition also times `dfr import` (the whole process) of the file pyarrow
+has just written, so that the CLI's import of a Parquet file is measured in the same minute.
 """
 
 import argparse
 import shutil
 import statistics
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -46,6 +51,8 @@ def main() -> None:
     ap.add_argument("--readings", type=int, default=20)
     ap.add_argument("--sensors", type=int, default=4)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--cli", type=Path, default=None,
+                    help="a dfr binary: also time `dfr import` of pyarrow's file")
     args = ap.parse_args()
     table = frame(args.objects, args.readings, args.sensors)
     df = table.to_pandas()
@@ -54,6 +61,8 @@ def main() -> None:
     scratch = Path(tempfile.mkdtemp(prefix="dfr-bench-"))
     runs = {"pyarrow write_table (Arrow)": [], "dfr import_frame (Arrow)": [],
             "pyarrow write_table (pandas)": [], "dfr import_frame (pandas)": []}
+    if args.cli:
+        runs["dfr import (CLI, Parquet file)"] = []
     try:
         for rep in range(args.reps):
             def timed(name, call):
@@ -71,6 +80,12 @@ def main() -> None:
             timed("dfr import_frame (pandas)",
                   lambda: dfr.Workspace(scratch / f"wp{rep}", progress=False)
                   .import_frame(df, name="bench"))
+            if args.cli:
+                timed("dfr import (CLI, Parquet file)",
+                      lambda: subprocess.run(
+                          [str(args.cli), "import", str(scratch / f"a{rep}.parquet"),
+                           "--name", "bench", "--workspace", str(scratch / f"wc{rep}")],
+                          check=True, stdout=subprocess.DEVNULL))
         for name, seconds in runs.items():
             print(f"{name:30s} median {statistics.median(seconds):6.2f} s  "
                   f"(runs: {', '.join(f'{s:.2f}' for s in seconds)})")
@@ -78,6 +93,10 @@ def main() -> None:
             ratio = (statistics.median(runs[f"dfr import_frame ({source})"])
                      / statistics.median(runs[f"pyarrow write_table ({source})"]))
             print(f"import_frame / write_table ({source}): {ratio:.2f}")
+        if args.cli:
+            ratio = (statistics.median(runs["dfr import (CLI, Parquet file)"])
+                     / statistics.median(runs["pyarrow write_table (Arrow)"]))
+            print(f"dfr import (CLI) / write_table (Arrow): {ratio:.2f}")
         sizes = {p.name: p.stat().st_size for p in (scratch / "wa0" / "datasets").iterdir()}
         print(f"sizes: pyarrow {(scratch / 'a0.parquet').stat().st_size / 1e6:.1f} MB, "
               f"dfr dataset {sum(sizes.values()) / 1e6:.1f} MB")

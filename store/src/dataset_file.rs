@@ -5,11 +5,15 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+
+use arrow::array::RecordBatch;
 
 use dfr_core::panel::{ContentHasher, PanelBatchBuilder};
 use dfr_core::{PanelSource, Split};
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 use tempfile::NamedTempFile;
 
 use crate::{ParallelParquetWriter, StoreError};
@@ -18,6 +22,9 @@ use crate::{ParallelParquetWriter, StoreError};
 const BATCH_ROWS: usize = 64 * 1024;
 /// Rows per Parquet row group.
 const ROW_GROUP_ROWS: usize = 256 * 1024;
+/// Batches waiting for the writer thread: enough that neither stage waits on the other's
+/// jitter, few enough that memory stays flat.
+const WRITER_QUEUE: usize = 2;
 
 /// One object's catalog row.
 #[derive(Debug, Clone)]
@@ -51,6 +58,11 @@ impl WrittenDataset {
 }
 
 /// Streams every object of `source` into a temporary Parquet file in `dir`.
+///
+/// Two stages overlap: this thread reads the source's objects (the importer's decoding and
+/// assembly), hashes them and gathers them into record batches, while a `dataset-writer`
+/// thread encodes the batches (its columns on every core) and writes them. With one thread
+/// doing both, each waited for the other.
 pub(crate) fn write_temp(
     dir: &Path,
     source: &mut dyn PanelSource,
@@ -73,38 +85,81 @@ pub(crate) fn write_temp(
 
     let sensors = source.sensors().to_vec();
     let mut builder = PanelBatchBuilder::new(&sensors);
-    let props = WriterProperties::builder()
+    let mut props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(ZstdLevel::default()))
         .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
-        .set_created_by(format!("dfr {}", env!("CARGO_PKG_VERSION")))
-        .build();
+        .set_created_by(format!("dfr {}", env!("CARGO_PKG_VERSION")));
+    // A continuous sensor's readings rarely repeat: a dictionary of them grows to its size
+    // limit and is thrown away, page after page (a fifth of an import's encoding time).
+    // Ids, labels, splits, times and states repeat, and keep theirs.
+    for sensor in sensors.iter().filter(|s| s.kind.states().is_none()) {
+        props = props.set_column_dictionary_enabled(ColumnPath::from(sensor.name.as_str()), false);
+    }
+    let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
     let mut writer =
         ParallelParquetWriter::try_new(sink, builder.schema(), props).map_err(parquet_err)?;
     let mut hasher = ContentHasher::new(&sensors);
-    let mut objects = Vec::new();
+    let mut objects = Vec::with_capacity(source.object_count().unwrap_or(0));
     let mut classes = BTreeMap::new();
     let mut readings = 0u64;
-    while let Some(object) = source.next_object()? {
-        hasher.update(&object);
-        readings += object.len() as u64;
-        *classes.entry(object.label.clone()).or_insert(0) += 1;
-        builder.push(&object);
-        objects.push(ObjectRow {
-            id: object.id,
-            label: object.label,
-            split: object.split,
-            length: object.t.len(),
-        });
-        if builder.rows() >= BATCH_ROWS {
-            writer.write(&builder.finish()).map_err(parquet_err)?;
+    let (batches, received) = mpsc::sync_channel::<RecordBatch>(WRITER_QUEUE);
+    let (read, written) = std::thread::scope(|scope| {
+        let encoder = std::thread::Builder::new()
+            .name("dataset-writer".into())
+            .spawn_scoped(scope, move || {
+                for batch in received {
+                    writer.write(&batch)?;
+                }
+                writer.into_inner()
+            })
+            .map_err(io(&temp_path));
+        let encoder = match encoder {
+            Ok(encoder) => encoder,
+            Err(e) => return (Err(e), None),
+        };
+        let read = (|| -> Result<(), StoreError> {
+            while let Some(object) = source.next_object()? {
+                hasher.update(&object);
+                readings += object.len() as u64;
+                match classes.get_mut(&object.label) {
+                    Some(count) => *count += 1,
+                    None => {
+                        classes.insert(object.label.clone(), 1);
+                    }
+                }
+                builder.push(&object);
+                objects.push(ObjectRow {
+                    id: object.id,
+                    label: object.label,
+                    split: object.split,
+                    length: object.t.len(),
+                });
+                if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
+                    // The writer stopped on an error, which its result carries.
+                    return Ok(());
+                }
+                progress(objects.len() as u64);
+            }
+            if builder.rows() > 0 {
+                // As above: a refused batch means the writer's result holds the error.
+                let _ = batches.send(builder.finish());
+            }
+            Ok(())
+        })();
+        drop(batches);
+        (read, Some(encoder.join()))
+    });
+    read?;
+    let (sink, _, digest) = match written {
+        Some(Ok(result)) => result.map_err(parquet_err)?,
+        Some(Err(_)) | None => {
+            return Err(StoreError::Io {
+                path: temp_path.clone(),
+                source: std::io::Error::other("the dataset writer thread failed"),
+            });
         }
-        progress(objects.len() as u64);
-    }
-    if builder.rows() > 0 {
-        writer.write(&builder.finish()).map_err(parquet_err)?;
-    }
-    let (sink, _, digest) = writer.into_inner().map_err(parquet_err)?;
+    };
     let file = sink
         .into_inner()
         .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;

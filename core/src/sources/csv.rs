@@ -100,10 +100,9 @@ impl PanelSource for CsvSource {
             }
             let pos = check_width(&self.path, &self.record, &self.columns)?;
             let row = long_row(&self.path, pos, &self.record, &self.columns)?;
-            let mut cells = Vec::with_capacity(self.columns.keys.sensors.len());
-            for &i in &self.columns.keys.sensors {
-                cells.push(Cell::parse(&self.record[i]).unwrap_or(Cell::Missing));
-            }
+            let record = &self.record;
+            let cells = (self.columns.keys.sensors.iter())
+                .map(|&i| Cell::parse(&record[i]).unwrap_or(Cell::Missing));
             if let Some(object) = self.assembler.push(&row, cells)? {
                 return Ok(Some(object));
             }

@@ -142,6 +142,8 @@ pub(crate) struct LongScan {
     columns: Vec<ColumnScan>,
     finished: HashSet<String>,
     current: Option<CurrentObject>,
+    /// The last object's times buffer, emptied, for the next object: no allocation an object.
+    spare_times: Vec<(f64, RowPos)>,
     objects: usize,
 }
 
@@ -165,6 +167,7 @@ impl LongScan {
             columns,
             finished: HashSet::new(),
             current: None,
+            spare_times: Vec::new(),
             objects: 0,
         })
     }
@@ -214,7 +217,7 @@ impl LongScan {
                 label: row.label.to_string(),
                 split,
                 first: pos,
-                times: Vec::new(),
+                times: std::mem::take(&mut self.spare_times),
                 readings: 0,
             });
         }
@@ -334,6 +337,8 @@ impl LongScan {
             ));
         }
         self.finished.insert(current.id);
+        current.times.clear();
+        self.spare_times = current.times;
         self.objects += 1;
         Ok(())
     }
@@ -438,6 +443,8 @@ pub(crate) struct ObjectAssembler {
     sensors: Vec<SensorMeta>,
     state_index: Vec<HashMap<String, u32>>,
     current: Option<PendingObject>,
+    /// The last object's buffers, emptied, for the next object: no allocation a reading.
+    spare: Option<PendingObject>,
 }
 
 #[derive(Debug)]
@@ -467,6 +474,7 @@ impl ObjectAssembler {
             sensors: sensors.to_vec(),
             state_index,
             current: None,
+            spare: None,
         }
     }
 
@@ -481,13 +489,20 @@ impl ObjectAssembler {
             _ => None,
         };
         let n = self.sensors.len();
-        let current = self.current.get_or_insert_with(|| PendingObject {
-            id: row.id.to_string(),
-            label: row.label.to_string(),
-            split: row.split.and_then(Split::parse),
-            rows: Vec::new(),
-            values: vec![Vec::new(); n],
-            states: vec![Vec::new(); n],
+        let spare = &mut self.spare;
+        let current = self.current.get_or_insert_with(|| {
+            let (rows, values, states) = match spare.take() {
+                Some(p) => (p.rows, p.values, p.states),
+                None => (Vec::new(), vec![Vec::new(); n], vec![Vec::new(); n]),
+            };
+            PendingObject {
+                id: row.id.to_string(),
+                label: row.label.to_string(),
+                split: row.split.and_then(Split::parse),
+                rows,
+                values,
+                states,
+            }
         });
         let index = current.rows.len();
         current.rows.push((row.t.unwrap_or(f64::NAN), index));
@@ -554,12 +569,17 @@ impl ObjectAssembler {
                 }
             })
             .collect();
-        Some(RecordedObject {
+        let object = RecordedObject {
             id: std::mem::take(&mut pending.id),
             label: std::mem::take(&mut pending.label),
             split: pending.split,
             t: pending.rows.iter().map(|&(t, _)| t).collect(),
             series,
-        })
+        };
+        pending.rows.clear();
+        pending.values.iter_mut().for_each(Vec::clear);
+        pending.states.iter_mut().for_each(Vec::clear);
+        self.spare = Some(pending);
+        Some(object)
     }
 }

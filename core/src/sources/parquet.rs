@@ -192,8 +192,8 @@ impl PanelSource for ParquetSource {
             self.row += 1;
             let pos = RowPos::Row(self.row);
             let row = decoded.row(index, pos);
-            let cells: Vec<Cell<'_>> =
-                decoded.sensors.iter().map(|array| trusted_cell(array.as_ref(), index)).collect();
+            // The cells go straight to the assembler: no vector a row.
+            let cells = decoded.sensors.iter().map(|array| trusted_cell(array.as_ref(), index));
             if let Some(object) = self.assembler.push(&row, cells)? {
                 return Ok(Some(object));
             }
@@ -221,12 +221,14 @@ fn validate(
     for batch in batches {
         let batch = batch?;
         let decoded = decode(path, &batch, &columns)?;
+        // One buffer of cells a batch, refilled for every row.
+        let mut cells = Vec::with_capacity(columns.sensors.len());
         for r in 0..batch.num_rows() {
             row_number += 1;
             let pos = RowPos::Row(row_number);
             let row = decoded.row(r, pos);
-            let cells = decoded.cells(path, r, pos, schema, &columns)?;
-            scan.row(&row, cells)?;
+            decoded.cells(path, r, pos, schema, &columns, &mut cells)?;
+            scan.row(&row, cells.drain(..))?;
         }
     }
     let (sensors, objects) = scan.finish()?;
@@ -414,32 +416,32 @@ impl Decoded {
         }
     }
 
-    fn cells(
-        &self,
+    /// Fills `cells` with row `r`'s sensor cells, refusing an infinite value.
+    fn cells<'a>(
+        &'a self,
         path: &Path,
         r: usize,
         pos: RowPos,
         schema: &Schema,
         columns: &KeyColumns,
-    ) -> Result<Vec<Cell<'_>>, SourceError> {
-        self.sensors
-            .iter()
-            .zip(&columns.sensors)
-            .map(|(array, &i)| {
-                let cell = trusted_cell(array.as_ref(), r);
-                match cell {
-                    Cell::Missing if is_infinite(array.as_ref(), r) => Err(error_at(
-                        path,
-                        pos,
-                        format!(
-                            "sensor '{}' holds an infinite value; a missing reading is null or NaN",
-                            schema.field(i).name()
-                        ),
-                    )),
-                    cell => Ok(cell),
-                }
-            })
-            .collect()
+        cells: &mut Vec<Cell<'a>>,
+    ) -> Result<(), SourceError> {
+        cells.clear();
+        for (array, &i) in self.sensors.iter().zip(&columns.sensors) {
+            let cell = trusted_cell(array.as_ref(), r);
+            if matches!(cell, Cell::Missing) && is_infinite(array.as_ref(), r) {
+                return Err(error_at(
+                    path,
+                    pos,
+                    format!(
+                        "sensor '{}' holds an infinite value; a missing reading is null or NaN",
+                        schema.field(i).name()
+                    ),
+                ));
+            }
+            cells.push(cell);
+        }
+        Ok(())
     }
 }
 
