@@ -8,7 +8,9 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, RecordBatchReader};
+use arrow::array::{
+    Array, ArrayRef, AsArray, Float64Array, RecordBatch, RecordBatchReader, StringArray,
+};
 use arrow::compute::cast;
 use arrow::datatypes::{DataType, Float64Type, Schema};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
@@ -54,7 +56,14 @@ struct Decoded {
     label: Option<ArrayRef>,
     split: Option<ArrayRef>,
     time: ArrayRef,
-    sensors: Vec<ArrayRef>,
+    sensors: Vec<SensorColumn>,
+}
+
+/// A decoded sensor column, its type resolved once a batch rather than once a cell.
+#[derive(Debug)]
+enum SensorColumn {
+    Number(Float64Array),
+    Text(StringArray),
 }
 
 impl ParquetSource {
@@ -82,11 +91,12 @@ impl ParquetSource {
         options: &ImportOptions,
     ) -> Result<Self, SourceError> {
         let path = Path::new(name);
+        let (schema, batches) = &narrow_text(path, schema, batches)?;
         let checked = batches.iter().map(|b| Ok(b.clone()));
         let (columns, sensors, objects) = validate(path, schema, checked, options)?;
         let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
         let reader = arrow::array::RecordBatchIterator::new(
-            batches.into_iter().map(Ok),
+            batches.clone().into_iter().map(Ok),
             std::sync::Arc::new(schema.clone()),
         );
         source.reader = Some(Box::new(reader));
@@ -193,7 +203,7 @@ impl PanelSource for ParquetSource {
             let pos = RowPos::Row(self.row);
             let row = decoded.row(index, pos);
             // The cells go straight to the assembler: no vector a row.
-            let cells = decoded.sensors.iter().map(|array| trusted_cell(array.as_ref(), index));
+            let cells = decoded.sensors.iter().map(|column| trusted_cell(column, index));
             if let Some(object) = self.assembler.push(&row, cells)? {
                 return Ok(Some(object));
             }
@@ -203,6 +213,45 @@ impl PanelSource for ParquetSource {
     fn origin(&self) -> String {
         format!("parquet file {}", self.path.display())
     }
+}
+
+/// The batches with their wide text columns (`LargeUtf8`, `Utf8View`: what pandas and polars
+/// export) cast to `Utf8` once, rather than by each of the two passes' [`decode`].
+fn narrow_text(
+    path: &Path,
+    schema: &Schema,
+    batches: Vec<RecordBatch>,
+) -> Result<(Schema, Vec<RecordBatch>), SourceError> {
+    let wide = |dt: &DataType| matches!(dt, DataType::LargeUtf8 | DataType::Utf8View);
+    if !schema.fields().iter().any(|f| wide(f.data_type())) {
+        return Ok((schema.clone(), batches));
+    }
+    let fields: Vec<arrow::datatypes::Field> = (schema.fields().iter())
+        .map(|f| {
+            if wide(f.data_type()) {
+                f.as_ref().clone().with_data_type(DataType::Utf8)
+            } else {
+                f.as_ref().clone()
+            }
+        })
+        .collect();
+    let narrow = std::sync::Arc::new(Schema::new_with_metadata(fields, schema.metadata().clone()));
+    let batches = batches
+        .into_iter()
+        .map(|batch| {
+            let columns = (batch.columns().iter().zip(narrow.fields()))
+                .map(|(array, field)| {
+                    cast(array, field.data_type()).map_err(|e| {
+                        let message = format!("column '{}': {e}", field.name());
+                        SourceError::invalid(Location::file(path), message)
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            RecordBatch::try_new(std::sync::Arc::clone(&narrow), columns)
+                .map_err(|e| arrow_error(path, e))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((narrow.as_ref().clone(), batches))
 }
 
 /// Validates a long-layout stream (`path` names it): finds the key columns, checks every row
@@ -388,7 +437,13 @@ fn decode(path: &Path, batch: &RecordBatch, columns: &KeyColumns) -> Result<Deco
         .iter()
         .map(|&i| {
             let dt = batch.schema().field(i).data_type().clone();
-            to(i, if is_text(&dt) { &DataType::Utf8 } else { &DataType::Float64 })
+            Ok(if is_text(&dt) {
+                SensorColumn::Text(to(i, &DataType::Utf8)?.as_string::<i32>().clone())
+            } else {
+                SensorColumn::Number(
+                    to(i, &DataType::Float64)?.as_primitive::<Float64Type>().clone(),
+                )
+            })
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Decoded {
@@ -427,9 +482,9 @@ impl Decoded {
         cells: &mut Vec<Cell<'a>>,
     ) -> Result<(), SourceError> {
         cells.clear();
-        for (array, &i) in self.sensors.iter().zip(&columns.sensors) {
-            let cell = trusted_cell(array.as_ref(), r);
-            if matches!(cell, Cell::Missing) && is_infinite(array.as_ref(), r) {
+        for (column, &i) in self.sensors.iter().zip(&columns.sensors) {
+            let cell = trusted_cell(column, r);
+            if matches!(cell, Cell::Missing) && is_infinite(column, r) {
                 return Err(error_at(
                     path,
                     pos,
@@ -445,24 +500,24 @@ impl Decoded {
     }
 }
 
-fn is_infinite(array: &dyn Array, r: usize) -> bool {
-    array
-        .as_primitive_opt::<Float64Type>()
-        .is_some_and(|a| !a.is_null(r) && a.value(r).is_infinite())
+fn is_infinite(column: &SensorColumn, r: usize) -> bool {
+    match column {
+        SensorColumn::Number(a) => !a.is_null(r) && a.value(r).is_infinite(),
+        SensorColumn::Text(_) => false,
+    }
 }
 
 /// A cell of a decoded sensor column: null and non-finite numbers are missing.
-fn trusted_cell(array: &dyn Array, r: usize) -> Cell<'_> {
-    if array.is_null(r) {
-        return Cell::Missing;
-    }
-    if let Some(values) = array.as_primitive_opt::<Float64Type>() {
-        let x = values.value(r);
-        return if x.is_finite() { Cell::Number(x) } else { Cell::Missing };
-    }
-    match array.as_string_opt::<i32>() {
-        Some(s) if !s.value(r).is_empty() => Cell::Text(std::borrow::Cow::Borrowed(s.value(r))),
-        _ => Cell::Missing,
+fn trusted_cell(column: &SensorColumn, r: usize) -> Cell<'_> {
+    match column {
+        SensorColumn::Number(values) => {
+            let x = values.value(r);
+            if values.is_null(r) || !x.is_finite() { Cell::Missing } else { Cell::Number(x) }
+        }
+        SensorColumn::Text(s) if !s.is_null(r) && !s.value(r).is_empty() => {
+            Cell::Text(std::borrow::Cow::Borrowed(s.value(r)))
+        }
+        SensorColumn::Text(_) => Cell::Missing,
     }
 }
 
@@ -546,6 +601,49 @@ mod tests {
             assert_eq!(back.split, Some(Split::Test));
             assert_eq!(back.t, object.t);
         }
+    }
+
+    /// pandas exports text as `LargeUtf8`: such a table reads as its `Utf8` twin does, and is
+    /// refused with the same messages.
+    #[test]
+    fn a_table_with_wide_text_columns_reads_as_its_narrow_twin() {
+        use arrow::array::LargeStringArray;
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::LargeUtf8, false),
+            Field::new("label", DataType::LargeUtf8, false),
+            Field::new("t", DataType::Int64, false),
+            Field::new("v", DataType::Float64, true),
+            Field::new("g", DataType::LargeUtf8, true),
+        ]));
+        let table = |t: Vec<i64>| {
+            let batch = RecordBatch::try_new(
+                Arc::clone(&schema),
+                vec![
+                    Arc::new(LargeStringArray::from(vec!["a", "a", "b"])),
+                    Arc::new(LargeStringArray::from(vec!["x", "x", "y"])),
+                    Arc::new(Int64Array::from(t)),
+                    Arc::new(Float64Array::from(vec![Some(2.0), None, Some(1.0)])),
+                    Arc::new(LargeStringArray::from(vec![Some("on"), Some("off"), None])),
+                ],
+            )
+            .expect("batch");
+            ParquetSource::from_memory(
+                &schema,
+                vec![batch],
+                "the DataFrame",
+                &ImportOptions::default(),
+            )
+        };
+        let mut source = table(vec![2, 1, 5]).expect("valid");
+        assert_eq!(source.sensors()[1], SensorMeta::discrete("g", ["off", "on"]));
+        let a = source.next_object().expect("reads").expect("one object");
+        assert_eq!((a.id.as_str(), a.label.as_str(), a.t.clone()), ("a", "x", vec![1.0, 2.0]));
+        assert_eq!(a.series[1], Series::Discrete(vec![Some(0), Some(1)]));
+        let b = source.next_object().expect("reads").expect("two objects");
+        assert_eq!((b.id.as_str(), b.series[1].clone()), ("b", Series::Discrete(vec![None])));
+        assert!(source.next_object().expect("reads").is_none());
+        let e = table(vec![1, 1, 5]).expect_err("t repeats").to_string();
+        assert!(e.contains("the DataFrame") && e.contains("two readings at t = 1"), "{e}");
     }
 
     #[test]
