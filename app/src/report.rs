@@ -163,23 +163,7 @@ fn markdown(studies: &[Study], features: &[String], ranking: Option<&Friedman>) 
         );
         let header: Vec<String> = TABLE_HEADER.iter().map(|h| h.to_string()).collect();
         out.push_str(&md_table(&header, &table_rows(s)));
-        let mut header = vec!["class".to_string()];
-        header.extend(s.methods.iter().cloned());
-        let per_set: Vec<Vec<(f64, f64)>> = s.methods.iter().map(|f| s.class_accuracy(f)).collect();
-        let rows: Vec<Vec<String>> = s
-            .classes
-            .iter()
-            .enumerate()
-            .map(|(k, c)| {
-                let mut row = vec![c.clone()];
-                row.extend(per_set.iter().map(|p| {
-                    p.get(k).map_or(String::new(), |(m, sd)| {
-                        format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * sd)
-                    })
-                }));
-                row
-            })
-            .collect();
+        let (header, rows) = crate::comparison::class_accuracy_rows(s, 1);
         let _ = writeln!(out, "\n### Accuracy per class (%)\n");
         out.push_str(&md_table(&header, &rows));
         let _ = writeln!(out, "\n### Corrected resampled t-test of accuracy (Nadeau & Bengio)\n");
