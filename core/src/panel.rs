@@ -18,6 +18,8 @@ pub use dfr_plugin_sdk::panel::*;
 pub struct ContentHasher {
     hasher: Sha256,
     pending: Vec<u8>,
+    /// Each sensor's states by name, for [`ContentHasher::update_rows`] (`None`: continuous).
+    states: Vec<Option<std::collections::HashMap<String, u32>>>,
 }
 
 /// Bytes gathered before they are hashed.
@@ -38,7 +40,14 @@ impl ContentHasher {
                 }
             }
         }
-        ContentHasher { hasher: Sha256::new(), pending }
+        let states = sensors
+            .iter()
+            .map(|s| {
+                let states = s.kind.states()?;
+                Some(states.iter().enumerate().map(|(i, s)| (s.clone(), i as u32)).collect())
+            })
+            .collect();
+        ContentHasher { hasher: Sha256::new(), pending, states }
     }
 
     /// Adds one object.
@@ -65,6 +74,80 @@ impl ContentHasher {
             self.hasher.update(&self.pending);
             self.pending.clear();
         }
+    }
+
+    /// Adds the objects of a panel batch ([`crate::sources::PanelRows`]), in order: the same
+    /// digest as [`ContentHasher::update`] of each object as a [`RecordedObject`] (a reading the
+    /// batch holds as null is a missing one, as a non-finite reading is in an object). Fails
+    /// when the batch is not a panel of the hasher's sensors.
+    pub fn update_rows(&mut self, rows: &crate::sources::PanelRows) -> Result<(), String> {
+        use arrow::array::{Array, AsArray};
+        use arrow::datatypes::Float64Type;
+
+        let batch = &rows.batch;
+        let sensors = batch.num_columns().saturating_sub(KEY_COLUMNS.len());
+        if sensors != self.states.len() {
+            return Err(format!(
+                "a panel batch of {sensors} sensors for a hash of {}",
+                self.states.len()
+            ));
+        }
+        let t = batch.column(3).as_primitive_opt::<Float64Type>().ok_or("t is not Float64")?;
+        let mut start = 0;
+        for object in &rows.objects {
+            let end = start + object.rows;
+            if end > batch.num_rows() {
+                return Err("the objects hold more rows than the batch".into());
+            }
+            let p = &mut self.pending;
+            push_str(p, &object.id);
+            push_str(p, &object.label);
+            push_str(p, object.split.map_or("", Split::as_str));
+            p.extend_from_slice(&(object.rows as u64).to_le_bytes());
+            p.reserve(8 * object.rows * (1 + sensors));
+            p.extend(t.values()[start..end].iter().flat_map(|t| t.to_bits().to_le_bytes()));
+            for (s, states) in self.states.iter().enumerate() {
+                let column = batch.column(KEY_COLUMNS.len() + s);
+                match states {
+                    None => {
+                        let v = column
+                            .as_primitive_opt::<Float64Type>()
+                            .ok_or_else(|| format!("sensor column {s} is not Float64"))?;
+                        let values = &v.values()[start..end];
+                        let nulls = v.nulls();
+                        p.extend(values.iter().enumerate().flat_map(|(i, x)| {
+                            let valid = nulls.is_none_or(|n| n.is_valid(start + i));
+                            let bits = if valid && x.is_finite() { x.to_bits() } else { u64::MAX };
+                            bits.to_le_bytes()
+                        }));
+                    }
+                    Some(index) => {
+                        let v = column
+                            .as_string_opt::<i32>()
+                            .ok_or_else(|| format!("sensor column {s} is not Utf8"))?;
+                        for r in start..end {
+                            let state = if v.is_null(r) {
+                                u32::MAX
+                            } else {
+                                *index.get(v.value(r)).ok_or_else(|| {
+                                    format!("sensor column {s} holds an undeclared state")
+                                })?
+                            };
+                            p.extend_from_slice(&state.to_le_bytes());
+                        }
+                    }
+                }
+            }
+            start = end;
+            if self.pending.len() >= HASH_BLOCK {
+                self.hasher.update(&self.pending);
+                self.pending.clear();
+            }
+        }
+        if start != batch.num_rows() {
+            return Err("the objects hold fewer rows than the batch".into());
+        }
+        Ok(())
     }
 
     /// The hash as lowercase hex.
@@ -115,6 +198,32 @@ mod tests {
         let (a, b, c) = (a.finish(), b.finish(), c.finish());
         assert_ne!(a, b);
         assert_eq!(a, c);
+    }
+
+    /// A panel batch hashes as its objects do, one by one: across batches, with missing
+    /// readings and discrete states.
+    #[test]
+    fn a_panel_batch_hashes_as_its_objects() {
+        let objects: Vec<RecordedObject> = (0..3000).map(|i| object(&format!("o{i}"))).collect();
+        let mut by_object = ContentHasher::new(&sensors());
+        let mut by_rows = ContentHasher::new(&sensors());
+        for chunk in objects.chunks(700) {
+            let mut builder = PanelBatchBuilder::new(&sensors());
+            let mut spans = Vec::new();
+            for o in chunk {
+                by_object.update(o);
+                builder.push(o);
+                spans.push(crate::sources::ObjectSpan {
+                    id: o.id.clone(),
+                    label: o.label.clone(),
+                    split: o.split,
+                    rows: o.len(),
+                });
+            }
+            let rows = crate::sources::PanelRows { batch: builder.finish(), objects: spans };
+            by_rows.update_rows(&rows).expect("a panel of these sensors");
+        }
+        assert_eq!(by_rows.finish(), by_object.finish());
     }
 
     /// The digest is the canonical form's SHA-256, fed in any blocks: here against the form

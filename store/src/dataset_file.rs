@@ -10,6 +10,7 @@ use std::sync::mpsc;
 use arrow::array::RecordBatch;
 
 use dfr_core::panel::{ContentHasher, PanelBatchBuilder};
+use dfr_core::sources::PanelRows;
 use dfr_core::{PanelSource, Split};
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
@@ -63,6 +64,12 @@ impl WrittenDataset {
 /// assembly), hashes them and gathers them into record batches, while a `dataset-writer`
 /// thread encodes the batches (its columns on every core) and writes them. With one thread
 /// doing both, each waited for the other.
+///
+/// A source that holds its input as columns in the stored layout already
+/// ([`PanelSource::next_rows`]: a table or Parquet file sorted by object and time) hands over
+/// whole panel batches instead of objects, cut where the batch builder would cut them, so the
+/// file is the same; their content hash and catalog rows are then taken on a third thread,
+/// `dataset-hasher`, beside the reading and the encoding.
 pub(crate) fn write_temp(
     dir: &Path,
     source: &mut dyn PanelSource,
@@ -97,14 +104,13 @@ pub(crate) fn write_temp(
     }
     let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
+    let object_count = source.object_count().unwrap_or(0);
     let mut writer =
         ParallelParquetWriter::try_new(sink, builder.schema(), props).map_err(parquet_err)?;
-    let mut hasher = ContentHasher::new(&sensors);
-    let mut objects = Vec::with_capacity(source.object_count().unwrap_or(0));
-    let mut classes = BTreeMap::new();
-    let mut readings = 0u64;
+    let hasher = ContentHasher::new(&sensors);
     let (batches, received) = mpsc::sync_channel::<RecordBatch>(WRITER_QUEUE);
-    let (read, written) = std::thread::scope(|scope| {
+    let (rows_out, rows_in) = mpsc::sync_channel::<PanelRows>(WRITER_QUEUE);
+    let (read, tally, written) = std::thread::scope(|scope| {
         let encoder = std::thread::Builder::new()
             .name("dataset-writer".into())
             .spawn_scoped(scope, move || {
@@ -116,30 +122,55 @@ pub(crate) fn write_temp(
             .map_err(io(&temp_path));
         let encoder = match encoder {
             Ok(encoder) => encoder,
-            Err(e) => return (Err(e), None),
+            Err(e) => return (Err(e), None, None),
         };
-        let read = (|| -> Result<(), StoreError> {
-            while let Some(object) = source.next_object()? {
-                hasher.update(&object);
-                readings += object.len() as u64;
-                match classes.get_mut(&object.label) {
-                    Some(count) => *count += 1,
-                    None => {
-                        classes.insert(object.label.clone(), 1);
+        // A source that holds its input as columns hands over panel batches: their hash and
+        // their objects' catalog rows are taken on a thread of their own, beside the source's
+        // reading and the encoding.
+        let counter = std::thread::Builder::new()
+            .name("dataset-hasher".into())
+            .spawn_scoped(scope, move || {
+                let mut tally = Tally::new(hasher, object_count);
+                for rows in rows_in {
+                    tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
+                    for object in rows.objects {
+                        tally.count(object.id, object.label, object.split, object.rows);
                     }
                 }
+                Ok::<_, std::io::Error>(tally)
+            })
+            .map_err(io(&temp_path));
+        let counter = match counter {
+            Ok(counter) => counter,
+            Err(e) => {
+                drop(batches);
+                return (Err(e), None, Some(encoder.join()));
+            }
+        };
+        let mut by_object: Option<Tally> = None;
+        let read = (|| -> Result<(), StoreError> {
+            let mut objects = 0u64;
+            while let Some(rows) = source.next_rows(BATCH_ROWS) {
+                let Some(rows) = rows? else { return Ok(()) };
+                objects += rows.objects.len() as u64;
+                // A refused batch means the writer (or the hasher) stopped on an error, which
+                // its result carries.
+                if batches.send(rows.batch.clone()).is_err() || rows_out.send(rows).is_err() {
+                    return Ok(());
+                }
+                progress(objects);
+            }
+            let tally = by_object.insert(Tally::new(ContentHasher::new(&sensors), object_count));
+            while let Some(object) = source.next_object()? {
+                tally.hasher.update(&object);
                 builder.push(&object);
-                objects.push(ObjectRow {
-                    id: object.id,
-                    label: object.label,
-                    split: object.split,
-                    length: object.t.len(),
-                });
+                let length = object.t.len();
+                tally.count(object.id, object.label, object.split, length);
                 if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
                     // The writer stopped on an error, which its result carries.
                     return Ok(());
                 }
-                progress(objects.len() as u64);
+                progress(tally.objects.len() as u64);
             }
             if builder.rows() > 0 {
                 // As above: a refused batch means the writer's result holds the error.
@@ -148,17 +179,29 @@ pub(crate) fn write_temp(
             Ok(())
         })();
         drop(batches);
-        (read, Some(encoder.join()))
+        drop(rows_out);
+        let counted = counter.join();
+        let tally = match (by_object, counted) {
+            (Some(tally), _) => Some(Ok(tally)),
+            (None, Ok(Ok(tally))) => Some(Ok(tally)),
+            (None, Ok(Err(e))) => Some(Err(e)),
+            (None, Err(_)) => None,
+        };
+        (read, tally, Some(encoder.join()))
     });
     read?;
+    let thread_failed = |what: &str| StoreError::Io {
+        path: temp_path.clone(),
+        source: std::io::Error::other(format!("the dataset {what} thread failed")),
+    };
     let (sink, _, digest) = match written {
         Some(Ok(result)) => result.map_err(parquet_err)?,
-        Some(Err(_)) | None => {
-            return Err(StoreError::Io {
-                path: temp_path.clone(),
-                source: std::io::Error::other("the dataset writer thread failed"),
-            });
-        }
+        Some(Err(_)) | None => return Err(thread_failed("writer")),
+    };
+    let tally = match tally {
+        Some(Ok(tally)) => tally,
+        Some(Err(source)) => return Err(StoreError::Io { path: temp_path.clone(), source }),
+        None => return Err(thread_failed("hasher")),
     };
     let file = sink
         .into_inner()
@@ -166,13 +209,45 @@ pub(crate) fn write_temp(
     file.sync_all().map_err(io(&temp_path))?;
     Ok(WrittenDataset {
         temp,
-        content_hash: hasher.finish(),
+        content_hash: tally.hasher.finish(),
         file_sha256: digest.sha256,
         file_bytes: digest.bytes,
-        objects,
-        readings,
-        classes,
+        objects: tally.objects,
+        readings: tally.readings,
+        classes: tally.classes,
     })
+}
+
+/// What an import counts of its objects as they pass: the content hash, the catalog's rows,
+/// the readings and the objects per class.
+struct Tally {
+    hasher: ContentHasher,
+    objects: Vec<ObjectRow>,
+    readings: u64,
+    classes: BTreeMap<String, usize>,
+}
+
+impl Tally {
+    fn new(hasher: ContentHasher, objects: usize) -> Self {
+        Tally {
+            hasher,
+            objects: Vec::with_capacity(objects),
+            readings: 0,
+            classes: BTreeMap::new(),
+        }
+    }
+
+    /// Counts one object (its hash is the caller's to take).
+    fn count(&mut self, id: String, label: String, split: Option<Split>, length: usize) {
+        self.readings += length as u64;
+        match self.classes.get_mut(&label) {
+            Some(count) => *count += 1,
+            None => {
+                self.classes.insert(label.clone(), 1);
+            }
+        }
+        self.objects.push(ObjectRow { id, label, split, length });
+    }
 }
 
 /// Makes the rename of a file durable by syncing its folder.

@@ -31,6 +31,42 @@ pub trait PanelSource: Send {
 
     /// A short description of where the data comes from, for the catalog.
     fn origin(&self) -> String;
+
+    /// The next whole objects as the rows of one panel batch (the layout of
+    /// [`crate::panel::panel_schema`] for [`PanelSource::sensors`]), for a source that holds its
+    /// input as columns already: `None` when it does not (then [`PanelSource::next_object`]
+    /// serves), else `Some(Ok(None))` after the last object.
+    ///
+    /// The batch is cut exactly where [`crate::panel::PanelBatchBuilder`] fed object by object
+    /// would be: at the first object boundary at or past `min_rows` rows (the rest at the end),
+    /// so that the file written from it is the same, byte for byte. A source answers the same
+    /// way every time: `None` from the first call on, or never.
+    fn next_rows(&mut self, min_rows: usize) -> Option<Result<Option<PanelRows>, SourceError>> {
+        let _ = min_rows;
+        None
+    }
+}
+
+/// Whole objects as the rows of one panel batch ([`PanelSource::next_rows`]).
+#[derive(Debug, Clone)]
+pub struct PanelRows {
+    /// The rows, in the panel layout: each object's readings together, in time order.
+    pub batch: arrow::array::RecordBatch,
+    /// The objects, in row order: together their `rows` are the batch's.
+    pub objects: Vec<ObjectSpan>,
+}
+
+/// One object of a [`PanelRows`] batch: what the catalog records of it, and its rows.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ObjectSpan {
+    /// The object's id.
+    pub id: String,
+    /// Its class label.
+    pub label: String,
+    /// Its split, when given.
+    pub split: Option<crate::panel::Split>,
+    /// How many rows (readings) of the batch are its, from where the previous object's end.
+    pub rows: usize,
 }
 
 /// The file formats `dfr import` reads.

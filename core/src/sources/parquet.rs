@@ -5,23 +5,29 @@
 //! from the column's `dfr.states` metadata when dfr wrote the file, else sorted. A dataset dfr
 //! stored itself is read back with [`ParquetSource::open_trusted`], which skips validation.
 
+use std::collections::{HashSet, VecDeque};
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use arrow::array::{
     Array, ArrayRef, AsArray, Float64Array, RecordBatch, RecordBatchReader, StringArray,
+    StringBuilder,
 };
-use arrow::compute::cast;
+use arrow::buffer::{BooleanBuffer, NullBuffer};
+use arrow::compute::{cast, concat};
 use arrow::datatypes::{DataType, Float64Type, Schema};
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 use parquet::file::metadata::ParquetMetaData;
 
 use crate::error::{Location, SourceError};
-use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, sensors_from_schema};
+use crate::panel::{
+    META_STATES, RecordedObject, SensorKind, SensorMeta, Split, panel_schema, sensors_from_schema,
+};
 use crate::sources::long::{
     Cell, KeyColumns, LongRow, LongScan, ObjectAssembler, RowPos, error_at,
 };
-use crate::sources::{DiscreteDeclaration, ImportOptions, PanelSource};
+use crate::sources::{DiscreteDeclaration, ImportOptions, ObjectSpan, PanelRows, PanelSource};
 
 const BATCH_ROWS: usize = 8192;
 
@@ -36,6 +42,10 @@ pub struct ParquetSource {
     row: u64,
     assembler: ObjectAssembler,
     done: bool,
+    /// Set when the first pass found the input in the stored layout already (see
+    /// [`FastScan`]): [`PanelSource::next_rows`] then cuts the input's columns into panel
+    /// batches instead of assembling objects reading by reading.
+    columnar: Option<Columnar>,
 }
 
 impl std::fmt::Debug for ParquetSource {
@@ -69,15 +79,20 @@ enum SensorColumn {
 impl ParquetSource {
     /// Opens and validates `path`.
     pub fn open(path: &Path, options: &ImportOptions) -> Result<Self, SourceError> {
-        let (schema, mut reader) = open_reader(path)?;
-        let batches = std::iter::from_fn(|| {
-            guarded(path, || Ok(reader.next()))
-                .map(|next| next.map(|b| b.map_err(|e| arrow_error(path, e))))
-                .transpose()
-                .map(|checked| checked.and_then(|batch| batch))
-        });
-        let (columns, sensors, objects) = validate(path, &schema, batches, options)?;
-        Self::streaming(path, columns, sensors, Some(objects))
+        let (schema, _) = open_reader(path)?;
+        let batches = || -> Result<_, SourceError> {
+            let (_, mut reader) = open_reader(path)?;
+            Ok(std::iter::from_fn(move || {
+                guarded(path, || Ok(reader.next()))
+                    .map(|next| next.map(|b| b.map_err(|e| arrow_error(path, e))))
+                    .transpose()
+                    .map(|checked| checked.and_then(|batch| batch))
+            }))
+        };
+        let (columns, sensors, objects, fast) = validate(path, &schema, batches, options)?;
+        let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
+        source.columnar = fast.then(Columnar::default);
+        Ok(source)
     }
 
     /// Opens and validates record batches held in memory in the long layout (a DataFrame
@@ -92,9 +107,10 @@ impl ParquetSource {
     ) -> Result<Self, SourceError> {
         let path = Path::new(name);
         let (schema, batches) = &narrow_text(path, schema, batches)?;
-        let checked = batches.iter().map(|b| Ok(b.clone()));
-        let (columns, sensors, objects) = validate(path, schema, checked, options)?;
+        let checked = || Ok(batches.iter().map(|b| Ok(b.clone())));
+        let (columns, sensors, objects, fast) = validate(path, schema, checked, options)?;
         let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
+        source.columnar = fast.then(Columnar::default);
         let reader = arrow::array::RecordBatchIterator::new(
             batches.clone().into_iter().map(Ok),
             std::sync::Arc::new(schema.clone()),
@@ -153,6 +169,7 @@ impl ParquetSource {
             batch: None,
             row: 0,
             done: false,
+            columnar: None,
         })
     }
 }
@@ -213,6 +230,171 @@ impl PanelSource for ParquetSource {
     fn origin(&self) -> String {
         format!("parquet file {}", self.path.display())
     }
+
+    fn next_rows(&mut self, min_rows: usize) -> Option<Result<Option<PanelRows>, SourceError>> {
+        self.columnar.as_ref()?;
+        Some(self.columnar_rows(min_rows))
+    }
+}
+
+/// The streaming state of [`ParquetSource::next_rows`]: the decoded input batches whose rows
+/// are not handed out yet, and the objects seen since the last cut.
+#[derive(Debug, Default)]
+struct Columnar {
+    /// Decoded input batches, from the one holding the next row to hand out.
+    held: VecDeque<Decoded>,
+    /// The first row of `held[0]` not yet handed out.
+    cut: usize,
+    /// Where the scan for object boundaries stands: a batch of `held`, a row of it.
+    scan_batch: usize,
+    scan_row: usize,
+    /// The object the scan is in (its rows counted so far).
+    current: Option<ObjectSpan>,
+    /// The whole objects since the cut, and their rows.
+    objects: Vec<ObjectSpan>,
+    rows: usize,
+}
+
+impl ParquetSource {
+    /// The next whole objects, at least `min_rows` rows of them but for the last: the input's
+    /// rows from the last cut to the first object boundary at or past `min_rows`, as columns.
+    fn columnar_rows(&mut self, min_rows: usize) -> Result<Option<PanelRows>, SourceError> {
+        if self.done {
+            return Ok(None);
+        }
+        if self.reader.is_none() {
+            self.reader = Some(Box::new(open_reader(&self.path)?.1));
+        }
+        let Some(state) = self.columnar.as_mut() else { return Ok(None) };
+        loop {
+            if state.scan_batch == state.held.len() {
+                let reader = &mut self.reader;
+                let next = guarded(&self.path, || Ok(reader.as_mut().and_then(Iterator::next)));
+                let next = next.inspect_err(|_| self.done = true)?;
+                match next {
+                    None => {
+                        self.done = true;
+                        if let Some(object) = state.current.take() {
+                            state.rows += object.rows;
+                            state.objects.push(object);
+                        }
+                        if state.rows == 0 {
+                            return Ok(None);
+                        }
+                        let end = state.held.len();
+                        return state.emit(&self.sensors, &self.columns, end, 0).map(Some);
+                    }
+                    Some(batch) => {
+                        let batch = batch.map_err(|e| arrow_error(&self.path, e))?;
+                        state.held.push_back(decode(&self.path, &batch, &self.columns)?);
+                        state.scan_row = 0;
+                    }
+                }
+            }
+            let decoded = &state.held[state.scan_batch];
+            let ids = decoded.id.as_string::<i32>();
+            while state.scan_row < ids.len() {
+                let r = state.scan_row;
+                let id = ids.value(r);
+                match state.current.as_mut() {
+                    Some(object) if object.id == id => object.rows += 1,
+                    _ => {
+                        if let Some(object) = state.current.take() {
+                            state.rows += object.rows;
+                            state.objects.push(object);
+                            if state.rows >= min_rows {
+                                let at = state.scan_batch;
+                                return state.emit(&self.sensors, &self.columns, at, r).map(Some);
+                            }
+                        }
+                        let row = decoded.row(r, RowPos::Row(0));
+                        state.current = Some(ObjectSpan {
+                            id: id.to_string(),
+                            label: row.label.to_string(),
+                            split: row.split.and_then(Split::parse),
+                            rows: 1,
+                        });
+                    }
+                }
+                state.scan_row += 1;
+            }
+            state.scan_batch += 1;
+        }
+    }
+}
+
+impl Columnar {
+    /// Hands out the rows from the cut to row `row` of `held[batch]` (the whole objects seen
+    /// since the cut) as one panel batch, and moves the cut there.
+    fn emit(
+        &mut self,
+        sensors: &[SensorMeta],
+        columns: &KeyColumns,
+        batch: usize,
+        row: usize,
+    ) -> Result<PanelRows, SourceError> {
+        // The parts of the held batches that make up the rows: (batch, first row, rows).
+        let mut parts: Vec<(usize, usize, usize)> = Vec::new();
+        for (b, decoded) in self.held.iter().enumerate().take(batch + 1) {
+            let from = if b == 0 { self.cut } else { 0 };
+            let to = if b == batch { row } else { decoded.id.len() };
+            if to > from {
+                parts.push((b, from, to - from));
+            }
+        }
+        let rows = std::mem::take(&mut self.rows);
+        let objects = std::mem::take(&mut self.objects);
+        let internal = |e: arrow::error::ArrowError| SourceError::Arrow {
+            path: PathBuf::from("the panel's columns"),
+            source: e,
+        };
+        let gather = |pick: &dyn Fn(&Decoded) -> &dyn Array| -> Result<ArrayRef, SourceError> {
+            let slices: Vec<ArrayRef> =
+                parts.iter().map(|&(b, from, n)| pick(&self.held[b]).slice(from, n)).collect();
+            match slices.as_slice() {
+                [one] => Ok(Arc::clone(one)),
+                many => {
+                    let refs: Vec<&dyn Array> = many.iter().map(|a| a.as_ref()).collect();
+                    concat(&refs).map_err(internal)
+                }
+            }
+        };
+        let mut arrays: Vec<ArrayRef> = Vec::with_capacity(4 + sensors.len());
+        arrays.push(gather(&|d| d.id.as_ref())?);
+        arrays.push(match columns.label {
+            Some(_) => gather(&|d| d.label.as_deref().unwrap_or(d.id.as_ref()))?,
+            None => Arc::new(StringArray::from_iter_values(std::iter::repeat_n("", rows))),
+        });
+        let mut split = StringBuilder::with_capacity(rows, 0);
+        for object in &objects {
+            match object.split {
+                Some(s) => (0..object.rows).for_each(|_| split.append_value(s.as_str())),
+                None => split.append_nulls(object.rows),
+            }
+        }
+        arrays.push(Arc::new(split.finish()));
+        arrays.push(gather(&|d| d.time.as_ref())?);
+        for s in 0..sensors.len() {
+            let values = gather(&|d| match &d.sensors[s] {
+                SensorColumn::Number(a) => a as &dyn Array,
+                SensorColumn::Text(a) => a as &dyn Array,
+            })?;
+            let values = values.as_primitive::<arrow::datatypes::Float64Type>();
+            // A non-finite reading (NaN: the check refused infinities) is stored as missing.
+            let finite = BooleanBuffer::collect_bool(values.len(), |i| values.value(i).is_finite());
+            let nulls = NullBuffer::union(values.nulls(), Some(&NullBuffer::new(finite)));
+            let nulls = nulls.filter(|n| n.null_count() > 0);
+            let array = Float64Array::try_new(values.values().clone(), nulls).map_err(internal)?;
+            arrays.push(Arc::new(array));
+        }
+        let batch_out = RecordBatch::try_new(panel_schema(sensors), arrays).map_err(internal)?;
+        for _ in 0..batch.min(self.held.len()) {
+            self.held.pop_front();
+        }
+        self.scan_batch -= batch.min(self.scan_batch);
+        self.cut = if self.held.is_empty() { 0 } else { row };
+        Ok(PanelRows { batch: batch_out, objects })
+    }
 }
 
 /// The batches with their wide text columns (`LargeUtf8`, `Utf8View`: what pandas and polars
@@ -254,20 +436,45 @@ fn narrow_text(
     Ok((narrow.as_ref().clone(), batches))
 }
 
-/// Validates a long-layout stream (`path` names it): finds the key columns, checks every row
-/// and returns the columns, the sensors and the number of objects.
-fn validate(
+/// Validates a long-layout stream (`path` names it; `batches` reads it from the start, as
+/// often as asked): finds the key columns, checks every row and returns the columns, the
+/// sensors, the number of objects, and whether the input is in the stored layout already
+/// ([`FastScan`]: then it streams as columns).
+///
+/// A table whose sensors are all numeric and undeclared is checked column by column first
+/// ([`FastScan`]); anything that scan cannot vouch for is checked again row by row
+/// ([`LongScan`]), which finds the first problem in row order and says it as it always has.
+fn validate<I>(
     path: &Path,
     schema: &Schema,
-    batches: impl Iterator<Item = Result<RecordBatch, SourceError>>,
+    batches: impl Fn() -> Result<I, SourceError>,
     options: &ImportOptions,
-) -> Result<(KeyColumns, Vec<SensorMeta>, usize), SourceError> {
+) -> Result<(KeyColumns, Vec<SensorMeta>, usize, bool), SourceError>
+where
+    I: Iterator<Item = Result<RecordBatch, SourceError>>,
+{
     let columns = find_columns(path, schema, options)?;
     let declared = declarations(path, schema, &columns, options)?;
-    let names = columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
+    let names: Vec<String> =
+        columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
+    let numeric = columns.sensors.iter().all(|&i| !is_text(schema.field(i).data_type()));
+    if numeric && declared.discrete.is_empty() {
+        let mut scan = FastScan::new(options.label_optional);
+        let vouched = (|| {
+            for batch in batches().ok()? {
+                let decoded = decode(path, &batch.ok()?, &columns).ok()?;
+                scan.batch(&decoded).then_some(())?;
+            }
+            scan.finish()
+        })();
+        if let Some(objects) = vouched {
+            let sensors = names.iter().map(SensorMeta::continuous).collect();
+            return Ok((columns, sensors, objects, true));
+        }
+    }
     let mut scan = LongScan::new(path, names, &declared)?;
     let mut row_number = 0u64;
-    for batch in batches {
+    for batch in batches()? {
         let batch = batch?;
         let decoded = decode(path, &batch, &columns)?;
         // One buffer of cells a batch, refilled for every row.
@@ -281,7 +488,121 @@ fn validate(
         }
     }
     let (sensors, objects) = scan.finish()?;
-    Ok((columns, sensors, objects))
+    Ok((columns, sensors, objects, false))
+}
+
+/// The first pass over a table whose sensors are all numeric and undeclared, column by
+/// column: it vouches for the table when every object's rows are together, in increasing
+/// `t`, with one id, label and split (written alike on all its rows), at least one reading,
+/// no infinite value and no null key, which is what [`LongScan`] accepts, and what the
+/// stored layout is. It is stricter than [`LongScan`] (a table in another order, or with
+/// nulls where [`LongScan`] reads empty text, is not vouched for), never looser: what it
+/// does not vouch for, [`LongScan`] checks again row by row, and what it vouches for streams
+/// as columns ([`ParquetSource::next_rows`]).
+#[derive(Debug)]
+struct FastScan {
+    label_optional: bool,
+    finished: HashSet<String>,
+    current: Option<FastObject>,
+    objects: usize,
+}
+
+#[derive(Debug)]
+struct FastObject {
+    id: String,
+    label: String,
+    split: Option<String>,
+    last_t: f64,
+    readings: bool,
+}
+
+impl FastScan {
+    fn new(label_optional: bool) -> Self {
+        FastScan { label_optional, finished: HashSet::new(), current: None, objects: 0 }
+    }
+
+    /// Checks one decoded batch; `false` when it cannot vouch for it.
+    fn batch(&mut self, decoded: &Decoded) -> bool {
+        let ids = decoded.id.as_string::<i32>();
+        let labels = decoded.label.as_ref().map(|a| a.as_string::<i32>());
+        let splits = decoded.split.as_ref().map(|a| a.as_string::<i32>());
+        let t = decoded.time.as_primitive::<Float64Type>();
+        if ids.null_count() > 0
+            || labels.is_some_and(|l| l.null_count() > 0)
+            || (labels.is_none() && !self.label_optional)
+            || t.null_count() > 0
+            || t.values().iter().any(|t| !t.is_finite())
+        {
+            return false;
+        }
+        let mut sensors = Vec::with_capacity(decoded.sensors.len());
+        for column in &decoded.sensors {
+            match column {
+                // Infinities are refused; one under a null is not, but is not vouched for.
+                SensorColumn::Number(a) if !a.values().iter().any(|x| x.is_infinite()) => {
+                    sensors.push(a)
+                }
+                _ => return false,
+            }
+        }
+        for r in 0..ids.len() {
+            let id = ids.value(r);
+            let label = labels.map_or("", |l| l.value(r));
+            let split = splits.map(|s| if s.is_null(r) { "" } else { s.value(r) });
+            let tr = t.value(r);
+            match self.current.as_mut() {
+                Some(c) if c.id == id => {
+                    if c.label != label || c.split.as_deref() != split || !(tr > c.last_t) {
+                        return false;
+                    }
+                    c.last_t = tr;
+                }
+                _ => {
+                    let bad_split = split.is_some_and(|s| {
+                        let s = s.trim();
+                        !s.is_empty() && Split::parse(s).is_none()
+                    });
+                    if !self.end_object()
+                        || id.trim().is_empty()
+                        || (!self.label_optional && label.trim().is_empty())
+                        || bad_split
+                        || self.finished.contains(id)
+                    {
+                        return false;
+                    }
+                    self.current = Some(FastObject {
+                        id: id.to_string(),
+                        label: label.to_string(),
+                        split: split.map(str::to_string),
+                        last_t: tr,
+                        readings: false,
+                    });
+                }
+            }
+            if let Some(c) = self.current.as_mut()
+                && !c.readings
+            {
+                c.readings = sensors.iter().any(|a| a.is_valid(r) && !a.value(r).is_nan());
+            }
+        }
+        true
+    }
+
+    /// Ends the object the scan is in; `false` when it has no reading.
+    fn end_object(&mut self) -> bool {
+        let Some(object) = self.current.take() else { return true };
+        if !object.readings {
+            return false;
+        }
+        self.finished.insert(object.id);
+        self.objects += 1;
+        true
+    }
+
+    /// The number of objects, when the scan vouches for the whole table.
+    fn finish(mut self) -> Option<usize> {
+        (self.end_object() && self.objects > 0).then_some(self.objects)
+    }
 }
 
 fn open_reader(path: &Path) -> Result<(Schema, ParquetRecordBatchReader), SourceError> {
@@ -644,6 +965,96 @@ mod tests {
         assert!(source.next_object().expect("reads").is_none());
         let e = table(vec![1, 1, 5]).expect_err("t repeats").to_string();
         assert!(e.contains("the DataFrame") && e.contains("two readings at t = 1"), "{e}");
+    }
+
+    /// A table in the stored layout streams as columns: the same batches, cut at the same
+    /// objects, as its objects fed one by one to the panel builder; objects span the input's
+    /// batches, readings are missing as null and as NaN, the split is read as written.
+    #[test]
+    fn a_table_in_the_stored_layout_streams_as_its_objects_would() {
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::Utf8, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("split", DataType::Utf8, true),
+            Field::new("t", DataType::Int64, false),
+            Field::new("v", DataType::Float64, true),
+            Field::new("w", DataType::Int32, true),
+        ]));
+        let batch = |from: usize, to: usize| {
+            let object = |r: usize| r / 3 + r / 7;
+            let ids: Vec<String> = (from..to).map(|r| format!("o{}", object(r))).collect();
+            let labels: Vec<String> = (from..to).map(|r| format!("c{}", object(r) % 2)).collect();
+            let splits: Vec<Option<&str>> =
+                (from..to).map(|r| [Some("train"), Some(" Test"), None][object(r) % 3]).collect();
+            let t: Vec<i64> = (from..to).map(|r| r as i64).collect();
+            let v: Vec<Option<f64>> = (from..to)
+                .map(|r| match r % 5 {
+                    0 => None,
+                    1 => Some(f64::NAN),
+                    _ => Some(r as f64 / 3.0),
+                })
+                .collect();
+            let w: Vec<Option<i32>> =
+                (from..to).map(|r| (r % 5 != 2).then_some(r as i32)).collect();
+            RecordBatch::try_new(
+                Arc::clone(&schema),
+                vec![
+                    Arc::new(StringArray::from(ids)),
+                    Arc::new(StringArray::from(labels)),
+                    Arc::new(StringArray::from(splits)),
+                    Arc::new(Int64Array::from(t)),
+                    Arc::new(Float64Array::from(v)),
+                    Arc::new(arrow::array::Int32Array::from(w)),
+                ],
+            )
+            .expect("batch")
+        };
+        let cuts = [0, 5, 6, 20, 41, 42, 90];
+        let batches: Vec<RecordBatch> = cuts.windows(2).map(|w| batch(w[0], w[1])).collect();
+        let open = || {
+            ParquetSource::from_memory(&schema, batches.clone(), "t", &ImportOptions::default())
+                .expect("valid")
+        };
+        for min_rows in [1, 4, 9, 1000] {
+            let mut columns = open();
+            let mut by_rows = Vec::new();
+            while let Some(rows) = columns.next_rows(min_rows).expect("columnar").expect("reads") {
+                by_rows.push(rows);
+            }
+            let mut objects = open();
+            let mut builder = PanelBatchBuilder::new(objects.sensors());
+            let (mut expected, mut spans, mut all) = (Vec::new(), Vec::new(), Vec::new());
+            while let Some(o) = objects.next_object().expect("reads") {
+                builder.push(&o);
+                spans.push(ObjectSpan {
+                    id: o.id,
+                    label: o.label,
+                    split: o.split,
+                    rows: o.t.len(),
+                });
+                if builder.rows() >= min_rows {
+                    expected.push(builder.finish());
+                    all.push(std::mem::take(&mut spans));
+                }
+            }
+            if builder.rows() > 0 {
+                expected.push(builder.finish());
+                all.push(spans);
+            }
+            assert_eq!(by_rows.len(), expected.len(), "min_rows {min_rows}");
+            for ((got, batch), spans) in by_rows.iter().zip(&expected).zip(&all) {
+                assert_eq!(&got.batch, batch, "min_rows {min_rows}");
+                assert_eq!(&got.objects, spans, "min_rows {min_rows}");
+            }
+        }
+        // Out of time order: vouched for by the row-by-row check only, streamed as objects.
+        let mut late = batches.clone();
+        let mut columns = late[0].columns().to_vec();
+        columns[3] = Arc::new(Int64Array::from(vec![4, 3, 2, 1, 0]));
+        late[0] = RecordBatch::try_new(Arc::clone(&schema), columns).expect("batch");
+        let mut source =
+            ParquetSource::from_memory(&schema, late, "t", &ImportOptions::default()).expect("ok");
+        assert!(source.next_rows(4).is_none());
     }
 
     #[test]

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Location, SourceError};
 use crate::panel::{RecordedObject, SensorMeta, Split};
-use crate::sources::{Format, ImportOptions, PanelSource, open_format, ts};
+use crate::sources::{Format, ImportOptions, PanelRows, PanelSource, open_format, ts};
 
 /// The file name meaning standard input.
 pub const STDIN: &str = "-";
@@ -230,6 +230,15 @@ impl PanelSource for SpooledSource {
 
     fn origin(&self) -> String {
         self.spool.rename_text(&self.inner.origin())
+    }
+
+    fn next_rows(&mut self, min_rows: usize) -> Option<Result<Option<PanelRows>, SourceError>> {
+        // Objects take the file name's split: only a source without one streams as columns.
+        if self.split.is_some() {
+            return None;
+        }
+        let rows = self.inner.next_rows(min_rows)?;
+        Some(rows.map_err(|e| self.spool.rename_error(e)))
     }
 }
 
