@@ -12,6 +12,7 @@ use std::collections::HashMap;
 use serde::Serialize;
 
 pub use dfr_plugin_sdk::TrendSummary;
+use dfr_plugin_sdk::{CompactValues, TrendsLayout};
 
 /// The mean trend of a (class, pair) with its peak and support.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,12 +53,19 @@ impl ClassTrendBuilder {
 
     /// Adds one object's trend whose peak t is already known.
     fn add_summarised(&mut self, values: &[Option<f64>], peak_t: Option<usize>) {
-        if self.sums.len() < values.len() {
-            self.sums.resize(values.len(), 0.0);
-            self.counts.resize(values.len(), 0);
+        self.add_by(values.len(), |i| values[i], peak_t);
+    }
+
+    /// Adds one object's trend whose value at t = i + 1 is `value(i)` (for `i < len`) and whose
+    /// peak t is already known: a compact row's values read in place.
+    #[inline]
+    fn add_by(&mut self, len: usize, value: impl Fn(usize) -> Option<f64>, peak_t: Option<usize>) {
+        if self.sums.len() < len {
+            self.sums.resize(len, 0.0);
+            self.counts.resize(len, 0);
         }
-        for (i, v) in values.iter().enumerate() {
-            if let Some(v) = v {
+        for i in 0..len {
+            if let Some(v) = value(i) {
                 self.sums[i] += v;
                 self.counts[i] += 1;
             }
@@ -306,12 +314,14 @@ struct CurrentObject {
 }
 
 /// Summarises a trends stream (rows grouped by object, in any t and pair order within an
-/// object) as it streams past: each object's per-pair summaries go to the sink `S` as the object
+/// object; either trends layout, docs/plugins.md) as it streams past: each object's per-pair summaries go to the sink `S` as the object
 /// completes, and per-(class, pair) accumulators build the class-level trends. Memory holds one
 /// object's trends plus one accumulator per (class, pair), whatever the number of objects.
 ///
 /// Pairs and classes are given dense ids as they first appear, so a row costs a few short
-/// string comparisons and no hashing or allocation.
+/// string comparisons and no hashing or allocation. A compact row (one per object and pair) is
+/// a whole trend: its pair is looked up once, and its values are summarised where they lie in
+/// the batch's list, with the same arithmetic as the long path's (so the same bits).
 #[derive(Debug)]
 pub struct TrendCollector<S> {
     local_threshold: f64,
@@ -321,9 +331,10 @@ pub struct TrendCollector<S> {
     builders: Vec<Vec<ClassTrendBuilder>>,
     current: Option<CurrentObject>,
     /// The current object's trend values by pair id (index t − 1), and the pair ids it has so
-    /// far in the order they first appeared.
+    /// far in the order they first appeared (long rows), or whose compact row it had.
     values: Vec<Vec<Option<f64>>>,
     present: Vec<usize>,
+    handed: Vec<usize>,
     in_object: Vec<bool>,
     objects: u64,
     /// The summary being handed on (reused from trend to trend).
@@ -343,6 +354,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             current: None,
             values: Vec::new(),
             present: Vec::new(),
+            handed: Vec::new(),
             in_object: Vec::new(),
             objects: 0,
             summary: TrendSummary::default(),
@@ -350,13 +362,17 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         }
     }
 
-    /// Observes one trends batch (`object_id, label, split, a, b, t, dfr`). A sink's error comes
-    /// back as an [`ArrowError::ExternalError`](arrow::error::ArrowError::ExternalError), so the
-    /// stream that carries the batches can report it.
+    /// Observes one trends batch, in either layout: long (`object_id, label, split, a, b, t,
+    /// dfr`) or compact (`object_id, label, split, a, b, values`). A sink's error comes back as
+    /// an [`ArrowError::ExternalError`](arrow::error::ArrowError::ExternalError), so the stream
+    /// that carries the batches can report it.
     pub fn observe(
         &mut self,
         batch: &arrow::array::RecordBatch,
     ) -> Result<(), arrow::error::ArrowError> {
+        if TrendsLayout::of_schema(&batch.schema()) == TrendsLayout::Compact {
+            return self.observe_compact(batch);
+        }
         use arrow::array::{Array, AsArray};
         use arrow::compute::cast;
         use arrow::datatypes::{DataType, Float64Type, Int64Type};
@@ -396,6 +412,67 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         Ok(())
     }
 
+    /// A compact batch: each row is one (object, pair)'s whole trend, summarised and handed to
+    /// the sink at once, in row order (the order the long path hands an object's pairs in: that
+    /// of their first rows). A pair given twice for one object is an error naming them.
+    fn observe_compact(
+        &mut self,
+        batch: &arrow::array::RecordBatch,
+    ) -> Result<(), arrow::error::ArrowError> {
+        use arrow::array::AsArray;
+        use arrow::compute::cast;
+        use arrow::datatypes::DataType;
+        use arrow::error::ArrowError;
+        let text = |i: usize| -> Result<arrow::array::StringArray, ArrowError> {
+            Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
+        };
+        let (ids, labels, a, b) = (text(0)?, text(1)?, text(3)?, text(4)?);
+        let lists = CompactValues::of(batch.column(5))?;
+        let external = |e: S::Error| ArrowError::ExternalError(e.into());
+        for r in 0..batch.num_rows() {
+            let id = ids.value(r);
+            if self.current.as_ref().is_none_or(|c| c.id != id) {
+                self.end_object().map_err(external)?;
+                let class = self.class_id(labels.value(r));
+                self.objects += 1;
+                self.current = Some(CurrentObject { id: id.to_string(), class });
+            }
+            let pair = self.pairs.of(a.value(r), b.value(r));
+            if self.in_object.len() <= pair {
+                self.values.resize_with(pair + 1, Vec::new);
+                self.in_object.resize(pair + 1, false);
+            }
+            if self.in_object[pair] {
+                let (x, y) = self.pairs.names(pair);
+                return Err(ArrowError::InvalidArgumentError(format!(
+                    "object '{id}': pair {x},{y} has two compact trends rows"
+                )));
+            }
+            self.in_object[pair] = true;
+            self.handed.push(pair);
+            let Some(object) = &self.current else { continue };
+            let trend = lists.trend(r);
+            let summary = &mut self.summary;
+            summary.summarise_by(trend.len(), |i| trend.get(i), self.local_threshold);
+            let builders = &mut self.builders[object.class];
+            if builders.len() <= pair {
+                builders.resize_with(pair + 1, ClassTrendBuilder::new);
+            }
+            builders[pair].add_by(trend.len(), |i| trend.get(i), summary.peak_t);
+            let (x, y) = &self.pairs.names[pair];
+            self.sink
+                .accept(ObjectTrendRef {
+                    object_id: &object.id,
+                    class: &self.classes.names()[object.class],
+                    a: x,
+                    b: y,
+                    summary,
+                })
+                .map_err(external)?;
+        }
+        Ok(())
+    }
+
     /// The objects seen so far (the last one perhaps still incomplete).
     pub fn objects(&self) -> u64 {
         self.objects
@@ -412,6 +489,10 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     /// Summarises the object that just completed and hands its summaries to the sink.
     fn end_object(&mut self) -> Result<(), S::Error> {
         let Some(object) = self.current.take() else { return Ok(()) };
+        for &pair in &self.handed {
+            self.in_object[pair] = false;
+        }
+        self.handed.clear();
         let builders = &mut self.builders[object.class];
         let summary = &mut self.summary;
         for &pair in &self.present {
@@ -540,6 +621,102 @@ mod tests {
             .collect();
         assert_eq!(ids, [0, 1, 0, 2, 1]);
         assert_eq!(pairs.names(2), ("b", "c"));
+    }
+
+    /// A panel of 12 sensors whose objects have these lengths: values in [0, 1], every 37th
+    /// reading missing, two classes, every third object without a split.
+    fn panel(lengths: &[usize]) -> arrow::array::RecordBatch {
+        use dfr_plugin_sdk::panel::{PanelBatchBuilder, RecordedObject, SensorMeta, Series, Split};
+        let meta: Vec<SensorMeta> =
+            (0..12).map(|i| SensorMeta::continuous(format!("s{i}"))).collect();
+        let mut builder = PanelBatchBuilder::new(&meta);
+        let mut k = 0u64;
+        for (o, &len) in lengths.iter().enumerate() {
+            let series = (0..12)
+                .map(|_| {
+                    Series::Continuous(
+                        (0..len)
+                            .map(|_| {
+                                k += 1;
+                                if k % 37 == 5 { f64::NAN } else { ((k * 53) % 97) as f64 / 96.0 }
+                            })
+                            .collect(),
+                    )
+                })
+                .collect();
+            builder.push(&RecordedObject {
+                id: format!("object-{o}"),
+                label: ["lift", "put", "push"][o % 3].into(),
+                split: (o % 3 != 0).then_some(Split::Train),
+                t: (0..len).map(|i| i as f64).collect(),
+                series,
+            });
+        }
+        builder.finish()
+    }
+
+    /// The stock dFr miner's output for `panel` in `layout`, cut into batches of `rows` rows
+    /// (so that objects span batches).
+    fn mined(
+        panel: &arrow::array::RecordBatch,
+        layout: &str,
+        rows: usize,
+    ) -> Vec<arrow::array::RecordBatch> {
+        use arrow::array::RecordBatchIterator;
+        use dfr_plugin_dfr::DfrMiner;
+        use dfr_plugin_sdk::serde_json::json;
+        use dfr_plugin_sdk::{BatchReader, Params, Stage};
+        let params = Params::of::<DfrMiner>(json!({"layout": layout})).expect("parameters");
+        let mut miner = DfrMiner::new(params).expect("a miner");
+        let input: BatchReader =
+            Box::new(RecordBatchIterator::new([Ok(panel.clone())], panel.schema()));
+        let mut out = Vec::new();
+        for batch in miner.apply(input).expect("mines") {
+            let batch = batch.expect("a batch");
+            let mut at = 0;
+            while at < batch.num_rows() {
+                let n = rows.min(batch.num_rows() - at);
+                out.push(batch.slice(at, n));
+                at += n;
+            }
+        }
+        out
+    }
+
+    fn collected(batches: &[arrow::array::RecordBatch]) -> (Vec<ObjectTrend>, Vec<ClassPairTrend>) {
+        let mut c = TrendCollector::new(0.05, Vec::new());
+        for b in batches {
+            c.observe(b).expect("observes");
+        }
+        c.finish().expect("finishes")
+    }
+
+    #[test]
+    fn the_compact_layout_gives_the_long_layouts_summaries_and_class_trends_bit_for_bit() {
+        let mut lengths = vec![10; 700];
+        (lengths[2], lengths[9], lengths[10], lengths[11]) = (1, 2, 6, 14);
+        let panel = panel(&lengths);
+        let (long_objects, long_classes) = collected(&mined(&panel, "long", 1000));
+        let (objects, classes) = collected(&mined(&panel, "compact", 25));
+        assert_eq!(long_objects.len(), 699 * 66, "every object but the one-reading one");
+        assert_eq!(classes.len(), 3 * 66);
+        assert!(long_objects.iter().any(|o| o.summary.peak_t.is_some() && o.summary.std.is_some()));
+        assert!(long_objects.iter().any(|o| o.summary.local_peaks.len() > 1));
+        // Debug prints every f64 in its shortest round-trip form: equal text, equal bits.
+        assert_eq!(format!("{objects:?}"), format!("{long_objects:?}"));
+        assert_eq!(format!("{classes:?}"), format!("{long_classes:?}"));
+    }
+
+    #[test]
+    fn a_pair_twice_in_one_objects_compact_rows_is_refused() {
+        let panel = panel(&[4]);
+        let batches = mined(&panel, "compact", 1000);
+        let twice =
+            arrow::compute::concat_batches(&batches[0].schema(), [&batches[0], &batches[0]])
+                .expect("concatenated");
+        let mut c = TrendCollector::new(0.0, Vec::new());
+        let e = c.observe(&twice).expect_err("the same pair twice");
+        assert!(e.to_string().contains("object 'object-0': pair s0,s1 has two"), "{e}");
     }
 
     /// A sink that refuses everything.

@@ -4,6 +4,12 @@
 //! Output rows come in sweep order — by object, then t, then pair — because that is the order
 //! the single sweep produces them in without holding more than two time points.
 //!
+//! Asked for the compact layout (`layout = "compact"`, the SDK's [`dfr_plugin_sdk::compact`];
+//! `dfr mine` asks for it), it writes one row per (object, pair) instead —
+//! `object_id, label, split, a, b, values` with the pair's T − 1 values as a list — each object's
+//! sweep (t-major, pairs inner) transposed into one run of values per pair: no string repeats
+//! per value. The long layout is the default and unchanged.
+//!
 //! Where the time goes: the dFr values themselves ([`miner::mine_object`]) are a small part;
 //! most of it is writing the table's text columns, five strings per value. They are built as
 //! offsets and bytes directly — the object's id, label and split repeated, the `a` and `b`
@@ -15,19 +21,20 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use dfr_plugin_sdk::arrow::array::{
-    Array, AsArray, BooleanBufferBuilder, Float64Array, Int64Array, RecordBatch, RecordBatchReader,
-    StringArray,
+    Array, AsArray, BooleanBufferBuilder, Float64Array, Int64Array, ListArray, RecordBatch,
+    RecordBatchReader, StringArray,
 };
 use dfr_plugin_sdk::arrow::buffer::{
     BooleanBuffer, Buffer, NullBuffer, OffsetBuffer, ScalarBuffer,
 };
 use dfr_plugin_sdk::arrow::compute::cast;
-use dfr_plugin_sdk::arrow::datatypes::{DataType, Float64Type, SchemaRef};
+use dfr_plugin_sdk::arrow::datatypes::{DataType, Field, Float64Type, SchemaRef};
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::serde_json::{Value, json};
 use dfr_plugin_sdk::{
     BatchReader, FromParams, ParamSpec, ParamType, Params, PluginMetadata, SensorPairs, Stage,
-    StageError, StageKind, TableKind, WholeObjects, object_ranges,
+    StageError, StageKind, TableKind, TrendsLayout, WholeObjects, compact_trends_schema,
+    object_ranges,
 };
 use rayon::prelude::*;
 
@@ -38,6 +45,7 @@ use crate::miner::{ObjectScratch, Pairs};
 pub struct DfrMiner {
     epsilon: f64,
     pairs: Option<Vec<(String, String)>>,
+    layout: TrendsLayout,
 }
 
 /// The miner's parameters, each declared once (see [`FromParams`]).
@@ -47,6 +55,8 @@ pub struct DfrParams {
     pub epsilon: f64,
     /// The pairs to mine, as parsed (`None`: every pair).
     pub pairs: Option<Vec<(String, String)>>,
+    /// The trends layout to write (long unless asked for compact).
+    pub layout: TrendsLayout,
 }
 
 impl FromParams for DfrParams {
@@ -65,11 +75,16 @@ impl FromParams for DfrParams {
                 Value::Null,
                 "mine only these pairs, each \"a,b\" (default: every pair, a before b)",
             ),
+            TrendsLayout::param_spec(),
         ]
     }
 
     fn from_params(params: &Params) -> Result<Self, StageError> {
-        Ok(DfrParams { epsilon: params.f64("epsilon")?, pairs: params.pairs("pairs")? })
+        Ok(DfrParams {
+            epsilon: params.f64("epsilon")?,
+            pairs: params.pairs("pairs")?,
+            layout: TrendsLayout::from_params(params)?,
+        })
     }
 }
 
@@ -94,8 +109,8 @@ impl Stage for DfrMiner {
     }
 
     fn new(params: Params) -> Result<Self, StageError> {
-        let DfrParams { epsilon, pairs } = params.read()?;
-        Ok(DfrMiner { epsilon, pairs })
+        let DfrParams { epsilon, pairs, layout } = params.read()?;
+        Ok(DfrMiner { epsilon, pairs, layout })
     }
 
     fn apply(&mut self, input: BatchReader) -> Result<BatchReader, StageError> {
@@ -119,7 +134,7 @@ impl Stage for DfrMiner {
                 Pairs::from_indices(&SensorPairs::resolve(&schema, "pairs", Some(list))?.pairs)
             }
         };
-        Ok(Box::new(DfrStream::new(input, names, pairs, self.epsilon)))
+        Ok(Box::new(DfrStream::new(input, names, pairs, self.epsilon, self.layout)))
     }
 }
 
@@ -143,11 +158,12 @@ type ObjectChunk = Vec<(usize, usize)>;
 /// dwarfs its scheduling, small enough that memory stays bounded.
 const CHUNK_ROWS: usize = 128 * 1024;
 
-/// What every chunk needs: the sensors' names, the pairs, ε and the output schema.
+/// What every chunk needs: the sensors' names, the pairs, ε, the layout and the output schema.
 struct ChunkMiner {
     names: Vec<String>,
     pairs: Pairs,
     epsilon: f64,
+    layout: TrendsLayout,
     schema: SchemaRef,
     /// One time point's row of `a` names (and of `b` names): their bytes concatenated and the
     /// end of each name in those bytes, copied once per row of pairs.
@@ -243,16 +259,158 @@ impl PanelColumns {
     }
 }
 
+/// Reads the readings of the object at rows `start..end`, time point after time point (a
+/// missing one as NaN), into `readings`; a negative reading is an error naming the object.
+fn object_readings(
+    cols: &PanelColumns,
+    start: usize,
+    end: usize,
+    readings: &mut Vec<f64>,
+) -> Result<(), ArrowError> {
+    readings.clear();
+    for r in start..end {
+        for column in &cols.sensors {
+            let x = if column.is_null(r) { f64::NAN } else { column.value(r) };
+            if x < 0.0 {
+                return Err(ArrowError::InvalidArgumentError(format!(
+                    "object '{}': a reading is negative ({x}); dFr needs values in [0, 1] — put \
+                     the normalise stage before the miner",
+                    cols.ids.value(start)
+                )));
+            }
+            readings.push(x);
+        }
+    }
+    Ok(())
+}
+
+/// The values of a trends table: a missing one (NaN: a reading either side missing) is null,
+/// never NaN (its slot holds 0).
+fn values_array(mut values: Vec<f64>) -> Float64Array {
+    let valid = BooleanBuffer::from_iter(values.iter().map(|x| x.is_finite()));
+    for x in values.iter_mut().filter(|x| !x.is_finite()) {
+        *x = 0.0;
+    }
+    let nulls = Some(NullBuffer::new(valid)).filter(|n| n.null_count() > 0);
+    Float64Array::new(ScalarBuffer::from(values), nulls)
+}
+
 impl ChunkMiner {
-    fn new(names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
+    fn new(names: Vec<String>, pairs: Pairs, epsilon: f64, layout: TrendsLayout) -> Self {
         let a_row = NameRow::of((0..pairs.len()).map(|p| names[pairs.get(p).0].as_str()));
         let b_row = NameRow::of((0..pairs.len()).map(|p| names[pairs.get(p).1].as_str()));
-        ChunkMiner { names, pairs, epsilon, schema: trends_schema(), a_row, b_row }
+        let schema = match layout {
+            TrendsLayout::Long => trends_schema(),
+            TrendsLayout::Compact => compact_trends_schema(),
+        };
+        ChunkMiner { names, pairs, epsilon, layout, schema, a_row, b_row }
     }
 
-    /// Mines the objects at `ranges` (row ranges of one object each) in one sweep per object
-    /// ([`miner::mine_object`]) and builds their rows of the trends table.
+    /// Mines the objects at `ranges` (row ranges of one object each) into their rows of the
+    /// trends table, in the layout asked for.
     fn mine(
+        &self,
+        cols: &PanelColumns,
+        ranges: &[(usize, usize)],
+    ) -> Result<RecordBatch, ArrowError> {
+        match self.layout {
+            TrendsLayout::Long => self.mine_long(cols, ranges),
+            TrendsLayout::Compact => self.mine_compact(cols, ranges),
+        }
+    }
+
+    /// The compact layout: per object with at least two time points, one row per pair holding
+    /// its T − 1 values — the object's sweep ([`miner::mine_object`], t-major with the pairs
+    /// inner) transposed, so that each pair's values are one run of the list's values.
+    fn mine_compact(
+        &self,
+        cols: &PanelColumns,
+        ranges: &[(usize, usize)],
+    ) -> Result<RecordBatch, ArrowError> {
+        let (v, p) = (self.names.len(), self.pairs.len());
+        let mined: Vec<(usize, usize)> =
+            ranges.iter().copied().filter(|&(s, e)| e - s >= 2 && p > 0).collect();
+        let rows = mined.len() * p;
+        let total: usize = mined.iter().map(|(s, e)| (e - s - 1) * p).sum();
+        let text_of = |c: &StringArray| mined.iter().map(|&(s, _)| c.value(s).len() * p).sum();
+        let mut id = StringColumn::with_capacity(rows, text_of(&cols.ids));
+        let mut label = StringColumn::with_capacity(rows, text_of(&cols.labels));
+        let mut split = StringColumn::with_capacity(rows, rows * 5);
+        let mut split_valid = BooleanBufferBuilder::new(rows);
+        let mut a = StringColumn::with_capacity(rows, self.a_row.bytes.len() * mined.len());
+        let mut b = StringColumn::with_capacity(rows, self.b_row.bytes.len() * mined.len());
+        let mut offsets: Vec<i32> = Vec::with_capacity(rows + 1);
+        offsets.push(0);
+        let mut values = vec![0.0f64; total];
+        let all = self.pairs.is_all(v);
+        let mut scratch = ObjectScratch::default();
+        let (mut readings, mut sweep) = (Vec::new(), Vec::new());
+        let mut at = 0;
+        for &(start, end) in &mined {
+            object_readings(cols, start, end, &mut readings)?;
+            let steps = end - start - 1;
+            let n = steps * p;
+            sweep.resize(n, 0.0);
+            miner::mine_object(
+                &readings,
+                v,
+                &self.pairs,
+                all,
+                self.epsilon,
+                &mut scratch,
+                &mut sweep,
+            );
+            for (pair, trend) in values[at..at + n].chunks_exact_mut(steps).enumerate() {
+                for (t, x) in trend.iter_mut().enumerate() {
+                    *x = sweep[t * p + pair];
+                }
+            }
+            at += n;
+            let step = i32::try_from(steps).map_err(|_| {
+                ArrowError::InvalidArgumentError("an object has over 2^31 time points".into())
+            })?;
+            for _ in 0..p {
+                let last = offsets.last().copied().unwrap_or(0);
+                offsets.push(last.checked_add(step).ok_or_else(|| {
+                    ArrowError::InvalidArgumentError("a trends batch outgrew 2^31 values".into())
+                })?);
+            }
+            id.repeat(cols.ids.value(start), p)?;
+            label.repeat(cols.labels.value(start), p)?;
+            if cols.splits.is_null(start) {
+                split.repeat("", p)?;
+                split_valid.append_n(p, false);
+            } else {
+                split.repeat(cols.splits.value(start), p)?;
+                split_valid.append_n(p, true);
+            }
+            a.row(&self.a_row)?;
+            b.row(&self.b_row)?;
+        }
+        let split_nulls =
+            Some(NullBuffer::new(split_valid.finish())).filter(|n| n.null_count() > 0);
+        let list = ListArray::try_new(
+            Arc::new(Field::new_list_field(DataType::Float64, true)),
+            OffsetBuffer::new(ScalarBuffer::from(offsets)),
+            Arc::new(values_array(values)),
+            None,
+        )?;
+        RecordBatch::try_new(
+            self.schema.clone(),
+            vec![
+                Arc::new(id.finish(None)?),
+                Arc::new(label.finish(None)?),
+                Arc::new(split.finish(split_nulls)?),
+                Arc::new(a.finish(None)?),
+                Arc::new(b.finish(None)?),
+                Arc::new(list),
+            ],
+        )
+    }
+
+    /// The long layout: mines the objects at `ranges` in one sweep per object
+    /// ([`miner::mine_object`]) and builds their rows of the trends table, t by t.
+    fn mine_long(
         &self,
         cols: &PanelColumns,
         ranges: &[(usize, usize)],
@@ -277,19 +435,7 @@ impl ChunkMiner {
         let mut at = 0;
         for &(start, end) in ranges {
             let id_value = cols.ids.value(start);
-            readings.clear();
-            for r in start..end {
-                for column in &cols.sensors {
-                    let x = if column.is_null(r) { f64::NAN } else { column.value(r) };
-                    if x < 0.0 {
-                        return Err(ArrowError::InvalidArgumentError(format!(
-                            "object '{id_value}': a reading is negative ({x}); dFr needs values in \
-                             [0, 1] — put the normalise stage before the miner"
-                        )));
-                    }
-                    readings.push(x);
-                }
-            }
+            object_readings(cols, start, end, &mut readings)?;
             let n = (end - start).saturating_sub(1) * p;
             if n == 0 {
                 continue;
@@ -312,12 +458,6 @@ impl ChunkMiner {
                 t.extend(std::iter::repeat_n(step, p));
             }
         }
-        // A missing value (NaN: a reading either side missing) is null, never NaN.
-        let valid = BooleanBuffer::from_iter(dfr.iter().map(|x| x.is_finite()));
-        for x in dfr.iter_mut().filter(|x| !x.is_finite()) {
-            *x = 0.0;
-        }
-        let dfr_nulls = Some(NullBuffer::new(valid)).filter(|n| n.null_count() > 0);
         let split_nulls =
             Some(NullBuffer::new(split_valid.finish())).filter(|n| n.null_count() > 0);
         RecordBatch::try_new(
@@ -329,7 +469,7 @@ impl ChunkMiner {
                 Arc::new(a.finish(None)?),
                 Arc::new(b.finish(None)?),
                 Arc::new(Int64Array::from(t)),
-                Arc::new(Float64Array::new(ScalarBuffer::from(dfr), dfr_nulls)),
+                Arc::new(values_array(dfr)),
             ],
         )
     }
@@ -361,10 +501,16 @@ fn chunk_objects(
 }
 
 impl DfrStream {
-    fn new(input: BatchReader, names: Vec<String>, pairs: Pairs, epsilon: f64) -> Self {
+    fn new(
+        input: BatchReader,
+        names: Vec<String>,
+        pairs: Pairs,
+        epsilon: f64,
+        layout: TrendsLayout,
+    ) -> Self {
         DfrStream {
             objects: WholeObjects::new(input),
-            miner: Arc::new(ChunkMiner::new(names, pairs, epsilon)),
+            miner: Arc::new(ChunkMiner::new(names, pairs, epsilon, layout)),
             current: None,
             queue: VecDeque::new(),
             failed: false,
@@ -484,7 +630,11 @@ mod tests {
     }
 
     fn mine(batch: RecordBatch, pairs: Option<Vec<String>>) -> Vec<RecordBatch> {
-        let mut params = json!({"epsilon": 0.01});
+        mine_as(batch, pairs, "long")
+    }
+
+    fn mine_as(batch: RecordBatch, pairs: Option<Vec<String>>, layout: &str) -> Vec<RecordBatch> {
+        let mut params = json!({"epsilon": 0.01, "layout": layout});
         if let Some(p) = pairs {
             params["pairs"] = json!(p);
         }
@@ -567,6 +717,43 @@ mod tests {
         assert_eq!(got, reference(&batch, &Pairs::all(12)));
         assert!(got.iter().any(|r| r.6.is_none()), "missing readings give nulls");
         assert!(got.iter().any(|r| r.2.is_none()), "objects without a split keep it null");
+    }
+
+    #[test]
+    fn the_compact_layout_holds_the_long_layouts_values_one_row_per_object_and_pair() {
+        // Three chunks of 594-value objects, objects of 1 and 2 readings, objects of other
+        // lengths, missing readings and objects without a split; every pair and chosen ones.
+        let mut lengths = vec![10; 600];
+        (lengths[3], lengths[4], lengths[5], lengths[6]) = (1, 2, 7, 13);
+        let batch = panel(&lengths, 12);
+        for pairs in [None, Some(vec!["sensor11,sensor0".to_string(), "sensor2,sensor3".into()])] {
+            let long = mine_as(batch.clone(), pairs.clone(), "long");
+            let compact = mine_as(batch.clone(), pairs.clone(), "compact");
+            assert_eq!(compact.len(), long.len(), "one compact batch per long batch");
+            let p = if pairs.is_some() { 2 } else { 66 };
+            let objects = lengths.iter().filter(|&&l| l >= 2).count();
+            assert_eq!(compact.iter().map(|b| b.num_rows()).sum::<usize>(), objects * p);
+            for (c, l) in compact.iter().zip(&long) {
+                assert_eq!(c.schema(), compact_trends_schema());
+                TableKind::Trends.check_schema(&c.schema()).expect("a trends table");
+                assert_eq!(dfr_plugin_sdk::trend_values(c), l.num_rows());
+                // Converted back, the very rows of the long layout, in its order.
+                let back = dfr_plugin_sdk::compact_to_long(c).expect("converts");
+                assert_eq!(rows(std::slice::from_ref(&back)), rows(std::slice::from_ref(l)));
+            }
+        }
+    }
+
+    #[test]
+    fn the_layout_parameter_is_declared_and_defaults_to_long() {
+        assert!(TrendsLayout::declared_by(&DfrMiner::metadata()));
+        let batch = panel(&[4, 3], 3);
+        let schema = batch.schema();
+        let mut miner =
+            DfrMiner::new(Params::of::<DfrMiner>(json!({})).expect("defaults")).expect("valid");
+        let input: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
+        assert_eq!(miner.apply(input).expect("a panel").schema(), trends_schema());
+        assert!(Params::of::<DfrMiner>(json!({"layout": "wide"})).is_err());
     }
 
     #[test]

@@ -18,6 +18,7 @@
 
 pub mod abi;
 pub mod classifier_table;
+pub mod compact;
 pub mod evaluation;
 pub mod export;
 pub mod metadata;
@@ -31,6 +32,10 @@ pub mod template;
 mod trend_summary;
 
 pub use arrow;
+pub use compact::{
+    CompactValues, LAYOUT_PARAM, TrendValues, TrendsLayout, compact_to_long, compact_trends_schema,
+    long_trends, trend_values,
+};
 pub use metadata::{
     DEFAULT_VALUE_COLUMN, ParamSpec, ParamType, PluginMetadata, StageKind, TableKind,
     VALUE_COLUMN_KEY, features_schema, trends_schema, value_column,

@@ -46,7 +46,8 @@ impl fmt::Display for StageKind {
 pub enum TableKind {
     /// `object_id, label, split, t, <sensor…>`.
     Panel,
-    /// `object_id, label, split, a, b, t, dfr`.
+    /// `object_id, label, split, a, b, t, dfr` (the long layout), or `object_id, label, split,
+    /// a, b, values` (the compact layout: [`crate::compact`]).
     Trends,
     /// `object_id, label, split, <feature…>`.
     Features,
@@ -121,6 +122,23 @@ impl TableKind {
             TableKind::Trends => {
                 expect(3, "a", &text, "text")?;
                 expect(4, "b", &text, "text")?;
+                // The compact layout (crate::compact): one row per (object, pair).
+                if fields.get(5).is_some_and(|f| f.name() == crate::compact::VALUES_COLUMN) {
+                    expect(
+                        5,
+                        crate::compact::VALUES_COLUMN,
+                        &crate::compact::is_values_type,
+                        "list of floats",
+                    )?;
+                    if fields.len() > 6 {
+                        return Err(format!(
+                            "a compact trends table has 6 columns, this one has {} (extra: '{}')",
+                            fields.len(),
+                            fields[6].name()
+                        ));
+                    }
+                    return Ok(());
+                }
                 expect(5, "t", &int, "integer")?;
                 expect(6, "dfr", &float, "float")?;
                 if fields.len() > 7 {
@@ -461,6 +479,17 @@ mod tests {
             ("dfr", DataType::Float64),
         ]);
         TableKind::Trends.check_schema(&s(&trends)).expect("trends");
+        TableKind::Trends
+            .check_schema(&crate::compact::compact_trends_schema())
+            .expect("the compact layout");
+        let mut compact = trends[..5].to_vec();
+        compact.push(("values", DataType::Float64));
+        let e = TableKind::Trends.check_schema(&s(&compact)).expect_err("values not a list");
+        assert!(e.contains("list of floats"), "{e}");
+        compact[5].1 = crate::compact::values_type();
+        TableKind::Trends.check_schema(&s(&compact)).expect("a list of Float64");
+        compact.push(("t", DataType::Int64));
+        assert!(TableKind::Trends.check_schema(&s(&compact)).is_err(), "6 columns exactly");
         assert!(TableKind::Panel.check_schema(&s(&trends)).is_err());
         let mut wrong = trends.clone();
         wrong[6].1 = DataType::Utf8;

@@ -34,14 +34,29 @@ impl TrendSummary {
     /// [`TrendSummary::of`] into `self`, reusing its list of local peaks: for summarising
     /// millions of trends one after another without an allocation each.
     pub fn summarise(&mut self, values: &[Option<f64>], local_threshold: f64) {
+        self.summarise_by(values.len(), |i| values[i], local_threshold);
+    }
+
+    /// [`TrendSummary::summarise`] of the trend whose value at t = i + 1 is `value(i)`, for
+    /// `i < len`: for trends read in place (a compact trends row's slice of a list,
+    /// [`crate::TrendValues`]) without copying them into a `Vec<Option<f64>>` first. The same
+    /// operations in the same order, so the same bits.
+    #[inline]
+    pub fn summarise_by(
+        &mut self,
+        len: usize,
+        value: impl Fn(usize) -> Option<f64>,
+        local_threshold: f64,
+    ) {
         let mut peak: Option<(usize, f64)> = None;
         let (mut sum, mut sum_sq, mut n) = (0.0, 0.0, 0usize);
         self.local_peaks.clear();
         let mut left: Option<f64> = None; // |dFr| one step back
-        let mut here = values.first().copied().flatten().map(f64::abs);
-        for (i, v) in values.iter().enumerate() {
-            let right = values.get(i + 1).copied().flatten().map(f64::abs);
-            if let (Some(v), Some(magnitude)) = (*v, here) {
+        let mut here = if len > 0 { value(0).map(f64::abs) } else { None };
+        for i in 0..len {
+            let v = value(i);
+            let right = if i + 1 < len { value(i + 1).map(f64::abs) } else { None };
+            if let (Some(v), Some(magnitude)) = (v, here) {
                 if peak.is_none_or(|(_, p)| magnitude > p.abs()) {
                     peak = Some((i + 1, v));
                 }
