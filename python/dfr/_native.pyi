@@ -163,3 +163,56 @@ def partition_mine(
     shown: str,
     chain: str,
 ) -> Table: ...
+def features_fit(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    table: Any,
+    shown: str,
+    features: str,
+    timepoints: Optional[int],
+    resample: Optional[str],
+    theta: Optional[float],
+) -> str: ...
+def features_chain(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    fits: Sequence[str],
+    features: str,
+    timepoints: Optional[int],
+    resample: Optional[str],
+    theta: Optional[float],
+) -> str: ...
+def features_tally(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    table: Any,
+    shown: str,
+    chain: str,
+) -> str: ...
+def features_select(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    chain: str,
+    tallies: Sequence[str],
+) -> str: ...
+def features_partition(
+    root: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    table: Any,
+    shown: str,
+    chain: str,
+) -> Table: ...
+def register_run(
+    workspace: str,
+    plugin_dirs: Sequence[str],
+    bundled: Optional[str],
+    name: str,
+    chain: str,
+    trends: Any,
+    outputs: str,
+) -> str: ...

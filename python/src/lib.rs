@@ -673,5 +673,11 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(partition::partition_fit, m)?)?;
     m.add_function(wrap_pyfunction!(partition::partition_chain, m)?)?;
     m.add_function(wrap_pyfunction!(partition::partition_mine, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::features_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::features_chain, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::features_tally, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::features_select, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::features_partition, m)?)?;
+    m.add_function(wrap_pyfunction!(partition::register_run, m)?)?;
     Ok(())
 }

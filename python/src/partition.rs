@@ -2,11 +2,17 @@
 //! partition's share of the normaliser's fit, the fits combined into the chain of a mining run,
 //! and a partition mined through that chain. Fits and chains cross as JSON text, so a cluster
 //! engine (Dask, Spark) ships them between processes as plain strings; partitions and trends
-//! cross as Arrow tables.
+//! cross as Arrow tables. The same shape computes a feature set's matrix (its normaliser's fit
+//! and its dFr selection as reductions, then every partition through the fitted chain), and a
+//! run mined this way is registered in a workspace by `register_run`.
 
 use std::path::PathBuf;
 
-use dfr_app::partition::{PartitionFit, fit_partition, merge_fits, mine_partition};
+use dfr_app::features::{FeatureOptions, Features};
+use dfr_app::partition::{
+    PartitionFit, SelectionTally, fit_features_partition, fit_partition, merge_fits,
+    mine_partition, select_features, tally_partition,
+};
 use dfr_host::pipeline::SavedModel;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -106,4 +112,172 @@ pub fn partition_mine(
         let trends = mine_partition(&plugins, reader, &shown, &chain).map_err(py_err)?;
         Table::read(trends).map_err(|e| py_err(e.into()))
     })
+}
+
+/// The feature set `features` (a stock name or `NAME=FILE.toml`) with T, the resampling and θ
+/// (the normaliser plugin's defaults where not given) as `dfr features` builds it.
+fn feature_set(
+    plugins: &dfr_host::plugin_host::Discovery,
+    features: &str,
+    timepoints: Option<i64>,
+    resample: Option<&str>,
+    theta: Option<f64>,
+) -> dfr_app::Result<(Features, FeatureOptions)> {
+    let features = Features::parse(features)?;
+    let options = FeatureOptions::resolve(plugins, timepoints, resample, theta)?;
+    Ok((features, options))
+}
+
+/// What partition `table` contributes to the normaliser's fit of feature set `features`, as
+/// JSON (every object is fitted on, as `dfr features` fits).
+#[pyfunction]
+#[pyo3(signature = (root, plugin_dirs, bundled, table, shown, features, timepoints, resample, theta))]
+#[allow(clippy::too_many_arguments)]
+pub fn features_fit(
+    py: Python<'_>,
+    root: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    table: &Bound<'_, PyAny>,
+    shown: String,
+    features: String,
+    timepoints: Option<i64>,
+    resample: Option<String>,
+    theta: Option<f64>,
+) -> PyResult<String> {
+    let reader = read_stream(table)?;
+    py.detach(|| {
+        let plugins = discover(&root, &plugin_dirs, bundled);
+        let fit = feature_set(&plugins, &features, timepoints, resample.as_deref(), theta)
+            .and_then(|(f, o)| fit_features_partition(&plugins, reader, &shown, &f, &o))
+            .map_err(py_err)?;
+        serde_json::to_string(&fit).map_err(json_err("the partition's fit"))
+    })
+}
+
+/// The partitions' fits combined into the feature set's chain (JSON), its dFr selection (if
+/// it has one) still to fit from the partitions' tallies.
+#[pyfunction]
+#[pyo3(signature = (root, plugin_dirs, bundled, fits, features, timepoints, resample, theta))]
+#[allow(clippy::too_many_arguments)]
+pub fn features_chain(
+    py: Python<'_>,
+    root: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    fits: Vec<String>,
+    features: String,
+    timepoints: Option<i64>,
+    resample: Option<String>,
+    theta: Option<f64>,
+) -> PyResult<String> {
+    let fits: Vec<PartitionFit> = fits
+        .iter()
+        .map(|f| serde_json::from_str(f))
+        .collect::<Result<_, _>>()
+        .map_err(json_err("a partition's fit"))?;
+    py.detach(|| {
+        let plugins = discover(&root, &plugin_dirs, bundled);
+        let chain = feature_set(&plugins, &features, timepoints, resample.as_deref(), theta)
+            .and_then(|(f, o)| dfr_app::partition::features_chain(&plugins, &fits, &f, &o))
+            .map_err(py_err)?;
+        serde_json::to_string(&chain).map_err(json_err("the chain"))
+    })
+}
+
+/// What partition `table` counts for each dFr selection `chain` has still to fit (a JSON
+/// list, empty when there is none).
+#[pyfunction]
+#[pyo3(signature = (root, plugin_dirs, bundled, table, shown, chain))]
+pub fn features_tally(
+    py: Python<'_>,
+    root: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    table: &Bound<'_, PyAny>,
+    shown: String,
+    chain: String,
+) -> PyResult<String> {
+    let chain: SavedModel = serde_json::from_str(&chain).map_err(json_err("the chain"))?;
+    let reader = read_stream(table)?;
+    py.detach(|| {
+        let plugins = discover(&root, &plugin_dirs, bundled);
+        let tally = tally_partition(&plugins, reader, &shown, &chain).map_err(py_err)?;
+        serde_json::to_string(&tally).map_err(json_err("the partition's tally"))
+    })
+}
+
+/// `chain` with its dFr selections fitted from the partitions' tallies (JSON lists, as
+/// [`features_tally`] returns them): the fitted chain, as JSON.
+#[pyfunction]
+#[pyo3(signature = (root, plugin_dirs, bundled, chain, tallies))]
+pub fn features_select(
+    py: Python<'_>,
+    root: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    chain: String,
+    tallies: Vec<String>,
+) -> PyResult<String> {
+    let chain: SavedModel = serde_json::from_str(&chain).map_err(json_err("the chain"))?;
+    let tallies: Vec<Vec<SelectionTally>> = tallies
+        .iter()
+        .map(|t| serde_json::from_str(t))
+        .collect::<Result<_, _>>()
+        .map_err(json_err("a partition's tally"))?;
+    py.detach(|| {
+        let plugins = discover(&root, &plugin_dirs, bundled);
+        let chain = select_features(&plugins, &chain, &tallies).map_err(py_err)?;
+        serde_json::to_string(&chain).map_err(json_err("the chain"))
+    })
+}
+
+/// Partition `table` through the fitted feature chain: its rows of the feature matrix.
+#[pyfunction]
+#[pyo3(signature = (root, plugin_dirs, bundled, table, shown, chain))]
+pub fn features_partition(
+    py: Python<'_>,
+    root: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    table: &Bound<'_, PyAny>,
+    shown: String,
+    chain: String,
+) -> PyResult<Table> {
+    let chain: SavedModel = serde_json::from_str(&chain).map_err(json_err("the chain"))?;
+    let reader = read_stream(table)?;
+    py.detach(|| {
+        let plugins = discover(&root, &plugin_dirs, bundled);
+        let matrix = dfr_app::partition::features_partition(&plugins, reader, &shown, &chain)
+            .map_err(py_err)?;
+        Table::read(matrix).map_err(|e| py_err(e.into()))
+    })
+}
+
+/// Records a run mined on a cluster in the workspace at `workspace` (created when missing): a
+/// mining run of dataset `name` with the fitted `chain` (JSON), the trends `trends` (any Arrow
+/// stream: every partition's trends in turn) stored and summarised, and `outputs` (a JSON
+/// object) added to its recorded outputs. Returns `{run, rows, objects}` as JSON.
+#[pyfunction]
+#[pyo3(signature = (workspace, plugin_dirs, bundled, name, chain, trends, outputs))]
+#[allow(clippy::too_many_arguments)]
+pub fn register_run(
+    py: Python<'_>,
+    workspace: PathBuf,
+    plugin_dirs: Vec<PathBuf>,
+    bundled: Option<PathBuf>,
+    name: String,
+    chain: String,
+    trends: &Bound<'_, PyAny>,
+    outputs: String,
+) -> PyResult<String> {
+    let chain: SavedModel = serde_json::from_str(&chain).map_err(json_err("the chain"))?;
+    let outputs: Value = serde_json::from_str(&outputs).map_err(json_err("the outputs"))?;
+    let reader = read_stream(trends)?;
+    let done = crate::block(py, || async {
+        let plugins = discover(&workspace, &plugin_dirs, bundled);
+        dfr_app::partition::register_run(&workspace, &plugins, &name, &chain, reader, &outputs)
+            .await
+    })?;
+    Ok(serde_json::json!({"run": done.run, "rows": done.rows, "objects": done.objects}).to_string())
 }
