@@ -23,6 +23,11 @@ class Table:
     def column(self, name: str) -> List[Any]: ...
     def to_numpy(self, skip: int = 2) -> npt.NDArray[np.float64]: ...
 
+class Stream:
+    """Record batches computed as they are read, exported once (Arrow PyCapsule interface)."""
+
+    def __arrow_c_stream__(self, requested_schema: Any = None) -> Any: ...
+
 class FeatureFit:
     def __init__(
         self,
@@ -162,7 +167,7 @@ def partition_mine(
     table: Any,
     shown: str,
     chain: str,
-) -> Table: ...
+) -> Stream: ...
 def features_fit(
     root: str,
     plugin_dirs: Sequence[str],

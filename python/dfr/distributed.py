@@ -213,16 +213,48 @@ def _fit(path: str, root: str, plugin_dirs: List[str], bundled: Optional[str],
     return {"fit": fit, "ids": _ids(table)}
 
 
+def _write_stream(stream: Any, target: str, storage_options: Options, shown: str) -> Tuple[int, int]:
+    """Writes an Arrow stream as Parquet (zstd) batch by batch to ``target`` (as
+    :func:`_write`), so that it is never held whole; returns its rows and bytes. An error
+    while the stream is computed is a :class:`dfr.DfrError` naming ``shown``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    reader = pa.RecordBatchReader.from_stream(stream)
+    rows = 0
+
+    def write(sink: Any) -> None:
+        nonlocal rows
+        with pq.ParquetWriter(sink, reader.schema, compression="zstd") as writer:
+            for batch in reader:
+                writer.write_batch(batch)
+                rows += batch.num_rows
+
+    try:
+        if not _is_url(target):
+            write(target + ".tmp")
+            os.replace(target + ".tmp", target)
+            return rows, os.path.getsize(target)
+        fs, inner = _fs(target, storage_options)
+        with fs.open(inner, "wb") as f:
+            write(f)
+        return rows, int(fs.size(inner))
+    except pa.ArrowException as e:
+        if not _is_url(target) and os.path.exists(target + ".tmp"):
+            os.remove(target + ".tmp")
+        raise _native.DfrError(f"{shown}: {e}") from e
+
+
 def _mine(index: int, path: str, out: str, root: str, plugin_dirs: List[str],
           bundled: Optional[str], chain: str, storage_options: Options = None) -> Dict[str, Any]:
-    """Task: one partition mined through the fitted chain, written to ``out/part-NNNNN.parquet``."""
-    import pyarrow as pa
-
+    """Task: one partition mined through the fitted chain, written to ``out/part-NNNNN.parquet``
+    as it is mined (the trends are never all in memory)."""
     table = _read(path, storage_options)
-    trends = pa.table(_native.partition_mine(root, plugin_dirs, bundled, table, path, chain))
+    stream = _native.partition_mine(root, plugin_dirs, bundled, table, path, chain)
+    del table
     target = _join(out, f"part-{index:05d}.parquet")
-    size = _write(trends, target, storage_options)
-    return {"file": target, "rows": trends.num_rows, "bytes": size}
+    rows, size = _write_stream(stream, target, storage_options, path)
+    return {"file": target, "rows": rows, "bytes": size}
 
 
 def _bucket_pieces(path: str, buckets: int, scratch: str, index: int,

@@ -659,6 +659,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DfrError", m.py().get_type::<DfrError>())?;
     m.add_class::<Table>()?;
     m.add_class::<FeatureFit>()?;
+    m.add_class::<partition::Stream>()?;
     m.add_function(wrap_pyfunction!(datasets_table, m)?)?;
     m.add_function(wrap_pyfunction!(runs_table, m)?)?;
     m.add_function(wrap_pyfunction!(import_frame, m)?)?;

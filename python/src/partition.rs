@@ -2,11 +2,15 @@
 //! partition's share of the normaliser's fit, the fits combined into the chain of a mining run,
 //! and a partition mined through that chain. Fits and chains cross as JSON text, so a cluster
 //! engine (Dask, Spark) ships them between processes as plain strings; partitions and trends
-//! cross as Arrow tables. The same shape computes a feature set's matrix (its normaliser's fit
+//! cross as Arrow tables (a partition's trends as a [`Stream`], mined as they are written). The same shape computes a feature set's matrix (its normaliser's fit
 //! and its dFr selection as reductions, then every partition through the fitted chain), and a
 //! run mined this way is registered in a workspace by `register_run`.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
+
+use arrow::ffi_stream::FFI_ArrowArrayStream;
+use pyo3::types::PyCapsule;
 
 use dfr_app::features::{FeatureOptions, Features};
 use dfr_app::partition::{
@@ -20,6 +24,9 @@ use serde_json::{Map, Value};
 
 use crate::table::{Table, read_stream};
 use crate::{discover, py_err};
+
+/// A stream of record batches, as the library returns them.
+type BatchReader = Box<dyn arrow::array::RecordBatchReader + Send>;
 
 fn json_err(what: &str) -> impl Fn(serde_json::Error) -> PyErr + '_ {
     move |e| PyValueError::new_err(format!("{what}: {e}"))
@@ -93,7 +100,8 @@ pub fn partition_chain(
 }
 
 /// Partition `table` (long layout) mined through `chain` (JSON, from [`partition_chain`] or a
-/// run's `chain.json`): the miner's trends table.
+/// run's `chain.json`): the miner's trends, as a stream that mines as it is read (the
+/// partition is validated and read into panel batches first; the trends are never all held).
 #[pyfunction]
 #[pyo3(signature = (root, plugin_dirs, bundled, table, shown, chain))]
 pub fn partition_mine(
@@ -104,14 +112,50 @@ pub fn partition_mine(
     table: &Bound<'_, PyAny>,
     shown: String,
     chain: String,
-) -> PyResult<Table> {
+) -> PyResult<Stream> {
     let chain: SavedModel = serde_json::from_str(&chain).map_err(json_err("the chain"))?;
     let reader = read_stream(table)?;
     py.detach(|| {
         let plugins = discover(&root, &plugin_dirs, bundled);
         let trends = mine_partition(&plugins, reader, &shown, &chain).map_err(py_err)?;
-        Table::read(trends).map_err(|e| py_err(e.into()))
+        Ok(Stream { reader: Mutex::new(Some(trends)) })
     })
+}
+
+/// A stream of record batches computed as they are read, exported once through the Arrow
+/// PyCapsule interface (`pyarrow.RecordBatchReader.from_stream(s)`, `pyarrow.table(s)`).
+/// An error while it is read (a plugin's) reaches the reader as the stream's error.
+#[pyclass(module = "dfr._native", frozen)]
+pub struct Stream {
+    reader: Mutex<Option<BatchReader>>,
+}
+
+impl std::fmt::Debug for Stream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Stream")
+    }
+}
+
+#[pymethods]
+impl Stream {
+    /// Exports the stream (the Arrow PyCapsule interface); a second export is an error, since
+    /// its batches are computed as they are read.
+    #[pyo3(signature = (requested_schema=None))]
+    fn __arrow_c_stream__<'py>(
+        &self,
+        py: Python<'py>,
+        requested_schema: Option<Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyCapsule>> {
+        let _ = requested_schema;
+        let reader = self
+            .reader
+            .lock()
+            .ok()
+            .and_then(|mut r| r.take())
+            .ok_or_else(|| PyValueError::new_err("the stream has been read already"))?;
+        let stream = FFI_ArrowArrayStream::new(reader);
+        PyCapsule::new_with_value(py, stream, c"arrow_array_stream")
+    }
 }
 
 /// The feature set `features` (a stock name or `NAME=FILE.toml`) with T, the resampling and θ
