@@ -382,3 +382,36 @@ fn a_run_whose_dataset_changed_refuses_to_recompute_its_trends() {
     assert_eq!((again["run"].clone(), again.get("reused")), (2.into(), None));
     t.dfr().args(["plot", "2", "--pair", "x,y", "--out"]).arg(&svg).ok();
 }
+
+#[test]
+fn the_compact_layout_the_miner_is_asked_for_gives_the_long_layouts_run() {
+    plugin_build_dir();
+    let t = TestDir::new();
+    t.dfr().args(["import"]).arg(test_dataset("BasicMotions.csv")).ok();
+    // `dfr mine` asks the dFr miner for the compact layout; `--set layout=long` for the long one.
+    let (compact_out, long_out) = (t.path().join("compact.parquet"), t.path().join("long.parquet"));
+    let compact =
+        t.dfr().args(["mine", "BasicMotions", "--json", "--out"]).arg(&compact_out).json();
+    let long = t
+        .dfr()
+        .args(["mine", "BasicMotions", "--json", "--force", "--set", "layout=long", "--out"])
+        .arg(&long_out)
+        .json();
+    assert_eq!((compact["run"].clone(), long["run"].clone()), (1.into(), 2.into()));
+    for key in ["rows", "ratios", "dfr_values", "reuse_key"] {
+        assert_eq!(compact[key], long[key], "{key}");
+    }
+    let (a, b) =
+        (std::fs::read(&compact_out).expect("compact"), std::fs::read(&long_out).expect("long"));
+    assert!(a == b, "--out is the long layout byte for byte, whichever layout the miner wrote");
+    // The same summaries and class-level trends.
+    for level in ["class", "object"] {
+        let of = |run: &str| t.dfr().args(["trends", run, "--level", level, "--json"]).json();
+        assert_eq!(of("1"), of("2"), "{level} level");
+    }
+    // The run's chain asks for the long layout, and the layout is not part of the reuse key.
+    let chain = std::fs::read_to_string(t.workspace().join("runs/1/chain.json")).expect("chain");
+    assert!(chain.contains(r#""layout":"long""#), "{chain}");
+    let again = t.dfr().args(["mine", "BasicMotions", "--json"]).json();
+    assert_eq!(again["reused"], true, "{again}");
+}

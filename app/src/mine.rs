@@ -9,6 +9,14 @@
 //! figure or an export asks for — faster than they could be read back (docs/trends.md). A
 //! repeated `dfr mine` of the same dataset with the same plugins and parameters reuses the
 //! stored run.
+//!
+//! A miner that offers the compact trends layout (it declares the SDK's `layout` parameter with
+//! the choice `compact`, as the stock dFr miner does) is asked for it: one row per (object,
+//! pair) rather than one per value, which the collector reads in place. The layout is how the
+//! trends travel, not what they are: it is left out of the reuse key, the run's `chain.json`
+//! asks for the long layout, and whatever wants rows (`--out`, recomputed trends) gets them
+//! through the SDK's one conversion, `long_trends`. A miner that does not offer it (`lagdiff`,
+//! any third-party one) is mined through the long layout as before.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -24,7 +32,9 @@ use dfr_core::sources::parquet::ParquetSource;
 use dfr_core::trends::{ClassPairTrend, TrendCollector};
 use dfr_host::pipeline::{FittedChain, ModelSchema, SavedModel, SavedStep, StageSpec, plan};
 use dfr_host::plugin_host::{Discovery, FoundPlugin, PluginLibrary, SearchOrigin};
-use dfr_plugin_sdk::{BatchReader, TableKind, parse_pair};
+use dfr_plugin_sdk::{
+    BatchReader, LAYOUT_PARAM, TableKind, TrendsLayout, long_trends, parse_pair, trend_values,
+};
 use dfr_store::{
     BackgroundSummaryWriter, FileDigest, NewRun, RUN_CHAIN, StagedTable, Workspace,
     open_panel_file, stage_table_file, write_table_file,
@@ -353,6 +363,15 @@ pub async fn mine(
             .map_err(|message| AppError::from(dfr_host::plugin_host::HostError::Params { message }))
     };
     let miner_params = resolve(&miner, &params)?;
+    // The compact layout when the miner offers it and the user chose none; the key of reuse
+    // leaves the layout out (the same trends either way).
+    let compact = TrendsLayout::declared_by(miner.metadata());
+    let mut key_params = miner_params.clone();
+    let mut stage_params = params.clone();
+    if compact {
+        key_params.remove(LAYOUT_PARAM);
+        stage_params.entry(LAYOUT_PARAM).or_insert_with(|| json!(TrendsLayout::Compact.name()));
+    }
     let normaliser = plugins.get(NORMALISER)?;
     let normaliser_params =
         param_map(json!({"timepoints": t, "resample": resample, "mode": request.normalise}));
@@ -361,11 +380,11 @@ pub async fn mine(
     let reuse_key = json!({
         "normaliser": {"sha256": normaliser.sha256(),
                        "params": resolve(&normaliser, &normaliser_params)?},
-        "miner": {"name": miner.metadata().name, "sha256": miner.sha256(), "params": miner_params},
+        "miner": {"name": miner.metadata().name, "sha256": miner.sha256(), "params": key_params},
     });
     let stages = vec![
         StageSpec { plugin: normaliser, params: normaliser_params },
-        StageSpec { plugin: miner.clone(), params: params.clone() },
+        StageSpec { plugin: miner.clone(), params: stage_params.clone() },
     ];
     let steps = plan(stages, TableKind::Panel)?;
     let pairs = if request.pairs.is_empty() {
@@ -377,7 +396,7 @@ pub async fn mine(
     let label = value_label(&request.miner);
     if dry_run {
         let counts = dry_run_counts(&file, resampler.as_ref(), pairs)?;
-        let per_value = calibrate(&miner, &params, sensors.len())?;
+        let per_value = calibrate(&miner, &stage_params, sensors.len())?;
         let estimate = per_value * counts.dfr_values as f64;
         let report = json!({
             "dataset": request.dataset, "miner": request.miner, "objects": counts.objects,
@@ -554,8 +573,9 @@ async fn reuse(
 }
 
 /// The columns of a trends table `dfr mine --out` writes: `object_id,label,a,b,t,dfr` (the
-/// contract's layout; the run's own tables keep `split` too).
+/// contract's layout; the run's own tables keep `split` too), from trends in either layout.
 fn contract_columns(trends: BatchReader) -> Result<BatchReader> {
+    let trends = long_trends(trends);
     let schema = trends.schema();
     let keep: Vec<usize> = ["object_id", "label", "a", "b", "t", VALUE_COLUMN]
         .iter()
@@ -623,6 +643,7 @@ pub async fn recomputed_trends(
         restrict_pairs(&mut model, &libraries, pairs);
     }
     let file = ws.dataset_file(&record.dataset).await?;
+    long_layout(&mut model);
     let mut chain = FittedChain::restore(&model, &libraries)?;
     let class = class.map(str::to_string);
     let source = move || -> Result<BatchReader, String> {
@@ -632,7 +653,19 @@ pub async fn recomputed_trends(
             Some(class) => of_class(panel, class.clone()),
         })
     };
-    Ok(chain.stream(&source)?)
+    Ok(long_trends(chain.stream(&source)?))
+}
+
+/// Asks a saved mining chain's miner for the long layout when it takes the layout parameter:
+/// what a run's `chain.json` keeps and what recomputing its trends restores, so that every
+/// reader of a run's chain (recomputed trends, figures, exports, partitions mined from it) gets
+/// rows, however the run's own stream travelled.
+fn long_layout(model: &mut SavedModel) {
+    if let Some(SavedStep::Plugin { params, .. }) = model.steps.last_mut()
+        && params.contains_key(LAYOUT_PARAM)
+    {
+        params.insert(LAYOUT_PARAM.into(), json!(TrendsLayout::Long.name()));
+    }
 }
 
 /// The rows of a panel (or any table with a `label` column) whose label is `class`: whole
@@ -732,11 +765,12 @@ fn mine_into(
     progress: &dyn Progress,
 ) -> Result<(u64, Vec<ClassPairTrend>, Counts)> {
     let summaries_file = run.file(RUN_SUMMARIES);
-    let model = chain.to_model(
+    let mut model = chain.to_model(
         stored.dataset,
         json!({"run": run.id(), "what": "the fitted chain of a mining run"}),
         stored.schema.clone(),
     );
+    long_layout(&mut model);
     let chain_file = run.file(RUN_CHAIN);
     let text = serde_json::to_vec(&model).map_err(|e| AppError::invalid(e.to_string()))?;
     std::fs::write(&chain_file, text)
@@ -785,7 +819,8 @@ fn mine_into(
                 let mut rows = 0u64;
                 for delivery in for_collector {
                     let batch = delivery?;
-                    rows += batch.num_rows() as u64;
+                    // Rows of the long layout: one per value, whichever layout came.
+                    rows += trend_values(&batch) as u64;
                     collector.observe(&batch)?;
                     progress.advance(collector.objects());
                 }
@@ -907,7 +942,7 @@ fn calibrate(
     let reader: BatchReader = Box::new(RecordBatchIterator::new([Ok(batch)], schema));
     let mut values = 0usize;
     for b in stage.apply(reader)? {
-        values += b?.num_rows();
+        values += trend_values(&b?);
     }
     Ok(started.elapsed().as_secs_f64() / values.max(1) as f64)
 }

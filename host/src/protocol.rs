@@ -212,8 +212,13 @@ impl std::fmt::Debug for Pivot {
 }
 
 impl Pivot {
-    /// Pivots `input`; reads the first batch to learn the feature columns.
+    /// Pivots `input`; reads the first batch to learn the feature columns. Trends in the compact
+    /// layout are read as long rows (the SDK's `long_trends`).
     pub fn new(kind: PivotKind, input: BatchReader) -> Result<Self, ArrowError> {
+        let input = match kind {
+            PivotKind::Trends => dfr_plugin_sdk::long_trends(input),
+            PivotKind::Panel => input,
+        };
         let in_schema = input.schema();
         let mut pivot = Pivot {
             kind,
