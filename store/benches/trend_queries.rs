@@ -3,7 +3,7 @@
 //!
 //! Builds once, in a temporary workspace: 150 000 objects × 66 pairs (12 sensors) = 9.9 million
 //! object-level summaries with T − 1 = 9 values each, in 14 classes, written through the real
-//! sorted writer ([`SummaryWriter`], which spills and merges), and their 14 × 66 class-level
+//! writer ([`SummaryWriter`], which sorts each buffer into row groups), and their 14 × 66 class-level
 //! trends in a real SQLite catalog (through [`Workspace::save_class_trends`]), beside the class
 //! trends of other runs so that the table is not trivially small. Then times:
 //!
@@ -18,7 +18,7 @@
 //!
 //! Run: `cargo bench -p dfr-store --bench trend_queries`. Sizes can be changed for measuring the
 //! layout: `DFR_BENCH_OBJECTS` (150000), `DFR_BENCH_ROW_GROUP_ROWS`, `DFR_BENCH_PAGE_ROWS`,
-//! `DFR_BENCH_SPILL_ROWS` (the writer's defaults), `DFR_BENCH_OTHER_RUNS` (100); and
+//! `DFR_BENCH_BUFFER_ROWS` (the writer's defaults), `DFR_BENCH_OTHER_RUNS` (100); and
 //! `DFR_BENCH_WORKSPACE=DIR` builds the workspace there (a new folder) and keeps it.
 
 use std::hint::black_box;
@@ -138,12 +138,12 @@ async fn build(root: &Path, objects: usize, layout: SummaryLayout, other_runs: u
     let bytes = std::fs::metadata(&summaries).map(|m| m.len()).unwrap_or(0);
     println!(
         "object level: {} rows ({objects} objects × {} pairs) written in {total:.1} s \
-         (generating and pushing {generated:.1} s, final sort/merge {:.1} s); {} spills; \
+         (generating and pushing {generated:.1} s, the last buffer and closing {:.1} s); {} buffers; \
          {} row groups; {:.1} MiB ({:.1} bytes/row); layout {layout:?}",
         written.rows,
         pairs.len(),
         total - generated,
-        written.spills,
+        written.buffers,
         written.row_groups,
         bytes as f64 / (1 << 20) as f64,
         bytes as f64 / written.rows.max(1) as f64,
@@ -192,7 +192,7 @@ fn trend_queries(c: &mut Criterion) {
     let objects = env("DFR_BENCH_OBJECTS", 150_000);
     let defaults = SummaryLayout::default();
     let layout = SummaryLayout {
-        spill_rows: env("DFR_BENCH_SPILL_ROWS", defaults.spill_rows),
+        buffer_rows: env("DFR_BENCH_BUFFER_ROWS", defaults.buffer_rows),
         row_group_rows: env("DFR_BENCH_ROW_GROUP_ROWS", defaults.row_group_rows),
         page_rows: env("DFR_BENCH_PAGE_ROWS", defaults.page_rows),
     };

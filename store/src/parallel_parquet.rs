@@ -97,6 +97,13 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
         Ok(())
     }
 
+    /// Closes the row group being written, if it holds any rows, so that the next batch starts
+    /// a new one: for writers whose row groups end at boundaries of their own (the summaries'
+    /// writer ends one at every sorted buffer, so that each row group is sorted).
+    pub fn flush_row_group(&mut self) -> Result<()> {
+        if self.rows_in_group > 0 { self.close_row_group() } else { Ok(()) }
+    }
+
     fn encode(&mut self, batch: &RecordBatch) -> Result<()> {
         if self.columns.is_none() {
             self.columns = Some(self.factory.create_column_writers(self.row_group)?);

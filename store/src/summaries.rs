@@ -1,86 +1,81 @@
 //! Object-level trend summaries, one row per (object, pair), in `runs/<id>/summaries.parquet`.
 //!
-//! **Layout.** The file is sorted by `(a, b, peak_t, class, object_id)` (nulls of `peak_t`
-//! last), so that the statistics Parquet keeps per row group and per page prune the analysts'
-//! object-level queries: a `--pair` query opens only the row groups (and pages) holding that
-//! pair, and a `--peak-at` query skips every page whose `peak_t` range excludes the t asked for.
+//! **Layout.** Every row group is sorted by `(a, b, peak_t, class, object_id)` (nulls of
+//! `peak_t` last; recorded in its `sorting_columns`), so that the statistics Parquet keeps per
+//! row group and per page prune the analysts' object-level queries: a `--pair` query opens only
+//! the row groups (and pages) holding that pair, and a `--peak-at` query skips every page whose
+//! `peak_t` range excludes the t asked for. The file as a whole is not sorted: each buffer of
+//! rows the writer holds is sorted and written as row groups of its own. Files written before
+//! issue #17 are sorted as a whole and store a `max_abs` column; they read the same.
 //! docs/trends.md documents the columns and shows the measurements behind the sizes.
 //!
-//! **Bounded memory.** [`SummaryWriter`] takes summaries one by one as mining streams past
-//! (it is the [`ObjectTrendSink`] of the miner's [`TrendCollector`]). It buffers at most
-//! [`SummaryLayout::spill_rows`] rows; a full buffer is sorted and spilled to a temporary
-//! Parquet file beside the destination, and [`SummaryWriter::finish`] k-way merges the sorted
-//! runs into the final file, which is written atomically (a temporary name, renamed when
-//! complete). Memory therefore does not grow with the number of objects; a run that fits one
-//! buffer is sorted in memory and written straight away.
+//! **Bounded memory, no spill.** [`SummaryWriter`] takes summaries one by one as mining streams
+//! past (it is the [`ObjectTrendSink`] of the miner's [`TrendCollector`]). It buffers at most
+//! [`SummaryLayout::buffer_rows`] rows, compactly (names as ids); a full buffer goes to the
+//! writer's encoding thread, which sorts it by integer keys (a counting sort) and encodes it
+//! straight into the final file while the next buffer fills. The file is written atomically (a
+//! temporary name, renamed when complete). Memory does not grow with the number of objects.
 //!
-//! **Queries.** [`query_object_summaries`] selects row groups with
-//! [`ParquetRecordBatchReaderBuilder::with_row_groups`] after checking their statistics,
+//! **Queries.** [`query_object_summaries`] selects row groups after checking their statistics,
 //! narrows them to pages with the page index (a [`RowSelection`]), evaluates the exact filters
-//! as a [`RowFilter`] (so the other columns are decoded only for matching rows), and, for
-//! `--top K`, keeps a bounded heap of K rows.
+//! as a [`RowFilter`] (so the other columns are decoded only for matching rows), reads each row
+//! group as a sorted run of its own, and merges the runs' rows into the order of the sort key (what a
+//! globally sorted file gave); `--top K` keeps a bounded heap of K rows, ties in key order.
 //!
 //! [`TrendCollector`]: dfr_core::trends::TrendCollector
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 
 use arrow::array::{
     Array, ArrayRef, AsArray, BooleanArray, Float64Array, Int64Array, Int64Builder, ListArray,
     ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
 };
+use arrow::buffer::{NullBuffer, OffsetBuffer};
 use arrow::compute::kernels::cmp::eq;
-use arrow::compute::{and, interleave, or, take};
-use arrow::datatypes::{
-    DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef, UInt32Type,
-};
+use arrow::compute::{and, concat_batches, or, take};
+use arrow::datatypes::{DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef};
 use arrow::error::ArrowError;
+use bytes::Bytes;
 use dfr_core::trends::{NameIndex, ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::statistics::StatisticsConverter;
 use parquet::arrow::arrow_reader::{
     ArrowPredicate, ArrowPredicateFn, ArrowReaderMetadata, ArrowReaderOptions,
-    ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder, RowFilter, RowSelection,
-    RowSelector,
+    ParquetRecordBatchReaderBuilder, RowFilter, RowSelection, RowSelector,
 };
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::errors::ParquetError;
 use parquet::file::metadata::{KeyValue, PageIndexPolicy, ParquetMetaData, SortingColumn};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::file::reader::{ChunkReader, Length};
 use parquet::schema::types::ColumnPath;
-use tempfile::NamedTempFile;
 
-use crate::page_checksums::open_checked;
+use crate::page_checksums::{CheckedFile, open_checked};
 use crate::{ObjectTrendRow, ParallelParquetWriter, StoreError, TrendQuery};
 
-/// The sort key, most significant first, as column positions in [`summaries_schema`]:
+/// The sort key of every row group, most significant first, as column positions in
+/// [`summaries_file_schema`] (and in the older files' schema, which has `max_abs` after them):
 /// a, b, peak_t, class, object_id.
 const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
-
-/// Rows per record batch read back from a spill file, and per batch the merge writes.
-const MERGE_BATCH_ROWS: usize = 8192;
-
-/// Rows per batch each sorted run is read in during a merge: small, because a merge holds one
-/// batch of every run at once (with [`MAX_FAN_IN`] runs, about 20 MB in all).
-const RUN_BATCH_ROWS: usize = 1024;
-
-/// The most sorted runs one merge reads at once (each an open file and a batch in memory);
-/// more are merged in groups first.
-const MAX_FAN_IN: usize = 64;
-
-/// Rows per row group of a spill file.
-const SPILL_ROW_GROUP_ROWS: usize = 64 * 1024;
 
 /// The most rows a writer reserves room for up front (a layout may allow more).
 const MAX_RESERVED_ROWS: usize = 1 << 20;
 
-/// Rows per record batch a query reads.
+/// The most buckets (pairs × peaks × classes) a buffer is counting-sorted into; more (a run
+/// with thousands of pairs and classes and long trends) are sorted by comparison instead.
+const MAX_BUCKETS: usize = 1 << 22;
+
+/// Rows per record batch a query reads, and per batch of its merged result.
 const QUERY_BATCH_ROWS: usize = 8192;
 
-/// The schema of `summaries.parquet`: plain Arrow types (strings, 64-bit integers and floats, a
-/// list of integers), which pandas, polars and DuckDB read without extensions.
+/// The schema of object-level query results (and of `summaries.parquet` as written before
+/// issue #17): plain Arrow types (strings, 64-bit integers and floats, a list of integers),
+/// which pandas, polars and DuckDB read without extensions. `max_abs` is |peak_value|.
 pub fn summaries_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
         Field::new("object_id", DataType::Utf8, false),
@@ -92,22 +87,36 @@ pub fn summaries_schema() -> SchemaRef {
         Field::new("mean", DataType::Float64, true),
         Field::new("max_abs", DataType::Float64, true),
         Field::new("std", DataType::Float64, true),
-        Field::new(
-            "local_peaks",
-            DataType::List(Arc::new(Field::new_list_field(DataType::Int64, false))),
-            false,
-        ),
+        Field::new("local_peaks", local_peaks_type(), false),
     ]))
+}
+
+/// The schema of `summaries.parquet` as written now: [`summaries_schema`] without `max_abs`,
+/// which is |peak_value| and is derived when read (a column of 8 bytes a row saved).
+pub fn summaries_file_schema() -> SchemaRef {
+    let fields: Vec<Field> = summaries_schema()
+        .fields()
+        .iter()
+        .filter(|f| f.name() != "max_abs")
+        .map(|f| f.as_ref().clone())
+        .collect();
+    Arc::new(Schema::new(fields))
+}
+
+fn local_peaks_type() -> DataType {
+    DataType::List(Arc::new(Field::new_list_field(DataType::Int64, false)))
 }
 
 /// How `summaries.parquet` is cut up, and how much the writer may buffer. The defaults were
 /// chosen by measurement (docs/trends.md, "Choosing the sizes").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SummaryLayout {
-    /// Rows buffered before a sorted run is spilled to a temporary file: the writer's memory
-    /// bound (about 100 bytes a row, plus as much again while a run is sorted).
-    pub spill_rows: usize,
-    /// Rows per row group of the final file (the unit a `--pair` query prunes).
+    /// Rows buffered before they are sorted and written as row groups: the writer's memory
+    /// bound (about 50 bytes a row; two buffers live at once, one filling while the other is
+    /// encoded).
+    pub buffer_rows: usize,
+    /// Rows per row group of the file at most (the unit a `--pair` query prunes); every
+    /// buffer's last row group may be shorter.
     pub row_group_rows: usize,
     /// Rows per data page (the unit the page index prunes within a row group, e.g. for
     /// `--peak-at`).
@@ -116,7 +125,7 @@ pub struct SummaryLayout {
 
 impl Default for SummaryLayout {
     fn default() -> Self {
-        SummaryLayout { spill_rows: 250_000, row_group_rows: 131_072, page_rows: 4096 }
+        SummaryLayout { buffer_rows: 4 * 131_072, row_group_rows: 131_072, page_rows: 4096 }
     }
 }
 
@@ -127,91 +136,65 @@ pub struct WrittenSummaries {
     pub digest: crate::FileDigest,
     /// Rows (one per object and pair).
     pub rows: u64,
-    /// Sorted runs spilled to temporary files and merged (0: sorted in memory).
-    pub spills: usize,
+    /// Buffers sorted and written (each one or more row groups).
+    pub buffers: usize,
     /// Row groups of the final file.
     pub row_groups: usize,
 }
 
-/// The spill files' schema: the final columns with the class and the pair as the writer's ids
-/// instead of their names, by which the merge orders rows without comparing names (and which
-/// cost a spill four bytes instead of a string each). [`NameColumns`] turns them back.
-fn spill_schema() -> SchemaRef {
-    let mut fields: Vec<Field> = summaries_schema()
-        .fields()
-        .iter()
-        .filter(|f| !matches!(f.name().as_str(), "class" | "a" | "b"))
-        .map(|f| f.as_ref().clone())
-        .collect();
-    fields.push(Field::new("pair_id", DataType::UInt32, false));
-    fields.push(Field::new("class_id", DataType::UInt32, false));
-    Arc::new(Schema::new(fields))
-}
-
-/// The names behind a writer's ids as Arrow arrays, to turn spill batches into final ones with
-/// one `take` per column.
-#[derive(Debug)]
-struct NameColumns {
-    class: StringArray,
-    a: StringArray,
-    b: StringArray,
-}
-
-impl NameColumns {
-    fn of(names: &Names) -> Self {
-        let pairs = (0..names.pairs.len()).map(|id| names.pairs.names(id));
-        NameColumns {
-            class: names.classes.names().iter().map(|c| Some(c.as_str())).collect(),
-            a: pairs.clone().map(|(a, _)| Some(a)).collect(),
-            b: pairs.map(|(_, b)| Some(b)).collect(),
-        }
-    }
-
-    /// A batch of [`spill_schema`] as one of [`summaries_schema`].
-    fn final_batch(&self, batch: RecordBatch) -> Result<RecordBatch, ArrowError> {
-        let column = |name: &str| {
-            batch.column_by_name(name).cloned().ok_or_else(|| {
-                ArrowError::SchemaError(format!("a spill batch has no column {name}"))
-            })
-        };
-        let pair_ids = column("pair_id")?;
-        let class_ids = column("class_id")?;
-        let named = |names: &StringArray, ids: &ArrayRef| take(names, ids.as_ref(), None);
-        let columns = summaries_schema()
-            .fields()
-            .iter()
-            .map(|f| match f.name().as_str() {
-                "class" => named(&self.class, &class_ids),
-                "a" => named(&self.a, &pair_ids),
-                "b" => named(&self.b, &pair_ids),
-                other => column(other),
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        RecordBatch::try_new(summaries_schema(), columns)
-    }
-}
-
-/// The pairs and classes a writer has seen, by dense id, for the whole of its life (so that
-/// ids mean the same in every spilled run).
+/// The pairs and classes a writer has seen, by dense id, for the whole of its life. Looking a
+/// name up compares it with the previous row's (and, for pairs, the next in the miner's
+/// cycle) before hashing it: rows of one object repeat its class, and pairs come round in one
+/// order. (The names are compared, not their addresses: a caller may hand a reused buffer,
+/// whose address stays while its text changes.)
 #[derive(Debug, Default)]
 struct Names {
     pairs: PairIndex,
     classes: NameIndex,
 }
 
-impl Names {
-    /// The id of `class`.
-    fn class(&mut self, class: &str) -> u32 {
-        self.classes.of(class) as u32
-    }
+/// The names behind a writer's ids at one moment, for the encoding thread: ids below these
+/// lengths mean the same for the writer's whole life (names are only added).
+#[derive(Debug, Default)]
+struct NameSnapshot {
+    pairs: Vec<(String, String)>,
+    classes: Vec<String>,
+}
 
-    /// Every id's place in the names' order: by (a, b) for pairs, by name for classes. The
-    /// ranks of the names known so far keep their relative order when names are added, so a
-    /// run sorted by the ranks of its time is sorted by the final ones too.
-    fn ranks(&self) -> Ranks {
-        Ranks {
-            pair: ranks_of((0..self.pairs.len()).map(|id| self.pairs.names(id)).collect()),
-            class: ranks_of(self.classes.names().iter().map(String::as_str).collect()),
+impl NameSnapshot {
+    fn of(names: &Names) -> Self {
+        NameSnapshot {
+            pairs: (0..names.pairs.len())
+                .map(|id| {
+                    let (a, b) = names.pairs.names(id);
+                    (a.to_string(), b.to_string())
+                })
+                .collect(),
+            classes: names.classes.names().to_vec(),
+        }
+    }
+}
+
+/// A snapshot's names as Arrow arrays and ranks, for sorting by ids and turning them back into
+/// names with one `take` per column.
+#[derive(Debug)]
+struct NameColumns {
+    class: StringArray,
+    a: StringArray,
+    b: StringArray,
+    /// Each pair id's place in (a, b) order, each class id's in name order.
+    pair_rank: Vec<u32>,
+    class_rank: Vec<u32>,
+}
+
+impl NameColumns {
+    fn of(names: &NameSnapshot) -> Self {
+        NameColumns {
+            class: names.classes.iter().map(|c| Some(c.as_str())).collect(),
+            a: names.pairs.iter().map(|(a, _)| Some(a.as_str())).collect(),
+            b: names.pairs.iter().map(|(_, b)| Some(b.as_str())).collect(),
+            pair_rank: ranks_of(names.pairs.iter().collect()),
+            class_rank: ranks_of(names.classes.iter().collect()),
         }
     }
 }
@@ -227,38 +210,41 @@ fn ranks_of<K: Ord>(keys: Vec<K>) -> Vec<u32> {
     rank
 }
 
-/// Pair and class ids' ranks (see [`Names::ranks`]).
-#[derive(Debug, Clone, Default)]
-struct Ranks {
-    pair: Vec<u32>,
-    class: Vec<u32>,
-}
-
-impl Ranks {
-    /// The sort key's leading part — (a, b), peak_t (nulls last), class — as one integer whose
-    /// low 32 bits are left for the object's rank; object ids break the ties in a merge.
-    fn prefix(&self, pair: u32, peak_t: Option<i64>, class: u32) -> u128 {
-        let peak = peak_t.map_or(u32::MAX, |t| t.clamp(0, i64::from(u32::MAX - 1)) as u32);
-        (u128::from(self.pair[pair as usize]) << 96)
-            | (u128::from(peak) << 64)
-            | (u128::from(self.class[class as usize]) << 32)
+/// `rows` stably sorted by `key` (below `buckets`): a counting sort, two passes over the rows.
+fn counting_sort(rows: &[u32], keys: &[u32], buckets: usize) -> Vec<u32> {
+    let mut starts = vec![0u32; buckets + 1];
+    for &r in rows {
+        starts[keys[r as usize] as usize + 1] += 1;
     }
+    for k in 0..buckets {
+        starts[k + 1] += starts[k];
+    }
+    let mut out = vec![0u32; rows.len()];
+    for &r in rows {
+        let slot = &mut starts[keys[r as usize] as usize];
+        out[*slot as usize] = r;
+        *slot += 1;
+    }
+    out
 }
 
 /// The rows being buffered, compactly (about 50 bytes a row): names by id (an object's id
 /// once, as consecutive summaries share it), the numbers in columns with NaN or `u32::MAX` for
-/// a missing value (a trend's summaries are otherwise finite).
+/// a missing value (a trend's summaries are otherwise finite). `max_abs` is not kept: it is
+/// |peak_value|.
 #[derive(Debug, Default)]
 struct Buffer {
     object_text: String,
     object_ends: Vec<usize>,
+    /// Whether every object so far came after the previous one in id order, so that arrival
+    /// order is object order.
+    objects_ascending: bool,
     object: Vec<u32>,
     pair: Vec<u32>,
     class: Vec<u32>,
     peak_t: Vec<u32>,
     peak_value: Vec<f64>,
     mean: Vec<f64>,
-    max_abs: Vec<f64>,
     std: Vec<f64>,
     local_peaks: Vec<u32>,
     local_peak_ends: Vec<u32>,
@@ -271,17 +257,34 @@ impl Buffer {
     /// An empty buffer with room for `rows` rows, so that filling it never doubles a column.
     fn with_capacity(rows: usize) -> Self {
         Buffer {
+            objects_ascending: true,
             object: Vec::with_capacity(rows),
             pair: Vec::with_capacity(rows),
             class: Vec::with_capacity(rows),
             peak_t: Vec::with_capacity(rows),
             peak_value: Vec::with_capacity(rows),
             mean: Vec::with_capacity(rows),
-            max_abs: Vec::with_capacity(rows),
             std: Vec::with_capacity(rows),
+            local_peaks: Vec::with_capacity(rows * 2),
             local_peak_ends: Vec::with_capacity(rows),
             ..Buffer::default()
         }
+    }
+
+    /// Empties the buffer, keeping its room, to fill it again.
+    fn clear(&mut self) {
+        self.object_text.clear();
+        self.object_ends.clear();
+        self.objects_ascending = true;
+        self.object.clear();
+        self.pair.clear();
+        self.class.clear();
+        self.peak_t.clear();
+        self.peak_value.clear();
+        self.mean.clear();
+        self.std.clear();
+        self.local_peaks.clear();
+        self.local_peak_ends.clear();
     }
 
     fn len(&self) -> usize {
@@ -296,6 +299,9 @@ impl Buffer {
     fn push(&mut self, t: ObjectTrendRef<'_>, pair: u32, class: u32) {
         let objects = self.object_ends.len();
         if objects == 0 || self.object_id(objects - 1) != t.object_id {
+            if objects > 0 && self.object_id(objects - 1) > t.object_id {
+                self.objects_ascending = false;
+            }
             self.object_text.push_str(t.object_id);
             self.object_ends.push(self.object_text.len());
         }
@@ -307,84 +313,120 @@ impl Buffer {
         self.peak_t.push(s.peak_t.map_or(NO_PEAK, |p| p.min(NO_PEAK as usize - 1) as u32));
         self.peak_value.push(nan(s.peak_value));
         self.mean.push(nan(s.mean));
-        self.max_abs.push(nan(s.max_abs));
         self.std.push(nan(s.std));
         self.local_peaks.extend(s.local_peaks.iter().map(|&p| p.min(u32::MAX as usize) as u32));
         self.local_peak_ends.push(self.local_peaks.len() as u32);
     }
 
-    fn peak(&self, r: usize) -> Option<i64> {
-        (self.peak_t[r] != NO_PEAK).then(|| i64::from(self.peak_t[r]))
-    }
-
-    /// The rows in the sort order (a, b, peak_t nulls last, class, object_id), compared as
-    /// integers: the names' ranks, and each object id's rank among the buffer's objects.
-    fn order(&self, ranks: &Ranks) -> Vec<u32> {
-        let ids = (0..self.object_ends.len()).map(|k| self.object_id(k)).collect();
-        let object_rank = ranks_of(ids);
-        let mut keyed: Vec<(u128, u32)> = (0..self.len())
-            .map(|r| {
-                let prefix = ranks.prefix(self.pair[r], self.peak(r), self.class[r]);
-                (prefix | u128::from(object_rank[self.object[r] as usize]), r as u32)
+    /// The rows in the sort order (a, b, peak_t nulls last, class, object_id), by integer keys:
+    /// a counting sort by (pair rank, peak, class rank) of the rows in object order, which is
+    /// arrival order when the ids arrived ascending, else the order of the buffer's distinct
+    /// ids, ranked once.
+    fn order(&self, names: &NameColumns) -> Vec<u32> {
+        let n = self.len();
+        let arrival: Vec<u32> = (0..n as u32).collect();
+        let by_object = if self.objects_ascending {
+            arrival
+        } else {
+            let ids = (0..self.object_ends.len()).map(|k| self.object_id(k)).collect();
+            let rank = ranks_of(ids);
+            let keys: Vec<u32> = self.object.iter().map(|&o| rank[o as usize]).collect();
+            counting_sort(&arrival, &keys, rank.len())
+        };
+        let max_peak = self.peak_t.iter().filter(|&&p| p != NO_PEAK).max().map_or(0, |&p| p);
+        // Peaks 0 … max, then the missing ones.
+        let peaks = max_peak as usize + 2;
+        let (pairs, classes) = (names.pair_rank.len(), names.class_rank.len());
+        let slot = |r: usize| {
+            let p = self.peak_t[r];
+            if p == NO_PEAK { peaks - 1 } else { p as usize }
+        };
+        let pair_rank = |r: usize| names.pair_rank[self.pair[r] as usize] as usize;
+        let class_rank = |r: usize| names.class_rank[self.class[r] as usize] as usize;
+        let buckets = pairs.saturating_mul(peaks).saturating_mul(classes);
+        if buckets <= MAX_BUCKETS.max(n) && buckets < u32::MAX as usize {
+            let keys: Vec<u32> = (0..n)
+                .map(|r| ((pair_rank(r) * peaks + slot(r)) * classes + class_rank(r)) as u32)
+                .collect();
+            return counting_sort(&by_object, &keys, buckets);
+        }
+        let mut keyed: Vec<(u128, u32)> = by_object
+            .iter()
+            .enumerate()
+            .map(|(place, &r)| {
+                let r = r as usize;
+                let key = ((pair_rank(r) as u128) << 96)
+                    | ((slot(r) as u128) << 64)
+                    | ((class_rank(r) as u128) << 32)
+                    | place as u128;
+                (key, r as u32)
             })
             .collect();
         keyed.sort_unstable();
         keyed.into_iter().map(|(_, r)| r).collect()
     }
 
-    /// Rows `rows`, in that order, as a batch of [`spill_schema`].
-    fn batch(&self, rows: &[u32]) -> Result<RecordBatch, ArrowError> {
+    /// Rows `rows`, in that order, as a batch of [`summaries_file_schema`].
+    fn batch(&self, rows: &[u32], names: &NameColumns) -> Result<RecordBatch, ArrowError> {
         let n = rows.len();
-        let rows = || rows.iter().map(|&r| r as usize);
-        let mut object_id = StringBuilder::with_capacity(n, n * 8);
-        let mut local_peaks = ListBuilder::new(Int64Builder::new())
-            .with_field(Arc::new(Field::new_list_field(DataType::Int64, false)));
-        for r in rows() {
+        let mut object_id = StringBuilder::with_capacity(n, n * 10);
+        let mut peak_offsets: Vec<i32> = Vec::with_capacity(n + 1);
+        let mut peak_values: Vec<i64> = Vec::with_capacity(n * 2);
+        peak_offsets.push(0);
+        for &r in rows {
+            let r = r as usize;
             object_id.append_value(self.object_id(self.object[r] as usize));
             let start = if r == 0 { 0 } else { self.local_peak_ends[r - 1] as usize };
             let peaks = &self.local_peaks[start..self.local_peak_ends[r] as usize];
-            for &p in peaks {
-                local_peaks.values().append_value(i64::from(p));
-            }
-            local_peaks.append(true);
+            peak_values.extend(peaks.iter().map(|&p| i64::from(p)));
+            peak_offsets.push(i32::try_from(peak_values.len()).map_err(|_| {
+                ArrowError::ComputeError("too many local peaks in one row group".into())
+            })?);
         }
-        let numbers = |column: &[f64]| -> ArrayRef {
-            Arc::new(
-                rows().map(|r| Some(column[r]).filter(|v| !v.is_nan())).collect::<Float64Array>(),
-            )
+        let gather_ids = |column: &[u32]| -> UInt32Array {
+            rows.iter().map(|&r| column[r as usize]).collect::<Vec<u32>>().into()
         };
+        let (pair_ids, class_ids) = (gather_ids(&self.pair), gather_ids(&self.class));
+        let numbers = |column: &[f64]| -> ArrayRef {
+            let values: Vec<f64> = rows.iter().map(|&r| column[r as usize]).collect();
+            let nulls = values
+                .iter()
+                .any(|v| v.is_nan())
+                .then(|| NullBuffer::from_iter(values.iter().map(|v| !v.is_nan())));
+            Arc::new(Float64Array::new(values.into(), nulls))
+        };
+        let peak_t: Vec<i64> = rows.iter().map(|&r| i64::from(self.peak_t[r as usize])).collect();
+        let peak_nulls = rows.iter().any(|&r| self.peak_t[r as usize] == NO_PEAK).then(|| {
+            NullBuffer::from_iter(rows.iter().map(|&r| self.peak_t[r as usize] != NO_PEAK))
+        });
+        let local_peaks = ListArray::try_new(
+            Arc::new(Field::new_list_field(DataType::Int64, false)),
+            OffsetBuffer::new(peak_offsets.into()),
+            Arc::new(Int64Array::from(peak_values)),
+            None,
+        )?;
         RecordBatch::try_new(
-            spill_schema(),
+            summaries_file_schema(),
             vec![
                 Arc::new(object_id.finish()),
-                Arc::new(rows().map(|r| self.peak(r)).collect::<Int64Array>()),
+                take(&names.class, &class_ids, None)?,
+                take(&names.a, &pair_ids, None)?,
+                take(&names.b, &pair_ids, None)?,
+                Arc::new(Int64Array::new(peak_t.into(), peak_nulls)),
                 numbers(&self.peak_value),
                 numbers(&self.mean),
-                numbers(&self.max_abs),
                 numbers(&self.std),
-                Arc::new(local_peaks.finish()),
-                Arc::new(rows().map(|r| self.pair[r]).collect::<UInt32Array>()),
-                Arc::new(rows().map(|r| self.class[r]).collect::<UInt32Array>()),
+                Arc::new(local_peaks),
             ],
         )
     }
-
-    /// The buffer in sort order, as batches of [`spill_schema`] of at most
-    /// [`MERGE_BATCH_ROWS`] rows, built one at a time so that sorting costs little memory.
-    fn sorted_batches<'a>(
-        &'a self,
-        names: &'a Names,
-    ) -> impl Iterator<Item = Result<RecordBatch, ArrowError>> + 'a {
-        let order = self.order(&names.ranks());
-        (0..order.len()).step_by(MERGE_BATCH_ROWS).map(move |start| {
-            self.batch(&order[start..(start + MERGE_BATCH_ROWS).min(order.len())])
-        })
-    }
 }
 
-/// The final file's writer properties: zstd, statistics per row group and per page (the
-/// column index), the offset index (so a reader can skip pages), the sort order recorded in the
-/// footer, and no dictionary for the float columns (their values are nearly all distinct).
+/// The file's writer properties: zstd, statistics per row group and per page (the column
+/// index) for the columns queries prune by, the offset index (so a reader can skip pages), the
+/// sort order of every row group recorded in the footer, `object_id` dictionary-encoded (each
+/// id repeats once per pair within a row group), and the float columns plain (their values are
+/// nearly all distinct).
 fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     let sorting = SORT_KEY
         .iter()
@@ -401,17 +443,17 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
             KeyValue::new("dfr.table".into(), "object_summaries".to_string()),
             KeyValue::new(
                 "dfr.sort".into(),
-                "a, b, peak_t (nulls last), class, object_id".to_string(),
+                "a, b, peak_t (nulls last), class, object_id, within each row group".to_string(),
             ),
         ]));
-    // Sorted by pair first, the object ids of a row group are nearly all distinct, so a
-    // dictionary of them would be tried and abandoned, like the floats'.
-    for column in ["object_id", "peak_value", "mean", "max_abs", "std"] {
-        builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
+    for column in ["peak_value", "mean", "std"] {
+        builder = builder
+            .set_column_dictionary_enabled(ColumnPath::from(column), false)
+            .set_column_encoding(ColumnPath::from(column), float_encoding());
     }
     // Page statistics (the column index, held in memory until the footer is written) only for
     // the columns queries prune by.
-    for column in ["object_id", "peak_value", "mean", "max_abs", "std", "local_peaks"] {
+    for column in ["object_id", "peak_value", "mean", "std", "local_peaks"] {
         let path = if column == "local_peaks" {
             ColumnPath::new(vec![column.into(), "list".into(), "item".into()])
         } else {
@@ -422,33 +464,86 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     builder.build()
 }
 
-/// Spill files hold one sorted run each and live only until the merge: written fast (no
-/// compression, no statistics, no dictionaries: the class and pair are ids already), read once.
-/// The merge holds a page of every column of every run at once, so pages are small.
-fn spill_properties() -> WriterProperties {
-    WriterProperties::builder()
-        .set_compression(Compression::UNCOMPRESSED)
-        .set_statistics_enabled(EnabledStatistics::None)
-        .set_offset_index_disabled(true)
-        .set_dictionary_enabled(false)
-        .set_data_page_size_limit(8 * 1024)
-        // A writer holds a row group's encoded pages until the row group is complete: small
-        // row groups keep that to a few MB, however long the run (merged runs are long).
-        .set_max_row_group_row_count(Some(SPILL_ROW_GROUP_ROWS))
-        .build()
+/// The float columns' encoding (see docs/trends.md, "Choosing the sizes").
+fn float_encoding() -> Encoding {
+    match std::env::var("DFR_SUMMARIES_FLOAT_ENCODING").as_deref() {
+        Ok("byte_stream_split") => Encoding::BYTE_STREAM_SPLIT,
+        _ => Encoding::PLAIN,
+    }
 }
 
-/// Writes object-level summaries to `summaries.parquet`, sorted, with bounded memory (see the
-/// module's documentation). Dropped without [`finish`](Self::finish), it leaves nothing
-/// behind: the spill files are removed and the destination is untouched.
+/// What the writer hands its encoding thread.
+#[derive(Debug)]
+enum Job {
+    /// A full buffer, with the names its ids stand for.
+    Rows(Box<Buffer>, Arc<NameSnapshot>),
+    /// Every row was handed over: close the file and put it in place.
+    Finish,
+}
+
+/// What the encoding thread wrote: row groups and the file's digest (`None`: told nothing
+/// more comes before [`Job::Finish`], so nothing was kept).
+type Encoded = Option<(usize, crate::FileDigest)>;
+
+/// The encoding thread: sorts each buffer and writes it as row groups of the final file, under
+/// a temporary name renamed into place at [`Job::Finish`]. Emptied buffers go back through
+/// `spare`, so that the writer refills them rather than allocating.
+fn encode(
+    path: &Path,
+    layout: SummaryLayout,
+    jobs: Receiver<Job>,
+    spare: SyncSender<Buffer>,
+) -> Result<Encoded, StoreError> {
+    let io = |source| StoreError::Io { path: path.to_path_buf(), source };
+    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
+    let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
+    let file = temp.file().try_clone().map_err(io)?;
+    let mut writer =
+        ParallelParquetWriter::try_new(file, summaries_file_schema(), final_properties(&layout))
+            .map_err(parquet_err)?;
+    let mut columns: Option<(Arc<NameSnapshot>, NameColumns)> = None;
+    for job in jobs {
+        let (mut buffer, names) = match job {
+            Job::Rows(buffer, names) => (buffer, names),
+            Job::Finish => {
+                let (groups, digest) = writer.close().map_err(parquet_err)?;
+                temp.commit().map_err(io)?;
+                return Ok(Some((groups.len(), digest)));
+            }
+        };
+        if !columns.as_ref().is_some_and(|(known, _)| Arc::ptr_eq(known, &names)) {
+            columns = Some((Arc::clone(&names), NameColumns::of(&names)));
+        }
+        let Some((_, named)) = columns.as_ref() else { continue };
+        let order = buffer.order(named);
+        for rows in order.chunks(layout.row_group_rows.max(1)) {
+            let batch = buffer.batch(rows, named).map_err(|e| arrow_error(path, e))?;
+            writer.write(&batch).map_err(parquet_err)?;
+            writer.flush_row_group().map_err(parquet_err)?;
+        }
+        buffer.clear();
+        let _ = spare.try_send(*buffer);
+    }
+    // Dropped unfinished: the temporary file goes with `temp`.
+    Ok(None)
+}
+
+/// Writes object-level summaries to `summaries.parquet`, each buffer sorted into row groups,
+/// with bounded memory (see the module's documentation). The sorting and encoding run on a
+/// thread of the writer's own, so that [`push`](Self::push) costs the caller little more than
+/// copying the summary. Dropped without [`finish`](Self::finish), it leaves nothing behind.
 #[derive(Debug)]
 pub struct SummaryWriter {
     path: PathBuf,
     layout: SummaryLayout,
     names: Names,
+    snapshot: Arc<NameSnapshot>,
     buffer: Buffer,
-    spills: Vec<NamedTempFile>,
     rows: u64,
+    buffers: usize,
+    jobs: Option<SyncSender<Job>>,
+    spare: Receiver<Buffer>,
+    encoder: Option<JoinHandle<Result<Encoded, StoreError>>>,
 }
 
 impl SummaryWriter {
@@ -459,123 +554,108 @@ impl SummaryWriter {
 
     /// A writer of `path` with `layout` (benchmarks and tests choose their own sizes).
     pub fn with_layout(path: &Path, layout: SummaryLayout) -> Result<Self, StoreError> {
+        let layout = SummaryLayout {
+            buffer_rows: layout.buffer_rows.clamp(1, u32::MAX as usize / 2),
+            row_group_rows: layout.row_group_rows.max(1),
+            page_rows: layout.page_rows.max(1),
+        };
+        // No queue: a full buffer waits for the thread to finish the one before, so that two
+        // buffers live at once.
+        let (jobs, received) = sync_channel::<Job>(0);
+        let (to_spare, spare) = sync_channel::<Buffer>(1);
+        let target = path.to_path_buf();
+        let io = |source| StoreError::Io { path: path.to_path_buf(), source };
+        let encoder = std::thread::Builder::new()
+            .name("summaries-encode".into())
+            .spawn(move || encode(&target, layout, received, to_spare))
+            .map_err(io)?;
         Ok(SummaryWriter {
             path: path.to_path_buf(),
-            layout: SummaryLayout { spill_rows: layout.spill_rows.max(1), ..layout },
+            layout,
             names: Names::default(),
-            buffer: Buffer::with_capacity(layout.spill_rows.clamp(1, MAX_RESERVED_ROWS)),
-            spills: Vec::new(),
+            snapshot: Arc::new(NameSnapshot::default()),
+            buffer: Buffer::with_capacity(layout.buffer_rows.min(MAX_RESERVED_ROWS)),
             rows: 0,
+            buffers: 0,
+            jobs: Some(jobs),
+            spare,
+            encoder: Some(encoder),
         })
     }
 
-    /// Adds one (object, pair) summary; a full buffer is sorted and spilled.
+    /// Adds one (object, pair) summary; a full buffer goes to the encoding thread.
     pub fn push(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
         let pair = self.names.pairs.of(trend.a, trend.b) as u32;
-        let class = self.names.class(trend.class);
+        let class = self.names.classes.of(trend.class) as u32;
         self.buffer.push(trend, pair, class);
         self.rows += 1;
-        if self.buffer.len() >= self.layout.spill_rows {
-            self.spill()?;
+        if self.buffer.len() >= self.layout.buffer_rows {
+            self.hand_over()?;
         }
         Ok(())
     }
 
-    /// Sorts the buffer and writes it to a new spill file beside the destination.
-    fn spill(&mut self) -> Result<(), StoreError> {
-        let path = &self.path;
-        let batches =
-            self.buffer.sorted_batches(&self.names).map(|b| b.map_err(|e| arrow_error(path, e)));
-        let spill = write_spill(path, batches)?;
-        self.spills.push(spill);
-        self.buffer = Buffer::with_capacity(self.layout.spill_rows.clamp(1, MAX_RESERVED_ROWS));
+    /// Sends the buffer to the encoding thread (waiting while it encodes the one before), and
+    /// takes an emptied one back to fill.
+    fn hand_over(&mut self) -> Result<(), StoreError> {
+        if self.snapshot.pairs.len() != self.names.pairs.len()
+            || self.snapshot.classes.len() != self.names.classes.names().len()
+        {
+            self.snapshot = Arc::new(NameSnapshot::of(&self.names));
+        }
+        let full = std::mem::take(&mut self.buffer);
+        self.send(Job::Rows(Box::new(full), Arc::clone(&self.snapshot)))?;
+        self.buffers += 1;
+        self.buffer = match self.spare.try_recv() {
+            Ok(buffer) => buffer,
+            Err(TryRecvError::Empty | TryRecvError::Disconnected) => {
+                Buffer::with_capacity(self.layout.buffer_rows.min(MAX_RESERVED_ROWS))
+            }
+        };
         Ok(())
     }
 
-    /// Writes the final file: the one buffer sorted in memory, or every spilled run merged.
-    /// The spill files are removed either way.
+    /// Sends `job`; if the encoding thread has stopped, its error.
+    fn send(&mut self, job: Job) -> Result<(), StoreError> {
+        if self.jobs.as_ref().is_some_and(|jobs| jobs.send(job).is_ok()) {
+            return Ok(());
+        }
+        Err(self.join().err().unwrap_or_else(|| self.stopped()))
+    }
+
+    /// The encoding thread's outcome (once).
+    fn join(&mut self) -> Result<Encoded, StoreError> {
+        self.jobs = None;
+        match self.encoder.take() {
+            None => Ok(None),
+            Some(handle) => handle.join().unwrap_or_else(|_| Err(self.stopped())),
+        }
+    }
+
+    fn stopped(&self) -> StoreError {
+        StoreError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other("the summaries' encoding thread stopped"),
+        }
+    }
+
+    /// Writes the last buffer and puts the file in place.
     pub fn finish(mut self) -> Result<WrittenSummaries, StoreError> {
-        let path = self.path.clone();
-        let names = NameColumns::of(&self.names);
-        if self.spills.is_empty() {
-            let batches = self
-                .buffer
-                .sorted_batches(&self.names)
-                .map(|b| b.and_then(|b| names.final_batch(b)).map_err(|e| arrow_error(&path, e)));
-            let (row_groups, digest) = write_final(&path, &self.layout, batches)?;
-            return Ok(WrittenSummaries { digest, rows: self.rows, spills: 0, row_groups });
-        }
         if self.buffer.len() > 0 {
-            self.spill()?;
+            self.hand_over()?;
         }
-        let spills = self.spills.len();
-        let ranks = self.names.ranks();
-        // More runs than one merge reads at once (open files, a batch each in memory) are first
-        // merged in groups into longer runs.
-        let mut runs = std::mem::take(&mut self.spills);
-        while runs.len() > MAX_FAN_IN {
-            let mut longer = Vec::with_capacity(runs.len().div_ceil(MAX_FAN_IN));
-            let mut shorter = runs.into_iter();
-            loop {
-                let group: Vec<NamedTempFile> = shorter.by_ref().take(MAX_FAN_IN).collect();
-                if group.is_empty() {
-                    break;
-                }
-                longer.push(write_spill(&path, Merge::open(&group, &ranks)?)?);
-                // Dropping a group removes its files, so the disk holds the runs about once.
-            }
-            runs = longer;
-        }
-        let merged = Merge::open(&runs, &ranks)?
-            .map(|b| b.and_then(|b| names.final_batch(b).map_err(|e| arrow_error(&path, e))));
-        // The merge and the final file's encoding (zstd, statistics) run on two threads.
-        let layout = self.layout;
-        let (row_groups, digest) = std::thread::scope(|scope| {
-            let (to_writer, batches) = std::sync::mpsc::sync_channel(2);
-            let writer = scope.spawn(|| write_final(&path, &layout, batches.into_iter()));
-            for batch in merged {
-                let failed = batch.is_err();
-                if to_writer.send(batch).is_err() || failed {
-                    break;
-                }
-            }
-            drop(to_writer);
-            writer.join().unwrap_or_else(|_| {
-                Err(StoreError::Io {
-                    path: path.clone(),
-                    source: std::io::Error::other("the summaries' writer panicked"),
-                })
-            })
-        })?;
-        Ok(WrittenSummaries { digest, rows: self.rows, spills, row_groups })
+        self.send(Job::Finish)?;
+        let (row_groups, digest) = self.join()?.ok_or_else(|| self.stopped())?;
+        Ok(WrittenSummaries { digest, rows: self.rows, buffers: self.buffers, row_groups })
     }
 }
 
-/// Writes sorted batches to a new spill file beside `path` (removed when dropped).
-fn write_spill(
-    path: &Path,
-    batches: impl Iterator<Item = Result<RecordBatch, StoreError>>,
-) -> Result<NamedTempFile, StoreError> {
-    let dir = parent_dir(path);
-    let temp = tempfile::Builder::new()
-        .prefix(&dfr_core::atomic::temporary_prefix("spill"))
-        .suffix(".parquet.tmp")
-        .tempfile_in(&dir)
-        .map_err(|source| StoreError::Io { path: dir.clone(), source })?;
-    let spill_path = temp.path().to_path_buf();
-    let file = temp
-        .as_file()
-        .try_clone()
-        .map_err(|source| StoreError::Io { path: spill_path.clone(), source })?;
-    let parquet_err = |source| StoreError::Parquet { path: spill_path.clone(), source };
-    let mut writer =
-        ParallelParquetWriter::with_digest(file, spill_schema(), spill_properties(), false)
-            .map_err(parquet_err)?;
-    for batch in batches {
-        writer.write(&batch?).map_err(parquet_err)?;
+impl Drop for SummaryWriter {
+    /// Unfinished, the encoding thread is told nothing more comes and drops the temporary
+    /// file; it is waited for, so that no thread outlives the writer.
+    fn drop(&mut self) {
+        let _ = self.join();
     }
-    writer.close().map_err(parquet_err)?;
-    Ok(temp)
 }
 
 impl ObjectTrendSink for SummaryWriter {
@@ -583,217 +663,6 @@ impl ObjectTrendSink for SummaryWriter {
 
     fn accept(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
         self.push(trend)
-    }
-}
-
-/// Writes sorted batches to `path` atomically with the final layout; returns the row groups
-/// and the file's digest.
-fn write_final(
-    path: &Path,
-    layout: &SummaryLayout,
-    batches: impl Iterator<Item = Result<RecordBatch, StoreError>>,
-) -> Result<(usize, crate::FileDigest), StoreError> {
-    let io = |source| StoreError::Io { path: path.to_path_buf(), source };
-    let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
-    let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
-    let file = temp.file().try_clone().map_err(io)?;
-    let mut writer =
-        ParallelParquetWriter::try_new(file, summaries_schema(), final_properties(layout))
-            .map_err(parquet_err)?;
-    for batch in batches {
-        writer.write(&batch?).map_err(parquet_err)?;
-    }
-    let (groups, digest) = writer.close().map_err(parquet_err)?;
-    temp.commit().map_err(io)?;
-    Ok((groups.len(), digest))
-}
-
-/// One sorted run being merged: its reader, the batch it is in, and that batch's key
-/// prefixes and object ids.
-#[derive(Debug)]
-struct Cursor {
-    reader: ParquetRecordBatchReader,
-    prefixes: Vec<u128>,
-    objects: StringArray,
-    pos: usize,
-    slot: usize,
-}
-
-impl Cursor {
-    /// The key of every row of `batch` (of [`spill_schema`]): its prefix and object id.
-    fn keys(batch: &RecordBatch, ranks: &Ranks) -> Result<(Vec<u128>, StringArray), ArrowError> {
-        let column = |name: &str| {
-            batch.column_by_name(name).ok_or_else(|| {
-                ArrowError::SchemaError(format!("a spill file has no column {name}"))
-            })
-        };
-        let pairs = column("pair_id")?.as_primitive_opt::<UInt32Type>().cloned();
-        let classes = column("class_id")?.as_primitive_opt::<UInt32Type>().cloned();
-        let peaks = column("peak_t")?.as_primitive_opt::<Int64Type>().cloned();
-        let objects = column("object_id")?.as_string_opt::<i32>().cloned();
-        let (Some(pairs), Some(classes), Some(peaks), Some(objects)) =
-            (pairs, classes, peaks, objects)
-        else {
-            return Err(ArrowError::SchemaError("a spill file's columns have other types".into()));
-        };
-        let mut prefixes = Vec::with_capacity(batch.num_rows());
-        for r in 0..batch.num_rows() {
-            let (pair, class) = (pairs.value(r), classes.value(r));
-            if pair as usize >= ranks.pair.len() || class as usize >= ranks.class.len() {
-                return Err(ArrowError::InvalidArgumentError(
-                    "a spill file names a pair or class its writer never saw".into(),
-                ));
-            }
-            let peak = (!peaks.is_null(r)).then(|| peaks.value(r));
-            prefixes.push(ranks.prefix(pair, peak, class));
-        }
-        Ok((prefixes, objects))
-    }
-}
-
-/// A k-way merge of sorted spill files into sorted batches (of [`spill_schema`]). The heap
-/// holds the cursors (by index) ordered by their current row's key; output rows are gathered
-/// as (batch, row) pairs and assembled with `interleave` every [`MERGE_BATCH_ROWS`] rows, after
-/// which the batches no cursor still reads are released.
-#[derive(Debug)]
-struct Merge {
-    path: PathBuf,
-    ranks: Ranks,
-    cursors: Vec<Cursor>,
-    heap: Vec<usize>,
-    slots: Vec<RecordBatch>,
-    pending: Vec<(usize, usize)>,
-}
-
-impl Merge {
-    fn open(spills: &[NamedTempFile], ranks: &Ranks) -> Result<Self, StoreError> {
-        let path = spills.first().map(|s| s.path().to_path_buf()).unwrap_or_default();
-        let mut merge = Merge {
-            path,
-            ranks: ranks.clone(),
-            cursors: Vec::with_capacity(spills.len()),
-            heap: Vec::with_capacity(spills.len()),
-            slots: Vec::new(),
-            pending: Vec::with_capacity(MERGE_BATCH_ROWS),
-        };
-        for spill in spills {
-            let path = spill.path();
-            let (file, metadata) = open_checked(path, ArrowReaderOptions::new())?;
-            let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
-            let mut reader = ParquetRecordBatchReaderBuilder::new_with_metadata(file, metadata)
-                .with_batch_size(RUN_BATCH_ROWS)
-                .build()
-                .map_err(parquet_err)?;
-            let Some(batch) = reader.next() else { continue };
-            let batch = batch.map_err(|e| arrow_error(path, e))?;
-            let (prefixes, objects) =
-                Cursor::keys(&batch, &merge.ranks).map_err(|e| arrow_error(path, e))?;
-            merge.slots.push(batch);
-            let slot = merge.slots.len() - 1;
-            merge.cursors.push(Cursor { reader, prefixes, objects, pos: 0, slot });
-            merge.heap.push(merge.cursors.len() - 1);
-        }
-        for at in (0..merge.heap.len() / 2).rev() {
-            merge.sift_down(at);
-        }
-        Ok(merge)
-    }
-
-    /// Whether cursor `i`'s current row sorts before cursor `j`'s.
-    fn less(&self, i: usize, j: usize) -> bool {
-        let (x, y) = (&self.cursors[i], &self.cursors[j]);
-        (x.prefixes[x.pos], x.objects.value(x.pos)) < (y.prefixes[y.pos], y.objects.value(y.pos))
-    }
-
-    fn sift_down(&mut self, mut at: usize) {
-        let n = self.heap.len();
-        loop {
-            let left = 2 * at + 1;
-            if left >= n {
-                return;
-            }
-            let mut least = left;
-            if left + 1 < n && self.less(self.heap[left + 1], self.heap[left]) {
-                least = left + 1;
-            }
-            if !self.less(self.heap[least], self.heap[at]) {
-                return;
-            }
-            self.heap.swap(at, least);
-            at = least;
-        }
-    }
-
-    /// Moves the least cursor one row on (to its next batch at the end of one); `false` when
-    /// that cursor is exhausted and has left the heap.
-    fn advance(&mut self, c: usize) -> Result<bool, StoreError> {
-        let cursor = &mut self.cursors[c];
-        cursor.pos += 1;
-        if cursor.pos < cursor.prefixes.len() {
-            return Ok(true);
-        }
-        match cursor.reader.next() {
-            None => Ok(false),
-            Some(batch) => {
-                let batch = batch.map_err(|e| arrow_error(&self.path, e))?;
-                let (prefixes, objects) =
-                    Cursor::keys(&batch, &self.ranks).map_err(|e| arrow_error(&self.path, e))?;
-                self.slots.push(batch);
-                let cursor = &mut self.cursors[c];
-                cursor.prefixes = prefixes;
-                cursor.objects = objects;
-                cursor.pos = 0;
-                cursor.slot = self.slots.len() - 1;
-                Ok(true)
-            }
-        }
-    }
-
-    /// Assembles the pending rows into a batch and releases the batches no cursor reads.
-    fn flush(&mut self) -> Result<RecordBatch, StoreError> {
-        let schema = spill_schema();
-        let columns = (0..schema.fields().len())
-            .map(|c| {
-                let arrays: Vec<&dyn Array> =
-                    self.slots.iter().map(|b| b.column(c).as_ref()).collect();
-                interleave(&arrays, &self.pending)
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| arrow_error(&self.path, e))?;
-        self.pending.clear();
-        let mut kept = Vec::with_capacity(self.heap.len());
-        for &c in &self.heap {
-            let cursor = &mut self.cursors[c];
-            kept.push(self.slots[cursor.slot].clone());
-            cursor.slot = kept.len() - 1;
-        }
-        self.slots = kept;
-        RecordBatch::try_new(schema, columns).map_err(|e| arrow_error(&self.path, e))
-    }
-
-    fn next_batch(&mut self) -> Result<Option<RecordBatch>, StoreError> {
-        while let Some(&top) = self.heap.first() {
-            let cursor = &self.cursors[top];
-            self.pending.push((cursor.slot, cursor.pos));
-            if self.advance(top)? {
-                self.sift_down(0);
-            } else {
-                self.heap.swap_remove(0);
-                self.sift_down(0);
-            }
-            if self.pending.len() >= MERGE_BATCH_ROWS {
-                return self.flush().map(Some);
-            }
-        }
-        if self.pending.is_empty() { Ok(None) } else { self.flush().map(Some) }
-    }
-}
-
-impl Iterator for Merge {
-    type Item = Result<RecordBatch, StoreError>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        self.next_batch().transpose()
     }
 }
 
@@ -825,9 +694,9 @@ pub struct ScanStats {
     pub rows_matched: u64,
 }
 
-/// An object-level query's rows and how much it read. The rows stay columnar (the record
-/// batches as decoded, about 60 bytes a row) until a caller asks for them one by one: a query
-/// matching a million trends then costs no million allocations.
+/// An object-level query's rows and how much it read. The rows stay columnar (record batches,
+/// about 60 bytes a row) until a caller asks for them one by one: a query matching a million
+/// trends then costs no million allocations.
 #[derive(Debug, Clone)]
 pub struct ObjectQuery {
     batches: Vec<RecordBatch>,
@@ -836,10 +705,11 @@ pub struct ObjectQuery {
 }
 
 impl ObjectQuery {
-    /// The matching rows as record batches: the columns of [`summaries_schema`], with `a`, `b`
-    /// and `class` dictionary-encoded (`Dictionary<Int32, Utf8>`) as read, and `local_peaks`
-    /// absent in files written before it was stored. File order (pair, peak t, class, object),
-    /// or strongest |peak value| first with `--top`.
+    /// The matching rows as record batches: the columns of [`summaries_schema`] (`max_abs`
+    /// derived from `peak_value` for files that do not store it), with `a`, `b` and `class`
+    /// dictionary-encoded (`Dictionary<Int32, Utf8>`) as read, and `local_peaks` absent in files
+    /// written before it was stored. In sort-key order (pair, peak t, class, object), or
+    /// strongest |peak value| first with `--top` (ties in sort-key order).
     pub fn batches(&self) -> &[RecordBatch] {
         &self.batches
     }
@@ -929,13 +799,13 @@ fn may_hold(wanted: &Wanted, mins: &ArrayRef, maxes: &ArrayRef, i: usize, all_nu
     }
 }
 
-/// The row groups whose statistics may match `q`, and within them the pages the page index
-/// keeps (a selection over those row groups' rows; `None` when every row of them is kept).
+/// The row groups whose statistics may match `q`, each with the pages of it the page index
+/// keeps (a selection over the row group's rows; `None` when every row of it is kept).
 fn prune(
     metadata: &ParquetMetaData,
     schema: &Schema,
     q: &TrendQuery,
-) -> Result<(Vec<usize>, Option<RowSelection>), ParquetError> {
+) -> Result<Vec<(usize, Option<RowSelection>)>, ParquetError> {
     let parquet_schema = metadata.file_metadata().schema_descr();
     let groups = metadata.row_groups();
     let conditions: Vec<(StatisticsConverter, Wanted)> = conditions(q)
@@ -956,11 +826,9 @@ fn prune(
         });
     }
     let Some(page_index) = metadata.page_index().filter(|_| !conditions.is_empty()) else {
-        return Ok((keep, None));
+        return Ok(keep.into_iter().map(|g| (g, None)).collect());
     };
-    let mut selectors: Vec<RowSelector> = Vec::new();
-    let mut groups_kept = Vec::with_capacity(keep.len());
-    let mut narrowed = false;
+    let mut kept = Vec::with_capacity(keep.len());
     for g in keep {
         let rows = groups[g].num_rows() as usize;
         let mut selection = RowSelection::from(vec![RowSelector::select(rows)]);
@@ -993,16 +861,12 @@ fn prune(
             selection = selection.intersection(&RowSelection::from(pages));
         }
         if !selection.selects_any() {
-            narrowed = true;
             continue;
         }
-        if selection.row_count() < rows {
-            narrowed = true;
-        }
-        groups_kept.push(g);
-        selectors.extend(Vec::<RowSelector>::from(selection));
+        let narrowed = selection.row_count() < rows;
+        kept.push((g, narrowed.then_some(selection)));
     }
-    Ok((groups_kept, narrowed.then(|| RowSelection::from(selectors))))
+    Ok(kept)
 }
 
 /// The column of `batch` named `name`.
@@ -1037,22 +901,39 @@ fn matches(q: &TrendQuery, batch: &RecordBatch) -> Result<BooleanArray, ArrowErr
     terms.try_fold(first, |all, term| and(&all, &term))
 }
 
-/// A row's strength for `--top`: |peak value| (= max |dFr|); a trend without values is weakest.
-fn strength(max_abs: &Float64Array, r: usize) -> f64 {
-    if max_abs.is_null(r) { f64::NEG_INFINITY } else { max_abs.value(r) }
+/// The column a row's strength for `--top` is read from: `max_abs` where a file stores it, else
+/// `peak_value` (whose magnitude it is).
+fn strength_column(schema: &Schema) -> &'static str {
+    if schema.column_with_name("max_abs").is_some() { "max_abs" } else { "peak_value" }
 }
 
+/// A row's strength for `--top`: |peak value| (= max |dFr|) from [`strength_column`]; a trend
+/// without values is weakest.
+fn strength(values: &Float64Array, r: usize) -> f64 {
+    if values.is_null(r) { f64::NEG_INFINITY } else { values.value(r).abs() }
+}
+
+/// The K strongest strengths seen so far, shared by the `--top K` pre-filters of the row
+/// groups being read.
+type Strongest = Arc<Mutex<BinaryHeap<Reverse<OrderedF64>>>>;
+
 /// A `--top K` pre-filter evaluated while decoding: it passes a row only if the row is at least
-/// as strong as the K-th strongest row seen so far, so the other columns are decoded for few
-/// rows. Every row of the true top K passes (K stronger rows would have to precede it for it
-/// not to); the exact top K is then kept by the reader's bounded heap.
-fn top_k_prefilter(k: usize) -> impl FnMut(RecordBatch) -> Result<BooleanArray, ArrowError> {
-    let mut strongest: BinaryHeap<Reverse<OrderedF64>> = BinaryHeap::with_capacity(k + 1);
+/// as strong as the K-th strongest row seen so far (in any row group), so the other columns are
+/// decoded for few rows. Every row of the true top K passes (K stronger rows would have to
+/// precede it for it not to); the exact top K is then kept by the reader's bounded heap.
+fn top_k_prefilter(
+    k: usize,
+    column_name: &'static str,
+    strongest: Strongest,
+) -> impl FnMut(RecordBatch) -> Result<BooleanArray, ArrowError> {
     move |batch: RecordBatch| {
-        let max_abs = column(&batch, "max_abs")?.as_primitive::<Float64Type>().clone();
+        let values = column(&batch, column_name)?.as_primitive::<Float64Type>().clone();
+        let mut strongest = strongest.lock().map_err(|_| {
+            ArrowError::ComputeError("a --top pre-filter failed in another thread".into())
+        })?;
         Ok((0..batch.num_rows())
             .map(|r| {
-                let s = OrderedF64(strength(&max_abs, r));
+                let s = OrderedF64(strength(&values, r));
                 if strongest.len() < k {
                     strongest.push(Reverse(s));
                     return Some(true);
@@ -1086,12 +967,24 @@ impl Ord for OrderedF64 {
     }
 }
 
+/// A row's place in the sort key (a, b, peak_t nulls last, class, object_id).
+fn key_order(x: &ObjectTrendRow, y: &ObjectTrendRow) -> Ordering {
+    let peak = |r: &ObjectTrendRow| (r.peak_t.is_none(), r.peak_t.unwrap_or(0));
+    (x.a.as_str(), x.b.as_str(), peak(x), x.class.as_str(), x.object_id.as_str()).cmp(&(
+        y.a.as_str(),
+        y.b.as_str(),
+        peak(y),
+        y.class.as_str(),
+        y.object_id.as_str(),
+    ))
+}
+
 /// A row held by the `--top` heap: ordered so that the heap's greatest is the row to drop
-/// (weaker, or as strong but later in the file).
+/// (weaker, or as strong but later in the sort key's order, as a globally sorted file read in
+/// order would rank it).
 #[derive(Debug)]
 struct Ranked {
     strength: OrderedF64,
-    seq: u64,
     row: ObjectTrendRow,
 }
 
@@ -1111,17 +1004,41 @@ impl PartialOrd for Ranked {
 
 impl Ord for Ranked {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.strength.cmp(&self.strength).then(self.seq.cmp(&other.seq))
+        other.strength.cmp(&self.strength).then_with(|| key_order(&self.row, &other.row))
+    }
+}
+
+/// A checked file shared by the readers of several row groups.
+#[derive(Debug, Clone)]
+struct SharedFile(Arc<CheckedFile>);
+
+impl Length for SharedFile {
+    fn len(&self) -> u64 {
+        self.0.len()
+    }
+}
+
+impl ChunkReader for SharedFile {
+    type T = <CheckedFile as ChunkReader>::T;
+
+    fn get_read(&self, start: u64) -> parquet::errors::Result<Self::T> {
+        self.0.get_read(start)
+    }
+
+    fn get_bytes(&self, start: u64, length: usize) -> parquet::errors::Result<Bytes> {
+        self.0.get_bytes(start, length)
     }
 }
 
 /// Reads the object-level summaries matching `q`, opening only the row groups and pages whose
-/// statistics can match; with `top`, keeps the K strongest (|peak value|, ties in file order)
-/// in a bounded heap. Also says how much it read.
+/// statistics can match (each row group a sorted run), and merges them into the sort
+/// key's order; with `top`, keeps the K strongest (|peak value|, ties in the key's order) in a
+/// bounded heap. Also says how much it read.
 pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery, StoreError> {
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let options = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Optional);
     let (file, metadata) = open_checked(path, options.clone())?;
+    let file = SharedFile(Arc::new(file));
     let parquet_meta = metadata.metadata().clone();
     let schema = metadata.schema().clone();
     // a, b and class hold a few distinct values each, stored dictionary-encoded: read them as
@@ -1153,68 +1070,89 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
     if q.top == Some(0) {
         return Ok(ObjectQuery { batches: Vec::new(), scan });
     }
-    let (groups, selection) = prune(&parquet_meta, &schema, q).map_err(parquet_err)?;
-    scan.rows_selected = match &selection {
-        Some(s) => s.row_count() as u64,
-        None => groups.iter().map(|&g| parquet_meta.row_group(g).num_rows().max(0) as u64).sum(),
-    };
-    scan.row_groups_read = groups.clone();
+    let groups = prune(&parquet_meta, &schema, q).map_err(parquet_err)?;
+    scan.rows_selected = groups
+        .iter()
+        .map(|(g, s)| match s {
+            Some(s) => s.row_count() as u64,
+            None => parquet_meta.row_group(*g).num_rows().max(0) as u64,
+        })
+        .sum();
+    scan.row_groups_read = groups.iter().map(|(g, _)| *g).collect();
     if groups.is_empty() {
         return Ok(ObjectQuery { batches: Vec::new(), scan });
     }
     let parquet_schema = parquet_meta.file_metadata().schema_descr();
-    let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
     let filter_columns: Vec<&str> = conditions(q).iter().map(|(c, _)| *c).collect();
-    if !filter_columns.is_empty() {
-        let projection = ProjectionMask::columns(parquet_schema, filter_columns.iter().copied());
-        let q = q.clone();
-        predicates.push(Box::new(ArrowPredicateFn::new(projection, move |b| matches(&q, &b))));
-    }
-    if let Some(k) = q.top
-        && schema.column_with_name("max_abs").is_some()
-    {
-        let projection = ProjectionMask::columns(parquet_schema, ["max_abs"]);
-        predicates.push(Box::new(ArrowPredicateFn::new(projection, top_k_prefilter(k))));
-    }
-    let mut builder = ParquetRecordBatchReaderBuilder::new_with_metadata(file, metadata)
-        .with_batch_size(QUERY_BATCH_ROWS)
-        .with_row_groups(groups);
-    if let Some(selection) = selection {
-        builder = builder.with_row_selection(selection);
-    }
-    if !predicates.is_empty() {
-        builder = builder.with_row_filter(RowFilter::new(predicates));
-    }
-    let reader = builder.build().map_err(parquet_err)?;
-
-    let mut batches = Vec::new();
-    let mut top: BinaryHeap<Ranked> = BinaryHeap::new();
-    let mut seq = 0u64;
-    for batch in reader {
-        let batch = batch.map_err(|e| arrow_error(path, e))?;
-        let columns = Columns::of(&batch).map_err(|e| arrow_error(path, e))?;
-        let Some(k) = q.top else {
-            seq += batch.num_rows() as u64;
-            batches.push(batch);
-            continue;
-        };
-        for r in 0..batch.num_rows() {
-            seq += 1;
-            let strength = OrderedF64(strength(columns.max_abs, r));
-            if top.len() == k && top.peek().is_some_and(|worst| strength <= worst.strength) {
-                continue; // no stronger than the K-th: later in the file, so it ranks below
-            }
-            top.push(Ranked { strength, seq, row: columns.row(r) });
-            if top.len() > k {
-                top.pop();
-            }
+    let strength_of = strength_column(&schema);
+    let strongest: Strongest = Arc::new(Mutex::new(BinaryHeap::new()));
+    // One reader per row group, so that each group's rows come out as the sorted run it is.
+    let read_group = |(g, selection): &(usize, Option<RowSelection>)| {
+        let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
+        if !filter_columns.is_empty() {
+            let projection =
+                ProjectionMask::columns(parquet_schema, filter_columns.iter().copied());
+            let q = q.clone();
+            predicates.push(Box::new(ArrowPredicateFn::new(projection, move |b| matches(&q, &b))));
         }
-    }
-    if q.top.is_some() {
-        let rows: Vec<ObjectTrendRow> = top.into_sorted_vec().into_iter().map(|r| r.row).collect();
-        batches = vec![rows_to_batch(&rows).map_err(|e| arrow_error(path, e))?];
-    }
-    scan.rows_matched = seq;
+        if let Some(k) = q.top {
+            let projection = ProjectionMask::columns(parquet_schema, [strength_of]);
+            let prefilter = top_k_prefilter(k, strength_of, Arc::clone(&strongest));
+            predicates.push(Box::new(ArrowPredicateFn::new(projection, prefilter)));
+        }
+        let mut builder =
+            ParquetRecordBatchReaderBuilder::new_with_metadata(file.clone(), metadata.clone())
+                .with_batch_size(QUERY_BATCH_ROWS)
+                .with_row_groups(vec![*g]);
+        if let Some(selection) = selection {
+            builder = builder.with_row_selection(selection.clone());
+        }
+        if !predicates.is_empty() {
+            builder = builder.with_row_filter(RowFilter::new(predicates));
+        }
+        let reader = builder.build().map_err(parquet_err)?;
+        reader
+            .map(|b| {
+                let b = b.map_err(|e| arrow_error(path, e))?;
+                Columns::of(&b).map_err(|e| arrow_error(path, e))?;
+                Ok(b)
+            })
+            .collect::<Result<Vec<RecordBatch>, StoreError>>()
+    };
+    let runs: Vec<Vec<RecordBatch>> =
+        groups.iter().map(read_group).collect::<Result<_, StoreError>>()?;
+    scan.rows_matched = runs.iter().flatten().map(|b| b.num_rows() as u64).sum();
+
+    let batches = match q.top {
+        Some(k) => {
+            let mut top: BinaryHeap<Ranked> = BinaryHeap::with_capacity(k + 1);
+            for batch in runs.iter().flatten() {
+                let columns = Columns::of(batch).map_err(|e| arrow_error(path, e))?;
+                let values = column(batch, strength_of)
+                    .ok()
+                    .and_then(|c| c.as_primitive_opt::<Float64Type>())
+                    .ok_or_else(|| {
+                        arrow_error(path, ArrowError::SchemaError(strength_of.into()))
+                    })?;
+                for r in 0..batch.num_rows() {
+                    let strength = OrderedF64(strength(values, r));
+                    if top.len() == k && top.peek().is_some_and(|worst| strength < worst.strength) {
+                        continue;
+                    }
+                    top.push(Ranked { strength, row: columns.row(r) });
+                    if top.len() > k {
+                        top.pop();
+                    }
+                }
+            }
+            let rows: Vec<ObjectTrendRow> =
+                top.into_sorted_vec().into_iter().map(|r| r.row).collect();
+            vec![rows_to_batch(&rows).map_err(|e| arrow_error(path, e))?]
+        }
+        None => merge_runs(runs)
+            .and_then(|merged| merged.iter().map(with_max_abs).collect())
+            .map_err(|e| arrow_error(path, e))?,
+    };
     tracing::debug!(
         "{}: read {} of {} row groups, {} of {} rows selected by the page index, {} decoded",
         path.display(),
@@ -1225,6 +1163,213 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
         scan.rows_matched
     );
     Ok(ObjectQuery { batches, scan })
+}
+
+/// `batch` with a `max_abs` column (|peak_value|) after `mean`, if it has none: the columns of
+/// [`summaries_schema`] whichever layout the file has.
+fn with_max_abs(batch: &RecordBatch) -> Result<RecordBatch, ArrowError> {
+    let schema = batch.schema();
+    if schema.column_with_name("max_abs").is_some() {
+        return Ok(batch.clone());
+    }
+    let peak = column(batch, "peak_value")?
+        .as_primitive_opt::<Float64Type>()
+        .ok_or_else(|| ArrowError::SchemaError("summaries: 'peak_value' is not Float64".into()))?;
+    let max_abs: Float64Array = arrow::compute::kernels::arity::unary(peak, f64::abs);
+    let at = schema.index_of("mean").map_or(schema.fields().len(), |i| i + 1);
+    let mut fields: Vec<Arc<Field>> = schema.fields().iter().cloned().collect();
+    let mut columns = batch.columns().to_vec();
+    fields.insert(at, Arc::new(Field::new("max_abs", DataType::Float64, true)));
+    columns.insert(at, Arc::new(max_abs));
+    RecordBatch::try_new(
+        Arc::new(Schema::new_with_metadata(fields, schema.metadata().clone())),
+        columns,
+    )
+}
+
+/// The ranks of the text values of one column across every batch of a query, in string order.
+#[derive(Debug, Default)]
+struct TextRanks(HashMap<String, u32>);
+
+impl TextRanks {
+    fn of<'b>(texts: impl Iterator<Item = Text<'b>>) -> Self {
+        let mut values: Vec<&str> = Vec::new();
+        for text in texts {
+            match text {
+                Text::Plain(strings) | Text::Dictionary(_, strings) => {
+                    values.extend((0..strings.len()).map(|i| strings.value(i)));
+                }
+            }
+        }
+        values.sort_unstable();
+        values.dedup();
+        TextRanks(values.into_iter().enumerate().map(|(i, v)| (v.to_string(), i as u32)).collect())
+    }
+
+    /// The rank of every row of `text`.
+    fn of_rows(&self, text: Text<'_>, rows: usize) -> Vec<u32> {
+        let rank = |v: &str| self.0.get(v).copied().unwrap_or(0);
+        match text {
+            Text::Plain(values) => (0..rows).map(|r| rank(values.value(r))).collect(),
+            Text::Dictionary(keys, values) => {
+                let ranks: Vec<u32> = (0..values.len()).map(|i| rank(values.value(i))).collect();
+                (0..rows)
+                    .map(|r| ranks.get(keys.value(r).max(0) as usize).copied().unwrap_or(0))
+                    .collect()
+            }
+        }
+    }
+}
+
+/// One row group's matching rows in a merge: its batches, where each starts, each row's key
+/// without the object id, and the cursor.
+#[derive(Debug)]
+struct Run {
+    batches: Vec<RecordBatch>,
+    ids: Vec<StringArray>,
+    starts: Vec<usize>,
+    prefixes: Vec<u128>,
+    at: usize,
+}
+
+impl Run {
+    /// Row `r`'s (batch, row within it).
+    fn locate(&self, r: usize) -> (usize, usize) {
+        let b = self.starts.partition_point(|&s| s <= r) - 1;
+        (b, r - self.starts[b])
+    }
+
+    fn object_id(&self, r: usize) -> &str {
+        let (b, i) = self.locate(r);
+        self.ids[b].value(i)
+    }
+
+    /// Where the rows with the key prefix of row `self.at` end.
+    fn segment_end(&self) -> usize {
+        let p = self.prefixes[self.at];
+        self.at + self.prefixes[self.at..].partition_point(|&x| x == p)
+    }
+}
+
+/// The rows of several sorted runs (row groups) in the order of the sort key, as batches of up
+/// to [`QUERY_BATCH_ROWS`] rows. Rows are compared by integer keys — the ranks of `a`, `b` and
+/// `class` among the query's values and `peak_t` — and, only where two runs hold rows with the
+/// same key, by object id: runs whose rows of that key follow one another in id order (ids
+/// that arrived ascending, each buffer after the one before) are taken whole.
+fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowError> {
+    let runs: Vec<Vec<RecordBatch>> =
+        runs.into_iter().filter(|r| r.iter().any(|b| b.num_rows() > 0)).collect();
+    if runs.len() <= 1 {
+        return Ok(runs.into_iter().flatten().collect());
+    }
+    let all: Vec<&RecordBatch> = runs.iter().flatten().collect();
+    let columns: Vec<Columns<'_>> = all.iter().map(|b| Columns::of(b)).collect::<Result<_, _>>()?;
+    let ranks_a = TextRanks::of(columns.iter().map(|c| c.a));
+    let ranks_b = TextRanks::of(columns.iter().map(|c| c.b));
+    let ranks_class = TextRanks::of(columns.iter().map(|c| c.class));
+    let prefixes_of = |batch: &RecordBatch| -> Result<Vec<u128>, ArrowError> {
+        let c = Columns::of(batch)?;
+        let n = batch.num_rows();
+        let (a, b) = (ranks_a.of_rows(c.a, n), ranks_b.of_rows(c.b, n));
+        let class = ranks_class.of_rows(c.class, n);
+        Ok((0..n)
+            .map(|r| {
+                let peak = if c.peak_t.is_null(r) {
+                    u32::MAX
+                } else {
+                    c.peak_t.value(r).clamp(0, i64::from(u32::MAX - 1)) as u32
+                };
+                (u128::from(a[r]) << 96)
+                    | (u128::from(b[r]) << 64)
+                    | (u128::from(peak) << 32)
+                    | u128::from(class[r])
+            })
+            .collect())
+    };
+    let schema = all[0].schema();
+    drop(columns);
+    let mut merging: Vec<Run> = Vec::with_capacity(runs.len());
+    for batches in runs {
+        let batches: Vec<RecordBatch> = batches.into_iter().filter(|b| b.num_rows() > 0).collect();
+        let mut starts = Vec::with_capacity(batches.len());
+        let mut ids = Vec::with_capacity(batches.len());
+        let mut prefixes = Vec::new();
+        for batch in &batches {
+            starts.push(prefixes.len());
+            prefixes.extend(prefixes_of(batch)?);
+            let id = arrow::compute::cast(column(batch, "object_id")?, &DataType::Utf8)?;
+            ids.push(id.as_string::<i32>().clone());
+        }
+        merging.push(Run { batches, ids, starts, prefixes, at: 0 });
+    }
+    // The merged order as pieces: (run, first row, rows).
+    let mut pieces: Vec<(usize, usize, usize)> = Vec::new();
+    while let Some(least) =
+        merging.iter().filter(|r| r.at < r.prefixes.len()).map(|r| r.prefixes[r.at]).min()
+    {
+        let mut segments: Vec<(usize, usize, usize)> = merging
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.at < r.prefixes.len() && r.prefixes[r.at] == least)
+            .map(|(i, r)| (i, r.at, r.segment_end()))
+            .collect();
+        let in_id_order = |segments: &[(usize, usize, usize)]| {
+            segments.windows(2).all(|w| {
+                let ((x, _, x_end), (y, y_start, _)) = (w[0], w[1]);
+                merging[x].object_id(x_end - 1) < merging[y].object_id(y_start)
+            })
+        };
+        let ordered = segments.len() == 1 || in_id_order(&segments) || {
+            segments.sort_by(|x, y| merging[x.0].object_id(x.1).cmp(merging[y.0].object_id(y.1)));
+            in_id_order(&segments)
+        };
+        if ordered {
+            pieces.extend(segments.iter().map(|&(run, start, end)| (run, start, end - start)));
+        } else {
+            // Interleaved ids: merge these segments row by row, by object id.
+            let mut heads: Vec<(usize, usize, usize)> = segments.clone();
+            while let Some(i) =
+                (0..heads.len()).filter(|&i| heads[i].1 < heads[i].2).min_by(|&i, &j| {
+                    let (x, y) = (heads[i], heads[j]);
+                    merging[x.0].object_id(x.1).cmp(merging[y.0].object_id(y.1)).then(x.0.cmp(&y.0))
+                })
+            {
+                let (run, at, _) = heads[i];
+                match pieces.last_mut() {
+                    Some((r, start, len)) if *r == run && *start + *len == at => *len += 1,
+                    _ => pieces.push((run, at, 1)),
+                }
+                heads[i].1 += 1;
+            }
+        }
+        for (run, _, end) in segments {
+            merging[run].at = end;
+        }
+    }
+    // The pieces as slices of the runs' batches, concatenated into batches.
+    let mut out = Vec::new();
+    let mut slices: Vec<RecordBatch> = Vec::new();
+    let mut rows = 0;
+    for (run, mut start, mut len) in pieces {
+        let r = &merging[run];
+        while len > 0 {
+            let (b, i) = r.locate(start);
+            let take_rows = len.min(r.batches[b].num_rows() - i);
+            slices.push(r.batches[b].slice(i, take_rows));
+            rows += take_rows;
+            start += take_rows;
+            len -= take_rows;
+            if rows >= QUERY_BATCH_ROWS {
+                out.push(concat_batches(&schema, &slices)?);
+                slices.clear();
+                rows = 0;
+            }
+        }
+    }
+    if !slices.is_empty() {
+        out.push(concat_batches(&schema, &slices)?);
+    }
+    Ok(out)
 }
 
 /// Rows (the few `--top` keeps) back into a batch of [`summaries_schema`].
@@ -1267,7 +1412,8 @@ struct Columns<'b> {
     peak_t: &'b Int64Array,
     peak_value: &'b Float64Array,
     mean: &'b Float64Array,
-    max_abs: &'b Float64Array,
+    /// Absent in files written since issue #17: |peak_value|.
+    max_abs: Option<&'b Float64Array>,
     std: &'b Float64Array,
     local_peaks: Option<&'b ListArray>,
 }
@@ -1299,7 +1445,10 @@ impl<'b> Columns<'b> {
             })?,
             peak_value: float("peak_value")?,
             mean: float("mean")?,
-            max_abs: float("max_abs")?,
+            max_abs: match column(batch, "max_abs") {
+                Ok(_) => Some(float("max_abs")?),
+                Err(_) => None,
+            },
             std: float("std")?,
             // Files written before local peaks were stored lack the column.
             local_peaks: column(batch, "local_peaks").ok().and_then(|c| c.as_list_opt::<i32>()),
@@ -1313,15 +1462,16 @@ impl<'b> Columns<'b> {
             .filter(|l| !l.is_null(r))
             .and_then(|l| l.value(r).as_primitive_opt::<Int64Type>().map(|v| v.values().to_vec()))
             .unwrap_or_default();
+        let peak_value = opt(self.peak_value);
         ObjectTrendRow {
             object_id: self.object_id.value(r).to_string(),
             class: self.class.value(r).to_string(),
             a: self.a.value(r).to_string(),
             b: self.b.value(r).to_string(),
             peak_t: (!self.peak_t.is_null(r)).then(|| self.peak_t.value(r)),
-            peak_value: opt(self.peak_value),
+            peak_value,
             mean: opt(self.mean),
-            max_abs: opt(self.max_abs),
+            max_abs: self.max_abs.map_or(peak_value.map(f64::abs), opt),
             std: opt(self.std),
             local_peaks,
         }
@@ -1341,14 +1491,6 @@ impl Text<'_> {
             Text::Plain(values) => values.value(r),
             Text::Dictionary(keys, values) => values.value(keys.value(r).max(0) as usize),
         }
-    }
-}
-
-/// The folder `path` is in (`.` for a bare file name).
-fn parent_dir(path: &Path) -> PathBuf {
-    match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
     }
 }
 
@@ -1401,8 +1543,23 @@ mod tests {
         out
     }
 
+    /// `trends(objects)` with the objects in a scrambled order (each object's rows together).
+    fn scrambled(objects: usize) -> Vec<ObjectTrend> {
+        let all = trends(objects);
+        let per_object = all.len() / objects;
+        let mut order: Vec<usize> = (0..objects).collect();
+        let mut rng = Lcg(11);
+        for i in (1..order.len()).rev() {
+            order.swap(i, (rng.next() * (i + 1) as f64) as usize);
+        }
+        order
+            .into_iter()
+            .flat_map(|o| all[o * per_object..(o + 1) * per_object].iter().cloned())
+            .collect()
+    }
+
     /// What a stored row must hold for `t`, comparable exactly.
-    type Key = (String, String, String, String, Option<i64>, Option<u64>, Vec<i64>);
+    type Key = (String, String, String, String, Option<i64>, Option<u64>, Option<u64>, Vec<i64>);
 
     fn key_of_trend(t: &ObjectTrend) -> Key {
         (
@@ -1412,6 +1569,7 @@ mod tests {
             t.object_id.clone(),
             t.summary.peak_t.map(|p| p as i64),
             t.summary.peak_value.map(f64::to_bits),
+            t.summary.max_abs.map(f64::to_bits),
             t.summary.local_peaks.iter().map(|&p| p as i64).collect(),
         )
     }
@@ -1424,11 +1582,12 @@ mod tests {
             r.object_id.clone(),
             r.peak_t,
             r.peak_value.map(f64::to_bits),
+            r.max_abs.map(f64::to_bits),
             r.local_peaks.clone(),
         )
     }
 
-    /// The file's sort key of a row: (a, b, peak_t with nulls last, class, object_id).
+    /// The sort key of a row: (a, b, peak_t with nulls last, class, object_id).
     fn sort_key(r: &ObjectTrendRow) -> (String, String, (bool, i64), String, String) {
         let t = (r.peak_t.is_none(), r.peak_t.unwrap_or(0));
         (r.a.clone(), r.b.clone(), t, r.class.clone(), r.object_id.clone())
@@ -1451,94 +1610,135 @@ mod tests {
         names
     }
 
+    fn metadata(path: &Path) -> Arc<ParquetMetaData> {
+        ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).expect("open"))
+            .expect("parquet")
+            .metadata()
+            .clone()
+    }
+
+    /// Every row group's rows, read in file order.
+    fn row_groups(path: &Path) -> Vec<Vec<ObjectTrendRow>> {
+        let groups = metadata(path).num_row_groups();
+        (0..groups)
+            .map(|g| {
+                let file = std::fs::File::open(path).expect("open");
+                let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+                    .expect("parquet")
+                    .with_row_groups(vec![g])
+                    .build()
+                    .expect("reader");
+                reader
+                    .flat_map(|b| {
+                        let b = with_max_abs(&b.expect("batch")).expect("max_abs");
+                        let c = Columns::of(&b).expect("columns");
+                        (0..b.num_rows()).map(|r| c.row(r)).collect::<Vec<_>>()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     const SMALL: SummaryLayout =
-        SummaryLayout { spill_rows: 97, row_group_rows: 64, page_rows: 16 };
+        SummaryLayout { buffer_rows: 97, row_group_rows: 64, page_rows: 16 };
 
     #[test]
-    fn spilled_runs_merge_into_one_sorted_file_with_the_same_content() {
+    fn each_buffer_becomes_sorted_row_groups_and_queries_see_one_sorted_whole() {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("summaries.parquet");
         let input = trends(60);
         let written = write(&path, &input, SMALL);
         assert_eq!(written.rows, input.len() as u64);
-        assert_eq!(written.spills, input.len().div_ceil(97), "a spill per 97 rows");
-        assert_eq!(files_in(dir.path()), ["summaries.parquet"], "the spill files are removed");
+        assert_eq!(written.buffers, input.len().div_ceil(97), "a buffer per 97 rows");
+        assert_eq!(files_in(dir.path()), ["summaries.parquet"], "no spill file, no temporary");
 
-        let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
-        assert_eq!(rows.len(), input.len());
-        let keys: Vec<_> = rows.iter().map(sort_key).collect();
-        assert!(keys.windows(2).all(|w| w[0] < w[1]), "sorted by (a, b, peak_t, class, id)");
-        let mut got: Vec<Key> = rows.iter().map(key_of_row).collect();
-        let mut want: Vec<Key> = input.iter().map(key_of_trend).collect();
-        got.sort();
-        want.sort();
-        assert_eq!(got, want, "the merged file holds exactly the rows pushed");
-
-        let meta =
-            ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).expect("open"))
-                .expect("parquet")
-                .metadata()
-                .clone();
-        assert_eq!(meta.num_row_groups(), written.row_groups);
-        assert!(meta.row_groups().iter().all(|g| g.num_rows() <= 64));
-        assert!(meta.row_group(0).sorting_columns().is_some(), "the sort order is recorded");
-    }
-
-    #[test]
-    fn more_runs_than_one_merge_reads_are_merged_in_rounds() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("summaries.parquet");
-        let input = trends(60);
-        let layout = SummaryLayout { spill_rows: 7, ..SMALL };
-        let written = write(&path, &input, layout);
-        assert!(written.spills > MAX_FAN_IN, "{} runs", written.spills);
-        assert_eq!(files_in(dir.path()), ["summaries.parquet"]);
-        let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
-        let keys: Vec<_> = rows.iter().map(sort_key).collect();
-        assert!(keys.windows(2).all(|w| w[0] < w[1]));
-        assert_eq!(rows.len(), input.len());
-    }
-
-    #[test]
-    fn names_first_seen_late_and_objects_out_of_order_still_merge_sorted() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("summaries.parquet");
-        let mut input = trends(30);
-        // Objects arrive in no order of their ids; the last ones bring a class and a pair
-        // that sort before every earlier name, after several runs have been spilled.
-        input.reverse();
-        for t in input.iter_mut().rev().take(40) {
-            t.class = "a-late-class".into();
-            t.a = "a-late-sensor".into();
+        // Each buffer of 97 rows: a row group of 64 and one of 33 (the last buffer's rest).
+        let groups = row_groups(&path);
+        assert_eq!(groups.len(), written.row_groups);
+        let full = input.len() / 97;
+        let rest = input.len() % 97;
+        let mut want: Vec<usize> = (0..full).flat_map(|_| [64, 33]).collect();
+        want.extend([rest.min(64), rest.saturating_sub(64)].into_iter().filter(|&n| n > 0));
+        assert_eq!(groups.iter().map(Vec::len).collect::<Vec<_>>(), want);
+        for (g, rows) in groups.iter().enumerate() {
+            let keys: Vec<_> = rows.iter().map(sort_key).collect();
+            assert!(keys.windows(2).all(|w| w[0] < w[1]), "row group {g} is sorted");
         }
-        let written = write(&path, &input, SMALL);
-        assert!(written.spills > 2, "{} runs", written.spills);
+        let meta = metadata(&path);
+        assert!(meta.row_groups().iter().all(|g| g.sorting_columns().is_some()));
+        let schema = meta.file_metadata().schema_descr();
+        assert!(
+            (0..schema.num_columns()).all(|c| schema.column(c).name() != "max_abs"),
+            "max_abs is derived, not stored"
+        );
+
         let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
+        assert_eq!(rows.len(), input.len());
         let keys: Vec<_> = rows.iter().map(sort_key).collect();
-        assert!(keys.windows(2).all(|w| w[0] <= w[1]), "sorted by (a, b, peak_t, class, id)");
-        assert_eq!(rows[0].a, "a-late-sensor");
+        assert!(keys.windows(2).all(|w| w[0] < w[1]), "merged by (a, b, peak_t, class, id)");
         let mut got: Vec<Key> = rows.iter().map(key_of_row).collect();
         let mut want: Vec<Key> = input.iter().map(key_of_trend).collect();
         got.sort();
         want.sort();
-        assert_eq!(got, want);
+        assert_eq!(got, want, "the file holds exactly the rows pushed, max_abs = |peak|");
     }
 
     #[test]
-    fn a_run_that_fits_the_buffer_is_sorted_in_memory_alike() {
+    fn names_first_seen_late_and_objects_out_of_order_still_come_out_sorted() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let (spilled, in_memory) = (dir.path().join("x.parquet"), dir.path().join("y.parquet"));
-        let input = trends(20);
-        write(&spilled, &input, SMALL);
-        let written = write(&in_memory, &input, SummaryLayout { spill_rows: 10_000, ..SMALL });
-        assert_eq!(written.spills, 0);
+        for (case, mut input) in [("reversed", trends(30)), ("scrambled", scrambled(30))] {
+            if case == "reversed" {
+                input.reverse();
+            }
+            // The last ones bring a class and a pair that sort before every earlier name,
+            // after several buffers were written.
+            for t in input.iter_mut().rev().take(40) {
+                t.class = "a-late-class".into();
+                t.a = "a-late-sensor".into();
+            }
+            let path = dir.path().join(format!("{case}.parquet"));
+            let written = write(&path, &input, SMALL);
+            assert!(written.buffers > 2, "{case}: {} buffers", written.buffers);
+            for rows in row_groups(&path) {
+                let keys: Vec<_> = rows.iter().map(sort_key).collect();
+                assert!(keys.windows(2).all(|w| w[0] <= w[1]), "{case}: a row group is sorted");
+            }
+            let rows = read_object_summaries(&path, &TrendQuery::default()).expect("reads");
+            let keys: Vec<_> = rows.iter().map(sort_key).collect();
+            assert!(keys.windows(2).all(|w| w[0] <= w[1]), "{case}: sorted");
+            assert_eq!(rows[0].a, "a-late-sensor");
+            let mut got: Vec<Key> = rows.iter().map(key_of_row).collect();
+            let mut want: Vec<Key> = input.iter().map(key_of_trend).collect();
+            got.sort();
+            want.sort();
+            assert_eq!(got, want, "{case}");
+        }
+    }
+
+    #[test]
+    fn one_buffer_or_many_give_the_same_answers_in_the_same_order() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (many, one) = (dir.path().join("x.parquet"), dir.path().join("y.parquet"));
+        let input = scrambled(20);
+        write(&many, &input, SMALL);
+        let written = write(&one, &input, SummaryLayout { buffer_rows: 10_000, ..SMALL });
+        assert_eq!(written.buffers, 1);
         let all = TrendQuery::default();
-        let x = read_object_summaries(&spilled, &all).expect("reads");
-        let y = read_object_summaries(&in_memory, &all).expect("reads");
+        let x = read_object_summaries(&many, &all).expect("reads");
+        let y = read_object_summaries(&one, &all).expect("reads");
         assert_eq!(
             x.iter().map(key_of_row).collect::<Vec<_>>(),
             y.iter().map(key_of_row).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn an_empty_writer_writes_an_empty_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let written = write(&path, &[], SMALL);
+        assert_eq!((written.rows, written.buffers, written.row_groups), (0, 0, 0));
+        assert!(read_object_summaries(&path, &TrendQuery::default()).expect("reads").is_empty());
     }
 
     #[test]
@@ -1549,13 +1749,13 @@ mod tests {
         for t in &trends(10) {
             writer.push(t.as_ref()).expect("push");
         }
-        assert_eq!(files_in(dir.path()).len(), 1, "spilled while pushing");
+        assert!(!path.exists(), "nothing in place before finish");
         drop(writer);
         assert!(files_in(dir.path()).is_empty(), "{:?}", files_in(dir.path()));
     }
 
     /// The rows of `input` a query must return, by brute force (top: strongest first, ties in
-    /// the file's order).
+    /// the sort key's order).
     fn expected(input: &[ObjectTrend], q: &TrendQuery) -> Vec<Key> {
         let mut hits: Vec<&ObjectTrend> = input
             .iter()
@@ -1586,14 +1786,9 @@ mod tests {
         hits.into_iter().map(key_of_trend).collect()
     }
 
-    #[test]
-    fn queries_read_only_the_row_groups_and_pages_that_can_match() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("summaries.parquet");
-        let input = trends(300);
-        write(&path, &input, SMALL);
+    fn query_cases() -> Vec<TrendQuery> {
         let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
-        let cases = [
+        vec![
             TrendQuery { pair: pair("s2", "s4"), ..TrendQuery::default() },
             TrendQuery { pair: pair("s4", "s2"), ..TrendQuery::default() },
             TrendQuery { peak_at: Some(6), ..TrendQuery::default() },
@@ -1601,13 +1796,29 @@ mod tests {
             TrendQuery { class: Some("c3".into()), top: Some(7), ..TrendQuery::default() },
             TrendQuery { pair: pair("s1", "s3"), top: Some(4), ..TrendQuery::default() },
             TrendQuery { top: Some(5), ..TrendQuery::default() },
-        ];
-        for q in &cases {
+            TrendQuery { class: Some("c1".into()), peak_at: Some(2), ..TrendQuery::default() },
+        ]
+    }
+
+    /// A layout whose buffers hold 150 objects: a row group holds about one pair of them.
+    const QUERIED: SummaryLayout =
+        SummaryLayout { buffer_rows: 2250, row_group_rows: 128, page_rows: 16 };
+
+    #[test]
+    fn queries_read_only_the_row_groups_and_pages_that_can_match() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let input = trends(300);
+        write(&path, &input, QUERIED);
+        for q in &query_cases() {
             let got = query_object_summaries(&path, q).expect("query");
             let want = expected(&input, q);
             assert!(!want.is_empty(), "{q:?} matches some rows");
             assert_eq!(got.rows().map(|r| key_of_row(&r)).collect::<Vec<_>>(), want, "{q:?}");
             assert_eq!(got.len(), want.len());
+            for batch in got.batches() {
+                assert_eq!(batch.schema().index_of("max_abs").ok(), Some(7), "{q:?}");
+            }
             let scan = &got.scan;
             assert_eq!(scan.rows, input.len() as u64);
             if q.pair.is_some() {
@@ -1627,9 +1838,10 @@ mod tests {
                 );
             }
             if q.top.is_some() && q.pair.is_none() {
-                assert!(scan.rows_matched < 100, "{q:?}: decoded {}", scan.rows_matched);
+                assert!(scan.rows_matched < 150, "{q:?}: decoded {}", scan.rows_matched);
             }
         }
+        let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
         let none = TrendQuery { pair: pair("s0", "nope"), ..TrendQuery::default() };
         let got = query_object_summaries(&path, &none).expect("query");
         assert!(got.is_empty());
@@ -1637,22 +1849,125 @@ mod tests {
     }
 
     #[test]
+    fn top_ties_rank_in_the_sort_keys_order() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        // Every trend as strong as every other: --top keeps the first K in key order.
+        let mut input = scrambled(40);
+        for t in &mut input {
+            t.summary = TrendSummary::of(&[Some(0.5), Some(-0.25)], 0.0);
+        }
+        write(&path, &input, SMALL);
+        for k in [1, 9, 100] {
+            let q = TrendQuery { top: Some(k), ..TrendQuery::default() };
+            let got: Vec<Key> =
+                read_object_summaries(&path, &q).expect("query").iter().map(key_of_row).collect();
+            assert_eq!(got, expected(&input, &q), "top {k}");
+        }
+    }
+
+    /// Writes `input` as `summaries.parquet` was written before issue #17: one globally sorted
+    /// file, `max_abs` stored, row groups cut every `layout.row_group_rows` rows.
+    fn write_old_layout(path: &Path, input: &[ObjectTrend], layout: SummaryLayout) {
+        let mut rows: Vec<ObjectTrendRow> = input
+            .iter()
+            .map(|t| ObjectTrendRow {
+                object_id: t.object_id.clone(),
+                class: t.class.clone(),
+                a: t.a.clone(),
+                b: t.b.clone(),
+                peak_t: t.summary.peak_t.map(|p| p as i64),
+                peak_value: t.summary.peak_value,
+                mean: t.summary.mean,
+                max_abs: t.summary.max_abs,
+                std: t.summary.std,
+                local_peaks: t.summary.local_peaks.iter().map(|&p| p as i64).collect(),
+            })
+            .collect();
+        rows.sort_by(key_order);
+        let batch = rows_to_batch(&rows).expect("batch");
+        let mut builder = WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::default()))
+            .set_statistics_enabled(EnabledStatistics::Page)
+            .set_max_row_group_row_count(Some(layout.row_group_rows))
+            .set_data_page_row_count_limit(layout.page_rows)
+            .set_write_batch_size(layout.page_rows)
+            .set_sorting_columns(Some(
+                SORT_KEY
+                    .iter()
+                    .map(|&c| SortingColumn {
+                        column_idx: c as i32,
+                        descending: false,
+                        nulls_first: false,
+                    })
+                    .collect(),
+            ))
+            .set_key_value_metadata(Some(vec![KeyValue::new(
+                "dfr.table".into(),
+                "object_summaries".to_string(),
+            )]));
+        for column in ["object_id", "peak_value", "mean", "max_abs", "std"] {
+            builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
+        }
+        let file = std::fs::File::create(path).expect("create");
+        let mut writer =
+            ParallelParquetWriter::try_new(file, summaries_schema(), builder.build()).expect("w");
+        writer.write(&batch).expect("write");
+        writer.close().expect("close");
+    }
+
+    #[test]
+    fn files_written_before_issue_17_read_and_query_the_same() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (old, new) = (dir.path().join("old.parquet"), dir.path().join("new.parquet"));
+        let input = trends(300);
+        write_old_layout(&old, &input, SummaryLayout { row_group_rows: 128, ..QUERIED });
+        write(&new, &input, QUERIED);
+        let stored = |p: &Path| {
+            let schema = metadata(p).file_metadata().schema_descr_ptr();
+            (0..schema.num_columns()).any(|c| schema.column(c).name() == "max_abs")
+        };
+        assert!(stored(&old) && !stored(&new));
+        let mut cases = query_cases();
+        cases.push(TrendQuery::default());
+        for q in &cases {
+            let from_old = query_object_summaries(&old, q).expect("old");
+            let from_new = query_object_summaries(&new, q).expect("new");
+            let rows =
+                |found: &ObjectQuery| found.rows().map(|r| key_of_row(&r)).collect::<Vec<_>>();
+            assert_eq!(rows(&from_old), expected(&input, q), "{q:?}: the old file's answer");
+            assert_eq!(rows(&from_old), rows(&from_new), "{q:?}: the same from both layouts");
+            let names = |found: &ObjectQuery| {
+                found.batches().first().map(|b| {
+                    b.schema().fields().iter().map(|f| f.name().clone()).collect::<Vec<_>>()
+                })
+            };
+            assert_eq!(names(&from_old), names(&from_new), "{q:?}: the same columns");
+        }
+    }
+
+    #[test]
     fn files_written_before_the_sorted_layout_are_still_read() {
-        // The earlier layout: unsorted, no local_peaks column, written by write_table_file.
+        // The earliest layout: unsorted, no local_peaks column, written by write_table_file.
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("old.parquet");
         let input = trends(4);
-        let (mut names, mut buffer) = (Names::default(), Buffer::default());
-        for t in &input {
-            let pair = names.pairs.of(&t.a, &t.b) as u32;
-            let class = names.class(&t.class);
-            buffer.push(t.as_ref(), pair, class);
-        }
-        let in_order: Vec<u32> = (0..buffer.len() as u32).collect();
-        let batch = buffer
-            .batch(&in_order)
-            .and_then(|b| NameColumns::of(&names).final_batch(b))
-            .expect("batch");
+        let rows: Vec<ObjectTrendRow> = input
+            .iter()
+            .map(|t| ObjectTrendRow {
+                object_id: t.object_id.clone(),
+                class: t.class.clone(),
+                a: t.a.clone(),
+                b: t.b.clone(),
+                peak_t: t.summary.peak_t.map(|p| p as i64),
+                peak_value: t.summary.peak_value,
+                mean: t.summary.mean,
+                max_abs: t.summary.max_abs,
+                std: t.summary.std,
+                local_peaks: Vec::new(),
+            })
+            .collect();
+        let batch = rows_to_batch(&rows).expect("batch");
         let keep: Vec<usize> = (0..9).collect();
         let old = batch.project(&keep).expect("project");
         let schema = old.schema();

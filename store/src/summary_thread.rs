@@ -1,150 +1,36 @@
-//! The sorted summaries' writer on a thread of its own.
+//! The summaries' writer as the collector's sink, with the work off the collector's thread.
 //!
-//! In `dfr mine` one thread both summarises the streaming trends (the collector: one summary
-//! per object and pair, the class accumulators) and writes them sorted (buffering, sorting,
-//! spilling, merging, encoding) — and that thread was the run's critical path (docs/performance.md,
-//! "The trend store"). [`BackgroundSummaryWriter`] is the collector's sink: it copies each
-//! summary into a compact chunk (the four names in one string, the numbers beside them) and
-//! hands full chunks to a [`SummaryWriter`] on a second thread, so that summarising and writing
-//! overlap. The file written is the one the [`SummaryWriter`] writes: same rows, same order.
+//! In `dfr mine` one thread summarises the streaming trends (the collector: one summary per
+//! object and pair, the class accumulators), and before issue #17 a second thread buffered,
+//! sorted, spilled and merged them, which was the run's critical path (docs/performance.md,
+//! "The trend store"). Now the [`SummaryWriter`] itself keeps only a compact buffer on the
+//! caller's thread (names as ids, the numbers in columns: a few stores a row) and sorts and
+//! encodes each full buffer on a thread of its own while the next fills, so the collector hands
+//! its summaries straight to it. [`BackgroundSummaryWriter`] is that writer under the name and
+//! interface `dfr mine` uses; the file is the one the [`SummaryWriter`] writes.
 
-use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
-use std::thread::JoinHandle;
+use std::path::Path;
 
-use dfr_core::trends::{ObjectTrendRef, ObjectTrendSink, TrendSummary};
+use dfr_core::trends::{ObjectTrendRef, ObjectTrendSink};
 
 use crate::{StoreError, SummaryWriter, WrittenSummaries};
 
-/// Summaries per chunk handed to the writer's thread.
-const CHUNK_ROWS: usize = 16 * 1024;
-
-/// Chunks in flight: enough to keep the writer busy, few enough to keep memory small (each
-/// chunk is about 1.5 MB).
-const CHUNKS_IN_FLIGHT: usize = 4;
-
-/// One summary in a chunk: where its object id, class and pair's names end in the chunk's text
-/// (each starts where the previous ends), and its numbers.
-#[derive(Debug)]
-struct Row {
-    ends: [usize; 4],
-    summary: TrendSummary,
-}
-
-/// Summaries on their way to the writer.
-#[derive(Debug, Default)]
-struct Chunk {
-    text: String,
-    rows: Vec<Row>,
-}
-
-impl Chunk {
-    fn with_capacity(rows: usize) -> Self {
-        Chunk { text: String::with_capacity(rows * 24), rows: Vec::with_capacity(rows) }
-    }
-
-    fn push(&mut self, t: ObjectTrendRef<'_>) {
-        let mut ends = [0; 4];
-        for (end, name) in ends.iter_mut().zip([t.object_id, t.class, t.a, t.b]) {
-            self.text.push_str(name);
-            *end = self.text.len();
-        }
-        self.rows.push(Row { ends, summary: t.summary.clone() });
-    }
-
-    /// Pushes every summary of the chunk into `writer`, in order.
-    fn write_into(&self, writer: &mut SummaryWriter) -> Result<(), StoreError> {
-        let mut start = 0;
-        for row in &self.rows {
-            let mut names = [""; 4];
-            for (name, &end) in names.iter_mut().zip(&row.ends) {
-                *name = self.text.get(start..end).unwrap_or_default();
-                start = end;
-            }
-            let [object_id, class, a, b] = names;
-            writer.push(ObjectTrendRef { object_id, class, a, b, summary: &row.summary })?;
-        }
-        Ok(())
-    }
-}
-
-/// What the collector's side sends: summaries, or word that they are complete (without it the
-/// writer drops its output: a run that failed keeps no summaries).
-#[derive(Debug)]
-enum Message {
-    Rows(Chunk),
-    Finish,
-}
-
-/// A [`SummaryWriter`] running on its own thread, fed in chunks (see the module's note).
+/// A [`SummaryWriter`] whose sorting and encoding run on a thread of its own (see the module's
+/// note). Dropped unfinished, it leaves nothing behind.
 #[derive(Debug)]
 pub struct BackgroundSummaryWriter {
-    path: PathBuf,
-    chunk: Chunk,
-    to_writer: Option<SyncSender<Message>>,
-    writer: Option<JoinHandle<Result<Option<WrittenSummaries>, StoreError>>>,
+    writer: SummaryWriter,
 }
 
 impl BackgroundSummaryWriter {
     /// A writer of `path` (nothing appears there until [`finish`](Self::finish)).
     pub fn create(path: &Path) -> Result<Self, StoreError> {
-        let mut writer = SummaryWriter::create(path)?;
-        let (to_writer, messages) = sync_channel::<Message>(CHUNKS_IN_FLIGHT);
-        let work = move || -> Result<Option<WrittenSummaries>, StoreError> {
-            let messages: Receiver<Message> = messages;
-            for message in messages {
-                match message {
-                    Message::Rows(chunk) => chunk.write_into(&mut writer)?,
-                    Message::Finish => return writer.finish().map(Some),
-                }
-            }
-            // Dropped unfinished: the writer removes what it spilled and writes nothing.
-            Ok(None)
-        };
-        let io = |source| StoreError::Io { path: path.to_path_buf(), source };
-        let writer =
-            std::thread::Builder::new().name("summaries-writer".into()).spawn(work).map_err(io)?;
-        Ok(BackgroundSummaryWriter {
-            path: path.to_path_buf(),
-            chunk: Chunk::with_capacity(CHUNK_ROWS),
-            to_writer: Some(to_writer),
-            writer: Some(writer),
-        })
+        Ok(BackgroundSummaryWriter { writer: SummaryWriter::create(path)? })
     }
 
-    /// Sends `message`; if the writer's thread has stopped, its error.
-    fn send(&mut self, message: Message) -> Result<(), StoreError> {
-        let sent = self.to_writer.as_ref().is_some_and(|to| to.send(message).is_ok());
-        if sent {
-            return Ok(());
-        }
-        Err(self.join().err().unwrap_or_else(|| self.stopped()))
-    }
-
-    /// The writer thread's outcome (once).
-    fn join(&mut self) -> Result<Option<WrittenSummaries>, StoreError> {
-        self.to_writer = None;
-        match self.writer.take() {
-            None => Ok(None),
-            Some(handle) => handle.join().unwrap_or_else(|_| Err(self.stopped())),
-        }
-    }
-
-    fn stopped(&self) -> StoreError {
-        StoreError::Io {
-            path: self.path.clone(),
-            source: std::io::Error::other("the summaries' writer stopped"),
-        }
-    }
-
-    /// Hands over the last summaries, and waits for the sorted file to be written.
-    pub fn finish(mut self) -> Result<WrittenSummaries, StoreError> {
-        let last = std::mem::take(&mut self.chunk);
-        if !last.rows.is_empty() {
-            self.send(Message::Rows(last))?;
-        }
-        self.send(Message::Finish)?;
-        self.join()?.ok_or_else(|| self.stopped())
+    /// Hands over the last summaries, and waits for the file to be written.
+    pub fn finish(self) -> Result<WrittenSummaries, StoreError> {
+        self.writer.finish()
     }
 }
 
@@ -152,28 +38,18 @@ impl ObjectTrendSink for BackgroundSummaryWriter {
     type Error = StoreError;
 
     fn accept(&mut self, trend: ObjectTrendRef<'_>) -> Result<(), StoreError> {
-        self.chunk.push(trend);
-        if self.chunk.rows.len() >= CHUNK_ROWS {
-            let full = std::mem::replace(&mut self.chunk, Chunk::with_capacity(CHUNK_ROWS));
-            self.send(Message::Rows(full))?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for BackgroundSummaryWriter {
-    /// Unfinished, the writer's thread is told nothing more comes and drops its output; it is
-    /// waited for, so that no thread outlives the writer.
-    fn drop(&mut self) {
-        let _ = self.join();
+        self.writer.push(trend)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use dfr_core::trends::ObjectTrend;
+    use dfr_core::trends::{ObjectTrend, TrendSummary};
 
     use super::*;
+
+    /// More than a chunk of the writer before issue #17, to cross buffer boundaries.
+    const CHUNK_ROWS: usize = 16 * 1024;
 
     fn trends(n: usize) -> Vec<ObjectTrend> {
         (0..n)
