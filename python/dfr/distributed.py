@@ -180,6 +180,20 @@ def _files(client: Any, dataset: Union[PathLike, Sequence[PathLike]], out: str,
     return files
 
 
+def _plugin_root(workspace: Optional[PathLike], out: Optional[str]) -> str:
+    """The folder whose ``plugins/`` the calls search as a workspace's (the CLI's search path):
+    the workspace given, else a local output folder (empty when the run starts), else an empty
+    folder made for the purpose — never the current directory, whose plugins are not asked
+    for."""
+    if workspace is not None:
+        return str(workspace)
+    if out is not None and not _is_url(out):
+        return out
+    import tempfile
+
+    return tempfile.mkdtemp(prefix="dfr-distributed-")
+
+
 def _owners(files: Sequence[str], ids: Sequence[Sequence[str]]) -> Dict[str, str]:
     """Each object's file; an object found in two is refused, naming both."""
     owner: Dict[str, str] = {}
@@ -213,7 +227,8 @@ def _fit(path: str, root: str, plugin_dirs: List[str], bundled: Optional[str],
     return {"fit": fit, "ids": _ids(table)}
 
 
-def _write_stream(stream: Any, target: str, storage_options: Options, shown: str) -> Tuple[int, int]:
+def _write_stream(stream: Any, target: str, storage_options: Options,
+                  shown: str) -> Tuple[int, int]:
     """Writes an Arrow stream as Parquet (zstd) batch by batch to ``target`` (as
     :func:`_write`), so that it is never held whole; returns its rows and bytes. An error
     while the stream is computed is a :class:`dfr.DfrError` naming ``shown``."""
@@ -363,9 +378,8 @@ def mine(
     """
     out = _prepare_out(out, storage_options)
     files = _files(client, dataset, out, repartition_into, storage_options)
-    root, dirs, bundled = str(workspace or out), [str(p) for p in plugin_dirs], bundled_plugins()
-    if _is_url(root):
-        root = os.getcwd()
+    root = _plugin_root(workspace, out)
+    dirs, bundled = [str(p) for p in plugin_dirs], bundled_plugins()
     n = len(files)
     so = [storage_options] * n
     fitted = client.gather(client.map(
@@ -485,7 +499,8 @@ def features(
     if repartition_into is not None and scratch is None:
         raise ValueError("repartition_into needs out=: the shuffled rows are written under it")
     files = _files(client, dataset, scratch or "", repartition_into, storage_options)
-    root, dirs, bundled = os.getcwd(), [str(p) for p in plugin_dirs], bundled_plugins()
+    root = _plugin_root(None, target)
+    dirs, bundled = [str(p) for p in plugin_dirs], bundled_plugins()
     n = len(files)
     so = [storage_options] * n
     fitted = client.gather(client.map(
