@@ -3,14 +3,19 @@
 //! the minimum and maximum fitted on the training rows (or on all rows in `whole` mode), applied
 //! with clipping; a constant sensor maps to 0. Its fitted state is the per-sensor range.
 
-use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchReader};
+use std::sync::Arc;
+
+use dfr_plugin_sdk::arrow::array::{
+    ArrayRef, Float64Array, RecordBatch, RecordBatchReader, StringBuilder,
+};
+use dfr_plugin_sdk::arrow::buffer::{BooleanBuffer, NullBuffer};
 use dfr_plugin_sdk::arrow::datatypes::SchemaRef;
 use dfr_plugin_sdk::arrow::error::ArrowError;
 use dfr_plugin_sdk::output::BATCH_ROWS;
 use dfr_plugin_sdk::panel::{
-    PanelBatchBuilder, RecordedObject, SensorKind, SensorMeta, Series, Split,
+    PanelBatch, PanelSpan, RecordedObject, SensorKind, SensorMeta, Series, Split, panel_schema,
 };
-use dfr_plugin_sdk::resample::{MAX_TIMEPOINTS, ResampleMode, Resampler};
+use dfr_plugin_sdk::resample::{MAX_TIMEPOINTS, ResampleMode, ResamplePlan, Resampler};
 use dfr_plugin_sdk::serde_json::json;
 use dfr_plugin_sdk::{
     BatchReader, FromParams, PanelObjects, ParamSpec, ParamType, Params, PluginMetadata, Stage,
@@ -122,6 +127,101 @@ impl FromParams for NormaliseParams {
     }
 }
 
+/// The ranges being fitted, one object at a time, in input order (the order matters for
+/// nothing but is kept: every fit sees the values as the same sequence of `min`/`max` steps).
+struct Fitting {
+    fit_on: FitOn,
+    ranges: Vec<Option<Range>>,
+    any: bool,
+    longest: usize,
+}
+
+impl Fitting {
+    fn new(fit_on: FitOn, sensors: usize) -> Self {
+        Fitting { fit_on, ranges: vec![None; sensors], any: false, longest: 0 }
+    }
+
+    /// Whether an object of `len` readings and split `split` is fitted on (it counts towards
+    /// the longest object either way).
+    fn takes(&mut self, len: usize, split: Option<Split>) -> bool {
+        self.longest = self.longest.max(len);
+        if self.fit_on == FitOn::Train && split != Some(Split::Train) {
+            return false;
+        }
+        self.any = true;
+        true
+    }
+
+    /// One (resampled) value of continuous sensor `k`.
+    fn value(range: &mut Option<Range>, x: f64) {
+        if x.is_finite() {
+            let r = range.get_or_insert(Range { min: x, max: x });
+            r.min = r.min.min(x);
+            r.max = r.max.max(x);
+        }
+    }
+
+    /// The state, once every object is seen: T checked against the longest object, and an
+    /// error if nothing was fitted on.
+    fn finish(
+        self,
+        sensors: &[SensorMeta],
+        resampler: Option<&Resampler>,
+    ) -> Result<NormaliserState, StageError> {
+        // T is checked against the data here, where the data is first seen: beyond the
+        // longest object it would only repeat readings.
+        if let Some(r) = resampler
+            && self.any
+        {
+            r.check_longest(self.longest, "the input")?;
+        }
+        if !self.any {
+            return Err(StageError::Input(match self.fit_on {
+                FitOn::Train => "no rows have split = train to fit on (use mode = \"whole\" to fit on every row)".into(),
+                FitOn::Whole => "the input has no objects to fit on".into(),
+            }));
+        }
+        Ok(NormaliserState {
+            sensors: sensors
+                .iter()
+                .zip(self.ranges)
+                .map(|(s, r)| {
+                    let r = match s.kind {
+                        SensorKind::Continuous => Some(r.unwrap_or(Range { min: 0.0, max: 0.0 })),
+                        SensorKind::Discrete { .. } => None,
+                    };
+                    (s.name.clone(), r)
+                })
+                .collect(),
+        })
+    }
+}
+
+/// The resampling plan of the last object length seen (the objects of a panel mostly share
+/// one length, or come in runs of one).
+struct Plans {
+    resampler: Resampler,
+    last: Option<ResamplePlan>,
+}
+
+impl Plans {
+    /// The plan for an object of `len` readings (`id`, with `sensors` sensors, for the error
+    /// when the plan's memory cannot be had).
+    fn get(&mut self, len: usize, id: &str, sensors: usize) -> Result<&ResamplePlan, StageError> {
+        if self.last.as_ref().is_none_or(|p| p.len() != len) {
+            let t = self.resampler.timepoints();
+            let plan = self.resampler.plan(len).map_err(|e| {
+                StageError::InvalidArgument(format!(
+                    "object '{id}': cannot hold {t} time points × {sensors} sensors in memory \
+                     ({e}); use a smaller timepoints"
+                ))
+            })?;
+            self.last = Some(plan);
+        }
+        self.last.as_ref().ok_or_else(|| StageError::InvalidArgument("no plan".into()))
+    }
+}
+
 impl Normaliser {
     fn resample(&self, object: RecordedObject) -> Result<RecordedObject, StageError> {
         match &self.resampler {
@@ -136,53 +236,55 @@ impl Normaliser {
         sensors: &[SensorMeta],
         objects: impl IntoIterator<Item = Result<RecordedObject, StageError>>,
     ) -> Result<NormaliserState, StageError> {
-        let mut ranges: Vec<Option<Range>> = vec![None; sensors.len()];
-        let mut any = false;
-        let mut longest = 0;
+        let mut fitting = Fitting::new(self.fit_on, sensors.len());
         for object in objects {
             let object = object?;
-            longest = longest.max(object.len());
-            if self.fit_on == FitOn::Train && object.split != Some(Split::Train) {
+            if !fitting.takes(object.len(), object.split) {
                 continue;
             }
-            any = true;
             let object = self.resample(object)?;
-            for (range, series) in ranges.iter_mut().zip(&object.series) {
+            for (range, series) in fitting.ranges.iter_mut().zip(&object.series) {
                 if let Series::Continuous(v) = series {
-                    for &x in v.iter().filter(|x| x.is_finite()) {
-                        let r = range.get_or_insert(Range { min: x, max: x });
-                        r.min = r.min.min(x);
-                        r.max = r.max.max(x);
+                    v.iter().for_each(|&x| Fitting::value(range, x));
+                }
+            }
+        }
+        let state = fitting.finish(sensors, self.resampler.as_ref())?;
+        self.state = Some(state.clone());
+        Ok(state)
+    }
+
+    /// Fits the ranges on a panel's objects read batch by batch: the same ranges as
+    /// [`fit_objects`](Self::fit_objects) on the same objects, bit for bit, without an
+    /// allocation per object (each object's T points are taken from the batch's columns
+    /// through one resampling plan per object length).
+    pub fn fit_batches(
+        &mut self,
+        sensors: &[SensorMeta],
+        mut batches: impl FnMut() -> Option<Result<PanelBatch, StageError>>,
+    ) -> Result<NormaliserState, StageError> {
+        let mut fitting = Fitting::new(self.fit_on, sensors.len());
+        let mut plans = self.resampler.map(|resampler| Plans { resampler, last: None });
+        while let Some(batch) = batches() {
+            let batch = batch?;
+            for span in batch.objects() {
+                if !fitting.takes(span.len(), span.split) {
+                    continue;
+                }
+                let plan = match plans.as_mut() {
+                    Some(plans) => Some(plans.get(span.len(), batch.id(span), sensors.len())?),
+                    None => None,
+                };
+                for (k, range) in fitting.ranges.iter_mut().enumerate() {
+                    let Some(v) = batch.continuous(k, span) else { continue };
+                    match plan {
+                        Some(plan) => plan.each_continuous(v, |x| Fitting::value(range, x)),
+                        None => v.iter().for_each(|&x| Fitting::value(range, x)),
                     }
                 }
             }
         }
-        // T is checked against the data here, where the data is first seen: beyond the
-        // longest object it would only repeat readings.
-        if let Some(r) = &self.resampler
-            && any
-        {
-            r.check_longest(longest, "the input")?;
-        }
-        if !any {
-            return Err(StageError::Input(match self.fit_on {
-                FitOn::Train => "no rows have split = train to fit on (use mode = \"whole\" to fit on every row)".into(),
-                FitOn::Whole => "the input has no objects to fit on".into(),
-            }));
-        }
-        let state = NormaliserState {
-            sensors: sensors
-                .iter()
-                .zip(ranges)
-                .map(|(s, r)| {
-                    let r = match s.kind {
-                        SensorKind::Continuous => Some(r.unwrap_or(Range { min: 0.0, max: 0.0 })),
-                        SensorKind::Discrete { .. } => None,
-                    };
-                    (s.name.clone(), r)
-                })
-                .collect(),
-        };
+        let state = fitting.finish(sensors, self.resampler.as_ref())?;
         self.state = Some(state.clone());
         Ok(state)
     }
@@ -197,32 +299,66 @@ impl Normaliser {
             .state
             .as_ref()
             .ok_or_else(|| StageError::InvalidArgument("the normaliser is not fitted".into()))?;
+        let encodings = encodings(sensors, state);
         let mut object = self.resample(object)?;
         object.series = object
             .series
             .into_iter()
-            .zip(sensors)
-            .zip(&state.sensors)
-            .map(|((series, sensor), (_, range))| match (series, &sensor.kind, range) {
-                (Series::Continuous(v), _, Some(r)) => {
-                    Series::Continuous(v.into_iter().map(|x| r.scale(x)).collect())
-                }
-                (Series::Discrete(v), SensorKind::Discrete { states }, _) => {
-                    let k = states.len().max(1) as f64;
-                    Series::Continuous(
-                        v.into_iter()
-                            .map(|s| s.map_or(f64::NAN, |i| (i as f64 + 0.5) / k))
-                            .collect(),
-                    )
-                }
-                (Series::Continuous(v), _, None) => Series::Continuous(v),
-                (Series::Discrete(v), SensorKind::Continuous, _) => {
-                    Series::Continuous(v.into_iter().map(|_| f64::NAN).collect())
-                }
+            .zip(&encodings)
+            .map(|(series, encoding)| {
+                Series::Continuous(match series {
+                    Series::Continuous(v) => v.into_iter().map(|x| encoding.value(x)).collect(),
+                    Series::Discrete(v) => v.into_iter().map(|s| encoding.state(s)).collect(),
+                })
             })
             .collect();
         Ok(object)
     }
+}
+
+/// How one sensor's readings become normalised values.
+#[derive(Debug, Clone, Copy)]
+enum Encoding {
+    /// A continuous sensor scaled into its fitted range.
+    Scale(Range),
+    /// A continuous sensor without a range (kept as read).
+    Keep,
+    /// A discrete sensor of `k` states: state i is `(i + 0.5) / k` (a continuous reading of
+    /// it, which a panel never holds, is scaled if the state has a range, else kept).
+    States(f64, Option<Range>),
+}
+
+impl Encoding {
+    /// A continuous reading, normalised.
+    fn value(self, x: f64) -> f64 {
+        match self {
+            Encoding::Scale(r) | Encoding::States(_, Some(r)) => r.scale(x),
+            Encoding::Keep | Encoding::States(_, None) => x,
+        }
+    }
+
+    /// A discrete reading, normalised (missing where a continuous one is declared).
+    fn state(self, s: Option<u32>) -> f64 {
+        match self {
+            Encoding::States(k, _) => s.map_or(f64::NAN, |i| (i as f64 + 0.5) / k),
+            _ => f64::NAN,
+        }
+    }
+}
+
+/// Each sensor's encoding under `state`.
+fn encodings(sensors: &[SensorMeta], state: &NormaliserState) -> Vec<Encoding> {
+    sensors
+        .iter()
+        .zip(&state.sensors)
+        .map(|(sensor, (_, range))| match (&sensor.kind, range) {
+            (SensorKind::Discrete { states }, r) => {
+                Encoding::States(states.len().max(1) as f64, *r)
+            }
+            (SensorKind::Continuous, Some(r)) => Encoding::Scale(*r),
+            (SensorKind::Continuous, None) => Encoding::Keep,
+        })
+        .collect()
 }
 
 impl Stage for Normaliser {
@@ -248,10 +384,10 @@ impl Stage for Normaliser {
     }
 
     fn fit(&mut self, input: BatchReader) -> Result<Vec<u8>, StageError> {
-        let objects = PanelObjects::new(input)?;
+        let mut objects = PanelObjects::new(input)?;
         objects.require_declared_states()?;
         let sensors = objects.sensors().to_vec();
-        let state = self.fit_objects(&sensors, objects)?;
+        let state = self.fit_batches(&sensors, || objects.next_batch())?;
         serde_json::to_vec(&state).map_err(|e| StageError::InvalidArgument(e.to_string()))
     }
 
@@ -282,52 +418,165 @@ impl Stage for Normaliser {
         }
         let out_sensors: Vec<SensorMeta> =
             sensors.iter().map(|s| SensorMeta::continuous(&s.name)).collect();
-        let builder = PanelBatchBuilder::new(&out_sensors);
         Ok(Box::new(NormalisedStream {
-            normaliser: Normaliser {
-                resampler: self.resampler,
-                fit_on: self.fit_on,
-                state: self.state.clone(),
-            },
+            encodings: encodings(&sensors, state),
+            plans: self.resampler.map(|resampler| Plans { resampler, last: None }),
             source,
-            sensors,
-            schema: builder.schema(),
-            builder,
+            current: None,
+            schema: panel_schema(&out_sensors),
+            out: Columns::new(sensors.len()),
+            states: Vec::new(),
             done: false,
         }))
     }
 }
 
+/// The normalised panel, batch by batch: each input batch's objects are resampled and
+/// encoded column by column into the output's columns (no allocation per object), and a
+/// batch is cut once it holds [`BATCH_ROWS`] rows, at an object's end — the batches
+/// [`PanelBatchBuilder`](dfr_plugin_sdk::panel::PanelBatchBuilder) would make of the same
+/// objects normalised one by one ([`Normaliser::normalise`]), value for value and null for null.
 struct NormalisedStream {
-    normaliser: Normaliser,
+    encodings: Vec<Encoding>,
+    /// `None`: every reading is kept (T = 0).
+    plans: Option<Plans>,
     source: PanelObjects,
-    sensors: Vec<SensorMeta>,
-    builder: PanelBatchBuilder,
+    /// The input batch being normalised and its next object.
+    current: Option<(PanelBatch, usize)>,
     schema: SchemaRef,
+    out: Columns,
+    /// Working memory for one discrete sensor's resampled states.
+    states: Vec<Option<u32>>,
     done: bool,
+}
+
+/// The output batch being built.
+struct Columns {
+    object_id: StringBuilder,
+    label: StringBuilder,
+    split: StringBuilder,
+    t: Vec<f64>,
+    /// Per sensor: its values, 0 under a null (as Arrow's builder writes them), and whether
+    /// each is valid (finite).
+    values: Vec<(Vec<f64>, Vec<bool>)>,
+    rows: usize,
+}
+
+impl Columns {
+    fn new(sensors: usize) -> Self {
+        Columns {
+            object_id: StringBuilder::new(),
+            label: StringBuilder::new(),
+            split: StringBuilder::new(),
+            t: Vec::new(),
+            values: (0..sensors).map(|_| (Vec::new(), Vec::new())).collect(),
+            rows: 0,
+        }
+    }
+
+    /// Appends `x` to sensor column `values` (null unless finite).
+    fn push(values: &mut (Vec<f64>, Vec<bool>), x: f64) {
+        let finite = x.is_finite();
+        values.0.push(if finite { x } else { 0.0 });
+        values.1.push(finite);
+    }
+
+    /// The columns as a batch of `schema`; the columns are empty afterwards.
+    fn finish(&mut self, schema: &SchemaRef) -> Result<RecordBatch, ArrowError> {
+        let mut arrays: Vec<ArrayRef> = vec![
+            Arc::new(self.object_id.finish()),
+            Arc::new(self.label.finish()),
+            Arc::new(self.split.finish()),
+            Arc::new(Float64Array::from(std::mem::take(&mut self.t))),
+        ];
+        for (values, valid) in &mut self.values {
+            let valid = std::mem::take(valid);
+            let nulls =
+                valid.iter().any(|v| !v).then(|| NullBuffer::new(BooleanBuffer::from(valid)));
+            arrays.push(Arc::new(Float64Array::new(std::mem::take(values).into(), nulls)));
+        }
+        self.rows = 0;
+        RecordBatch::try_new(schema.clone(), arrays)
+    }
+}
+
+impl NormalisedStream {
+    /// Normalises object `span` of `batch` into the output columns.
+    fn object(&mut self, batch: &PanelBatch, span: &PanelSpan) -> Result<(), StageError> {
+        let out = &mut self.out;
+        let id = batch.id(span);
+        let plan = match self.plans.as_mut() {
+            Some(plans) => Some(plans.get(span.len(), id, self.encodings.len())?),
+            None => None,
+        };
+        let rows = plan.map_or(span.len(), ResamplePlan::timepoints);
+        let (label, split) = (batch.label(span), span.split.map(Split::as_str));
+        for _ in 0..rows {
+            out.object_id.append_value(id);
+            out.label.append_value(label);
+            out.split.append_option(split);
+        }
+        match plan {
+            Some(_) => out.t.extend((0..rows).map(|j| j as f64)),
+            None => out.t.extend_from_slice(batch.t(span)),
+        }
+        for (k, (encoding, column)) in self.encodings.iter().zip(&mut out.values).enumerate() {
+            if let Some(v) = batch.continuous(k, span) {
+                match plan {
+                    Some(plan) => {
+                        plan.each_continuous(v, |x| Columns::push(column, encoding.value(x)));
+                    }
+                    None => v.iter().for_each(|&x| Columns::push(column, encoding.value(x))),
+                }
+            } else if let Some(v) = batch.discrete(k, span) {
+                let v = match plan {
+                    Some(plan) => {
+                        self.states.clear();
+                        plan.discrete(v, &mut self.states);
+                        &self.states[..]
+                    }
+                    None => v,
+                };
+                v.iter().for_each(|&s| Columns::push(column, encoding.state(s)));
+            }
+        }
+        out.rows += rows;
+        Ok(())
+    }
+
+    /// Normalises objects until the output holds [`BATCH_ROWS`] rows or the input ends.
+    fn fill(&mut self) -> Result<(), StageError> {
+        while !self.done && self.out.rows < BATCH_ROWS {
+            if let Some((batch, next)) = self.current.take()
+                && next < batch.objects().len()
+            {
+                let span = batch.objects()[next];
+                let result = self.object(&batch, &span);
+                self.current = Some((batch, next + 1));
+                result?;
+                continue;
+            }
+            match self.source.next_batch() {
+                Some(batch) => self.current = Some((batch?, 0)),
+                None => self.done = true,
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Iterator for NormalisedStream {
     type Item = Result<RecordBatch, ArrowError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        while !self.done && self.builder.rows() < BATCH_ROWS {
-            let object = self.source.next().transpose().and_then(|object| {
-                object.map(|o| self.normaliser.normalise(&self.sensors, o)).transpose()
-            });
-            match object {
-                Ok(Some(o)) => self.builder.push(&o),
-                Ok(None) => self.done = true,
-                Err(e) => {
-                    self.done = true;
-                    return Some(Err(e.into()));
-                }
-            }
+        if let Err(e) = self.fill() {
+            self.done = true;
+            return Some(Err(e.into()));
         }
-        if self.builder.rows() == 0 {
+        if self.out.rows == 0 {
             return None;
         }
-        Some(Ok(self.builder.finish()))
+        Some(self.out.finish(&self.schema))
     }
 }
 
@@ -354,6 +603,7 @@ mod tests {
     }
 
     use super::*;
+    use dfr_plugin_sdk::panel::PanelBatchBuilder;
 
     fn sensors() -> Vec<SensorMeta> {
         vec![SensorMeta::continuous("v"), SensorMeta::discrete("g", ["open", "half", "closed"])]
@@ -483,5 +733,116 @@ mod tests {
         let objects = each(vec![object("b", Split::Test, vec![1.0], vec![None])]);
         let e = n.fit_objects(&sensors(), objects).expect_err("nothing to fit on");
         assert!(e.to_string().contains("split = train"), "{e}");
+    }
+
+    /// Objects of lengths 1 to 40 with missing and non-finite readings, some train, some
+    /// test, some without a split.
+    fn varied_objects(n: usize) -> Vec<RecordedObject> {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        (0..n)
+            .map(|o| {
+                let len = 1 + (next() % 40) as usize;
+                let v = (0..len)
+                    .map(|_| match next() % 17 {
+                        0 => f64::NAN,
+                        1 => f64::INFINITY,
+                        2 => -0.0,
+                        r => (r as f64 - 8.0) * 1.37 + (next() % 1000) as f64 / 999.0,
+                    })
+                    .collect();
+                let g = (0..len).map(|_| (next() % 4).checked_sub(1).map(|s| s as u32)).collect();
+                let split = match o % 5 {
+                    0 => None,
+                    1 => Some(Split::Test),
+                    _ => Some(Split::Train),
+                };
+                RecordedObject {
+                    id: format!("o{o}"),
+                    label: format!("c{}", o % 3),
+                    split,
+                    t: (0..len).map(|i| i as f64 * 0.5).collect(),
+                    series: vec![Series::Continuous(v), Series::Discrete(g)],
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn batches_normalise_bit_for_bit_as_objects_do() {
+        use dfr_plugin_sdk::arrow::array::RecordBatchIterator;
+        let objects = varied_objects(7000);
+        // Input batches that cut objects, as a Parquet reader's do.
+        let input = || {
+            let mut builder = PanelBatchBuilder::new(&sensors());
+            objects.iter().for_each(|o| builder.push(o));
+            let all = builder.finish();
+            let schema = all.schema();
+            let batches: Vec<RecordBatch> = (0..all.num_rows())
+                .step_by(997)
+                .map(|at| all.slice(at, 997.min(all.num_rows() - at)))
+                .collect();
+            Box::new(RecordBatchIterator::new(batches.into_iter().map(Ok), schema)) as BatchReader
+        };
+        for (timepoints, resample) in
+            [(0, "pick"), (2, "pick"), (10, "pick"), (7, "interpolate"), (10, "mean"), (33, "mean")]
+        {
+            for mode in ["train", "whole"] {
+                let params = json!({"timepoints": timepoints, "resample": resample, "mode": mode});
+                let new = || {
+                    Normaliser::new(Params::of::<Normaliser>(params.clone()).expect("valid"))
+                        .expect("valid")
+                };
+                let case = format!("T = {timepoints}, {resample}, {mode}");
+                let mut by_objects = new();
+                let want = by_objects
+                    .fit_objects(&sensors(), objects.iter().cloned().map(Ok))
+                    .expect("fits");
+                let mut by_batches = new();
+                let state = by_batches.fit(input()).expect("fits");
+                let got: NormaliserState = serde_json::from_slice(&state).expect("a state");
+                let bits = |s: &NormaliserState| {
+                    s.sensors
+                        .iter()
+                        .map(|(_, r)| r.map(|r| (r.min.to_bits(), r.max.to_bits())))
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "{case}");
+
+                let out_sensors = vec![SensorMeta::continuous("v"), SensorMeta::continuous("g")];
+                let mut builder = PanelBatchBuilder::new(&out_sensors);
+                let mut expected = Vec::new();
+                for o in &objects {
+                    builder.push(&by_objects.normalise(&sensors(), o.clone()).expect("normalises"));
+                    if builder.rows() >= BATCH_ROWS {
+                        expected.push(builder.finish());
+                    }
+                }
+                if builder.rows() > 0 {
+                    expected.push(builder.finish());
+                }
+                let out: Vec<RecordBatch> = by_batches
+                    .apply(input())
+                    .expect("applies")
+                    .collect::<Result<_, _>>()
+                    .expect("reads");
+                assert_eq!(out.len(), expected.len(), "{case}");
+                for (a, b) in out.iter().zip(&expected) {
+                    assert_eq!(a.schema(), b.schema(), "{case}");
+                    for (x, y) in a.columns().iter().zip(b.columns()) {
+                        assert_eq!(x.to_data(), y.to_data(), "{case}");
+                        // Value bits too (to_data compares floats by value).
+                        let (x, y) = (x.to_data(), y.to_data());
+                        assert_eq!(x.buffers(), y.buffers(), "{case}");
+                        assert_eq!(x.nulls(), y.nulls(), "{case}");
+                    }
+                }
+            }
+        }
     }
 }

@@ -202,6 +202,113 @@ impl RecordedObject {
     }
 }
 
+/// Where one object of a [`PanelBatch`] is: its rows `start..end` and its split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PanelSpan {
+    /// Its first row in the batch.
+    pub start: usize,
+    /// One past its last row.
+    pub end: usize,
+    /// Its split, when the source assigns one.
+    pub split: Option<Split>,
+}
+
+impl PanelSpan {
+    /// Number of readings (the object's length L).
+    pub fn len(&self) -> usize {
+        self.end - self.start
+    }
+
+    /// Whether the object has no readings (never, for an object read from a panel).
+    pub fn is_empty(&self) -> bool {
+        self.end == self.start
+    }
+}
+
+/// A batch of whole objects of a panel stream, decoded column by column
+/// ([`PanelObjects::next_batch`](crate::PanelObjects::next_batch)): what the same objects as
+/// [`RecordedObject`]s hold, as slices of the batch's columns, for stages that work on columns
+/// rather than on one object at a time (the normaliser) and should not allocate per object.
+#[derive(Debug, Clone)]
+pub struct PanelBatch {
+    /// The input batch's key columns as text.
+    pub(crate) keys: crate::objects::KeyColumns,
+    /// The objects, in input order.
+    pub(crate) spans: Vec<PanelSpan>,
+    /// The time of every row of the objects.
+    pub(crate) t: Vec<f64>,
+    /// Per sensor, the readings of every row of the objects (indexed by row, as the spans).
+    pub(crate) series: Vec<Series>,
+}
+
+impl PanelBatch {
+    /// The objects, in input order.
+    pub fn objects(&self) -> &[PanelSpan] {
+        &self.spans
+    }
+
+    /// The number of rows of its objects.
+    pub fn rows(&self) -> usize {
+        self.spans.iter().map(PanelSpan::len).sum()
+    }
+
+    /// The identifier of `object` (one of [`objects`](Self::objects)).
+    pub fn id(&self, object: &PanelSpan) -> &str {
+        self.keys.ids.value(object.start)
+    }
+
+    /// The class label of `object`.
+    pub fn label(&self, object: &PanelSpan) -> &str {
+        self.keys.labels.value(object.start)
+    }
+
+    /// The times of `object`'s readings, in order.
+    pub fn t(&self, object: &PanelSpan) -> &[f64] {
+        &self.t[object.start..object.end]
+    }
+
+    /// The readings of continuous sensor `sensor` (its index among the sensors) for `object`
+    /// (NaN: missing); `None` for a discrete sensor.
+    pub fn continuous(&self, sensor: usize, object: &PanelSpan) -> Option<&[f64]> {
+        match self.series.get(sensor)? {
+            Series::Continuous(v) => Some(&v[object.start..object.end]),
+            Series::Discrete(_) => None,
+        }
+    }
+
+    /// The states of discrete sensor `sensor` for `object` (`None`: missing); `None` for a
+    /// continuous sensor.
+    pub fn discrete(&self, sensor: usize, object: &PanelSpan) -> Option<&[Option<u32>]> {
+        match self.series.get(sensor)? {
+            Series::Discrete(v) => Some(&v[object.start..object.end]),
+            Series::Continuous(_) => None,
+        }
+    }
+
+    /// Object `index` (of [`objects`](Self::objects)) as a [`RecordedObject`].
+    ///
+    /// # Panics
+    /// If `index` is out of range.
+    pub fn object(&self, index: usize) -> RecordedObject {
+        let span = self.spans[index];
+        let rows = span.start..span.end;
+        RecordedObject {
+            id: self.id(&span).to_string(),
+            label: self.label(&span).to_string(),
+            split: span.split,
+            t: self.t[rows.clone()].to_vec(),
+            series: self
+                .series
+                .iter()
+                .map(|s| match s {
+                    Series::Continuous(v) => Series::Continuous(v[rows.clone()].to_vec()),
+                    Series::Discrete(v) => Series::Discrete(v[rows.clone()].to_vec()),
+                })
+                .collect(),
+        }
+    }
+}
+
 /// The Arrow schema of a panel with these sensors.
 pub fn panel_schema(sensors: &[SensorMeta]) -> SchemaRef {
     let mut fields = vec![

@@ -163,14 +163,23 @@ impl Resampler {
                 object.series.len()
             ))
         };
+        let plan = self.plan(len).map_err(cannot)?;
         let mut series = Vec::new();
         series.try_reserve_exact(object.series.len()).map_err(cannot)?;
         for s in &object.series {
-            series.push(match self.points(s, len) {
-                Points::Continuous(v) => {
-                    Series::Continuous(collect_fallibly(t, v).map_err(cannot)?)
+            series.push(match s {
+                Series::Continuous(v) => {
+                    let mut out = Vec::new();
+                    out.try_reserve_exact(t).map_err(cannot)?;
+                    plan.continuous(v, &mut out);
+                    Series::Continuous(out)
                 }
-                Points::Discrete(v) => Series::Discrete(collect_fallibly(t, v).map_err(cannot)?),
+                Series::Discrete(v) => {
+                    let mut out = Vec::new();
+                    out.try_reserve_exact(t).map_err(cannot)?;
+                    plan.discrete(v, &mut out);
+                    Series::Discrete(out)
+                }
             });
         }
         Ok(RecordedObject {
@@ -180,6 +189,36 @@ impl Resampler {
             t: collect_fallibly(t, (0..t).map(|j| j as f64)).map_err(cannot)?,
             series,
         })
+    }
+
+    /// How the T points are taken from an object of `len` readings (at least one), worked out
+    /// once for every sensor of the object and every object of that length: the reading
+    /// indices, interpolation positions or segment weights. Its memory (O(T + L)) is reserved
+    /// fallibly.
+    pub fn plan(&self, len: usize) -> Result<ResamplePlan, std::collections::TryReserveError> {
+        let t = self.timepoints;
+        let len = len.max(1);
+        let picks = collect_fallibly(t, pick_indices(len, t))?;
+        let mut positions = Vec::new();
+        let mut segments = Vec::new();
+        let mut weights = Vec::new();
+        match self.mode {
+            ResampleMode::Pick => {}
+            ResampleMode::Interpolate => {
+                positions = collect_fallibly(t, (0..t).map(|j| position(j, len, t)))?;
+            }
+            ResampleMode::Mean => {
+                segments.try_reserve_exact(t)?;
+                // Each segment covers about L/T readings plus the two it may share.
+                weights.try_reserve(len.saturating_add(t.saturating_mul(2)))?;
+                for j in 0..t {
+                    let from = weights.len();
+                    weights.extend(segment_weights(j, len, t));
+                    segments.push((from, weights.len()));
+                }
+            }
+        }
+        Ok(ResamplePlan { len, mode: self.mode, picks, positions, segments, weights })
     }
 
     /// The T resampled values of one series of `len` readings, computed as they are taken.
@@ -192,54 +231,18 @@ impl Resampler {
             (ResampleMode::Pick, Series::Discrete(v)) => {
                 Points::Discrete(Box::new(pick_indices(len, t).map(|i| v[i])))
             }
-            (ResampleMode::Interpolate, Series::Continuous(v)) => {
-                Points::Continuous(Box::new((0..t).map(move |j| {
-                    let (i, frac) = position(j, len, t);
-                    if frac == 0.0 {
-                        v[i]
-                    } else {
-                        // NaN in either neighbour propagates: the value is missing.
-                        v[i] * (1.0 - frac) + v[i + 1] * frac
-                    }
-                })))
-            }
+            (ResampleMode::Interpolate, Series::Continuous(v)) => Points::Continuous(Box::new(
+                (0..t).map(move |j| interpolated(v, position(j, len, t))),
+            )),
             (ResampleMode::Interpolate, Series::Discrete(v)) => {
                 Points::Discrete(Box::new(pick_indices(len, t).map(|i| v[i])))
             }
-            (ResampleMode::Mean, Series::Continuous(v)) => {
-                Points::Continuous(Box::new((0..t).map(move |j| {
-                    let (mut sum, mut weight) = (0.0, 0.0);
-                    for (i, w) in segment_weights(j, len, t) {
-                        if v[i].is_finite() {
-                            sum += w * v[i];
-                            weight += w;
-                        }
-                    }
-                    if weight > 0.0 { sum / weight } else { f64::NAN }
-                })))
-            }
-            (ResampleMode::Mean, Series::Discrete(v)) => {
-                Points::Discrete(Box::new((0..t).map(move |j| {
-                    // The state covering most of the segment; ties go to the lower state.
-                    let mut weights: Vec<(u32, f64)> = Vec::new();
-                    for (i, w) in segment_weights(j, len, t) {
-                        if let Some(state) = v[i] {
-                            match weights.iter_mut().find(|(s, _)| *s == state) {
-                                Some((_, acc)) => *acc += w,
-                                None => weights.push((state, w)),
-                            }
-                        }
-                    }
-                    weights.sort_by_key(|&(s, _)| s);
-                    weights
-                        .iter()
-                        .fold(None::<(u32, f64)>, |best, &(s, w)| match best {
-                            Some((_, bw)) if bw >= w => best,
-                            _ => Some((s, w)),
-                        })
-                        .map(|(s, _)| s)
-                })))
-            }
+            (ResampleMode::Mean, Series::Continuous(v)) => Points::Continuous(Box::new(
+                (0..t).map(move |j| segment_mean(v, segment_weights(j, len, t))),
+            )),
+            (ResampleMode::Mean, Series::Discrete(v)) => Points::Discrete(Box::new(
+                (0..t).map(move |j| segment_state(v, segment_weights(j, len, t), &mut Vec::new())),
+            )),
         }
     }
 }
@@ -273,6 +276,129 @@ enum Points<'a> {
     Continuous(Box<dyn Iterator<Item = f64> + 'a>),
     /// A discrete sensor's states (None: missing).
     Discrete(Box<dyn Iterator<Item = Option<u32>> + 'a>),
+}
+
+/// The value at an interpolation position `(i, frac)`: reading i, or the line between
+/// readings i and i + 1; NaN in either neighbour propagates (the value is missing).
+fn interpolated(v: &[f64], (i, frac): (usize, f64)) -> f64 {
+    if frac == 0.0 { v[i] } else { v[i] * (1.0 - frac) + v[i + 1] * frac }
+}
+
+/// The mean of a segment's finite readings weighted by their overlaps (NaN when none is).
+fn segment_mean(v: &[f64], weights: impl IntoIterator<Item = (usize, f64)>) -> f64 {
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for (i, w) in weights {
+        if v[i].is_finite() {
+            sum += w * v[i];
+            weight += w;
+        }
+    }
+    if weight > 0.0 { sum / weight } else { f64::NAN }
+}
+
+/// The state covering most of a segment; ties go to the lower state, missing readings do not
+/// vote. `scratch` is working memory (its contents do not matter).
+fn segment_state(
+    v: &[Option<u32>],
+    weights: impl IntoIterator<Item = (usize, f64)>,
+    scratch: &mut Vec<(u32, f64)>,
+) -> Option<u32> {
+    scratch.clear();
+    for (i, w) in weights {
+        if let Some(state) = v[i] {
+            match scratch.iter_mut().find(|(s, _)| *s == state) {
+                Some((_, acc)) => *acc += w,
+                None => scratch.push((state, w)),
+            }
+        }
+    }
+    scratch.sort_by_key(|&(s, _)| s);
+    scratch
+        .iter()
+        .fold(None::<(u32, f64)>, |best, &(s, w)| match best {
+            Some((_, bw)) if bw >= w => best,
+            _ => Some((s, w)),
+        })
+        .map(|(s, _)| s)
+}
+
+/// How a [`Resampler`] takes its T points from objects of one length ([`Resampler::plan`]):
+/// the same points [`Resampler::resample`] gives, bit for bit, without working out the
+/// indices, positions or weights again for every sensor and object.
+#[derive(Debug, Clone)]
+pub struct ResamplePlan {
+    len: usize,
+    mode: ResampleMode,
+    /// The reading picked at each point (pick; the nearest reading of a discrete sensor when
+    /// interpolating).
+    picks: Vec<usize>,
+    /// Interpolation: the reading below each point and the fraction past it.
+    positions: Vec<(usize, f64)>,
+    /// Segment means: each point's range in `weights`.
+    segments: Vec<(usize, usize)>,
+    /// Segment means: the readings each segment overlaps, with the overlaps.
+    weights: Vec<(usize, f64)>,
+}
+
+impl ResamplePlan {
+    /// The readings L of the objects this plan is for.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Never: a plan is for objects of at least one reading (kept for clippy's `len` rule).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The number of points T.
+    pub fn timepoints(&self) -> usize {
+        self.picks.len()
+    }
+
+    /// Calls `f` with each of the T resampled values of continuous readings `v` (L of them;
+    /// NaN: missing), in order.
+    ///
+    /// # Panics
+    /// If `v` has fewer than L readings (a programming error).
+    pub fn each_continuous(&self, v: &[f64], mut f: impl FnMut(f64)) {
+        match self.mode {
+            ResampleMode::Pick => self.picks.iter().for_each(|&i| f(v[i])),
+            ResampleMode::Interpolate => {
+                self.positions.iter().for_each(|&p| f(interpolated(v, p)));
+            }
+            ResampleMode::Mean => self.segments.iter().for_each(|&(from, to)| {
+                f(segment_mean(v, self.weights[from..to].iter().copied()));
+            }),
+        }
+    }
+
+    /// The T resampled values of continuous readings `v`, appended to `out`.
+    ///
+    /// # Panics
+    /// If `v` has fewer than L readings (a programming error).
+    pub fn continuous(&self, v: &[f64], out: &mut Vec<f64>) {
+        self.each_continuous(v, |x| out.push(x));
+    }
+
+    /// The T resampled states of discrete readings `v` (L of them; `None`: missing), appended
+    /// to `out`: never averaged — the nearest reading, or the state covering most of a segment.
+    ///
+    /// # Panics
+    /// If `v` has fewer than L readings (a programming error).
+    pub fn discrete(&self, v: &[Option<u32>], out: &mut Vec<Option<u32>>) {
+        match self.mode {
+            ResampleMode::Pick | ResampleMode::Interpolate => {
+                out.extend(self.picks.iter().map(|&i| v[i]));
+            }
+            ResampleMode::Mean => {
+                let mut scratch = Vec::new();
+                out.extend(self.segments.iter().map(|&(from, to)| {
+                    segment_state(v, self.weights[from..to].iter().copied(), &mut scratch)
+                }));
+            }
+        }
+    }
 }
 
 /// The `n` items of `items` in a vector whose memory is reserved fallibly first.
