@@ -982,3 +982,82 @@ impl RecordBatchReader for Summarised<'_> {
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plugin(name: &str, params: Value, state: &str) -> SavedStep {
+        SavedStep::Plugin {
+            plugin: name.into(),
+            version: "0.1.0".into(),
+            sha256: String::new(),
+            params: params.as_object().cloned().unwrap_or_default(),
+            state: state.into(),
+        }
+    }
+
+    #[test]
+    fn a_selection_inside_a_join_is_found_with_the_steps_before_it_and_fitted_in_place() {
+        let select = json!({"mode": "select", "share": 0.5, "theta": 0.05});
+        let mut steps = vec![
+            plugin("normalise", json!({}), "ab"),
+            SavedStep::Concat {
+                concat: vec![
+                    vec![plugin("dfr", json!({}), ""), plugin("filter", select.clone(), "")],
+                    vec![],
+                ],
+            },
+        ];
+        let pending = pending_selections(&steps).expect("one selection");
+        assert_eq!(pending.len(), 1);
+        assert_eq!(pending[0].path, vec![1, 0, 1]);
+        let before: Vec<String> = pending[0]
+            .prefix
+            .iter()
+            .map(|s| match s {
+                SavedStep::Plugin { plugin, .. } => plugin.clone(),
+                _ => "other".into(),
+            })
+            .collect();
+        assert_eq!(before, ["normalise", "dfr"]);
+        assert!(has_pending(&steps));
+        match step_at_mut(&mut steps, &[1, 0, 1]) {
+            Some(SavedStep::Plugin { state, .. }) => *state = "7b7d".into(),
+            _ => panic!("the selection is at its path"),
+        }
+        assert!(!has_pending(&steps) && pending_selections(&steps).expect("none").is_empty());
+        assert!(step_at(&steps, &[1, 1, 0]).is_none() && step_at(&steps, &[2]).is_none());
+
+        // A selection reading another unfitted one's output is refused.
+        let chained = vec![
+            plugin("normalise", json!({}), "ab"),
+            plugin("dfr", json!({}), ""),
+            plugin("filter", select.clone(), ""),
+            plugin("filter", select, ""),
+        ];
+        let e = pending_selections(&chained).err().expect("refused").to_string();
+        assert!(e.contains("reads the output of another one"), "{e}");
+    }
+
+    #[test]
+    fn seen_counts_objects_and_each_pair_once_per_object() {
+        use arrow::array::{Int64Array, StringArray};
+        let strings = |v: &[&str]| std::sync::Arc::new(StringArray::from(v.to_vec())) as _;
+        let batch = RecordBatch::try_from_iter([
+            ("object_id", strings(&["o1", "o1", "o1", "o2", "o2"])),
+            ("a", strings(&["x", "x", "x", "x", "y"])),
+            ("b", strings(&["y", "y", "z", "y", "z"])),
+            ("t", std::sync::Arc::new(Int64Array::from(vec![1, 2, 1, 1, 1])) as _),
+        ])
+        .expect("a batch");
+        let mut per_object = Seen::default();
+        per_object.observe(&batch, true);
+        per_object.close_object();
+        assert_eq!(per_object.objects, 2);
+        let pairs: Vec<(&str, &str)> =
+            per_object.pairs.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        assert_eq!(pairs, [("x", "y"), ("x", "z"), ("y", "z")]);
+        assert_eq!(per_object.counts, [2, 1, 1]);
+    }
+}
