@@ -22,7 +22,9 @@ use arrow::error::ArrowError;
 
 use crate::BatchReader;
 use crate::metadata::TableKind;
-use crate::panel::{META_STATES, RecordedObject, SensorKind, SensorMeta, Series, Split};
+use crate::panel::{
+    META_STATES, PanelBatch, PanelSpan, RecordedObject, SensorKind, SensorMeta, Series, Split,
+};
 use crate::stage::StageError;
 
 /// Batches of whole objects from a stream whose first column is `object_id` and whose rows are
@@ -142,10 +144,63 @@ impl ObjectRows {
 pub struct ObjectReader {
     whole: WholeObjects,
     schema: SchemaRef,
-    /// The batch being cut and its objects not yet handed out.
-    current: Option<(RecordBatch, VecDeque<(usize, usize)>)>,
+    /// The batch being cut, its key columns as text, and its objects not yet handed out.
+    current: Option<BatchObjects>,
     seen: HashSet<String>,
     failed: bool,
+}
+
+/// A batch of whole objects, its key columns, and the row ranges of its objects not yet handed
+/// out.
+pub(crate) type BatchObjects = (RecordBatch, KeyColumns, VecDeque<(usize, usize)>);
+
+/// The key columns `object_id, label, split` of a batch, as text (cast once per batch).
+#[derive(Debug, Clone)]
+pub(crate) struct KeyColumns {
+    pub(crate) ids: StringArray,
+    pub(crate) labels: StringArray,
+    pub(crate) splits: StringArray,
+}
+
+impl KeyColumns {
+    fn of(batch: &RecordBatch) -> Result<Self, StageError> {
+        Ok(KeyColumns { ids: text(batch, 0)?, labels: text(batch, 1)?, splits: text(batch, 2)? })
+    }
+
+    /// The id, label and split of the object at rows `start..end`, checked: an `object_id`
+    /// and a label on every row, one label and one split, an id not `seen` before (it is
+    /// added).
+    fn object(
+        &self,
+        start: usize,
+        end: usize,
+        seen: &mut HashSet<String>,
+    ) -> Result<(&str, &str, Option<&str>), StageError> {
+        let KeyColumns { ids, labels, splits } = self;
+        if (start..end).any(|r| ids.is_null(r)) {
+            return Err(StageError::Input("a row has no object_id".into()));
+        }
+        let id = ids.value(start);
+        if (start..end).any(|r| labels.is_null(r)) {
+            return Err(StageError::Input(format!("object '{id}' has no label")));
+        }
+        let label = labels.value(start);
+        if (start + 1..end).any(|r| labels.value(r) != label) {
+            return Err(StageError::Input(format!("object '{id}' changes label within its rows")));
+        }
+        let split = |r: usize| (!splits.is_null(r)).then(|| splits.value(r));
+        let first = split(start);
+        if (start + 1..end).any(|r| split(r) != first) {
+            return Err(StageError::Input(format!("object '{id}' changes split within its rows")));
+        }
+        if !seen.insert(id.to_string()) {
+            return Err(StageError::Input(format!(
+                "object '{id}' appears again after other objects; the rows of one object must be \
+                 together"
+            )));
+        }
+        Ok((id, label, first))
+    }
 }
 
 impl std::fmt::Debug for ObjectReader {
@@ -172,58 +227,79 @@ impl ObjectReader {
         self.schema.clone()
     }
 
-    fn object(
-        &mut self,
-        batch: &RecordBatch,
-        start: usize,
-        end: usize,
-    ) -> Result<ObjectRows, StageError> {
-        let rows = batch.slice(start, end - start);
-        let (ids, labels, splits) = (text(&rows, 0)?, text(&rows, 1)?, text(&rows, 2)?);
-        if ids.null_count() > 0 {
-            return Err(StageError::Input("a row has no object_id".into()));
-        }
-        let id = ids.value(0).to_string();
-        if labels.null_count() > 0 {
-            return Err(StageError::Input(format!("object '{id}' has no label")));
-        }
-        let label = labels.value(0);
-        if (1..rows.num_rows()).any(|r| labels.value(r) != label) {
-            return Err(StageError::Input(format!("object '{id}' changes label within its rows")));
-        }
-        let split = |r: usize| (!splits.is_null(r)).then(|| splits.value(r));
-        let first = split(0);
-        if (1..rows.num_rows()).any(|r| split(r) != first) {
-            return Err(StageError::Input(format!("object '{id}' changes split within its rows")));
-        }
-        let first = first.map(str::to_string);
-        if !self.seen.insert(id.clone()) {
-            return Err(StageError::Input(format!(
-                "object '{id}' appears again after other objects; the rows of one object must be \
-                 together"
-            )));
-        }
-        Ok(ObjectRows { id, label: label.to_string(), split: first, batch: rows })
-    }
-
     fn next_object(&mut self) -> Option<Result<ObjectRows, StageError>> {
         loop {
-            if let Some((batch, ranges)) = self.current.as_mut() {
+            if let Some((batch, keys, ranges)) = self.current.as_mut() {
                 if let Some((start, end)) = ranges.pop_front() {
-                    let batch = batch.clone();
-                    return Some(self.object(&batch, start, end));
+                    return Some(keys.object(start, end, &mut self.seen).map(
+                        |(id, label, split)| ObjectRows {
+                            id: id.to_string(),
+                            label: label.to_string(),
+                            split: split.map(str::to_string),
+                            batch: batch.slice(start, end - start),
+                        },
+                    ));
                 }
                 self.current = None;
             }
-            let batch = match self.whole.next()? {
-                Ok(b) => b,
-                Err(e) => return Some(Err(e.into())),
-            };
-            match object_ranges(&batch) {
-                Ok(ranges) => self.current = Some((batch, ranges.into())),
-                Err(e) => return Some(Err(e.into())),
+            match self.next_batch()? {
+                Ok(current) => self.current = Some(current),
+                Err(e) => return Some(Err(e)),
             }
         }
+    }
+
+    /// The next batch of whole objects with its key columns and its objects' row ranges.
+    fn next_batch(&mut self) -> Option<Result<BatchObjects, StageError>> {
+        let batch = match self.whole.next()? {
+            Ok(b) => b,
+            Err(e) => return Some(Err(e.into())),
+        };
+        let ranges = match object_ranges(&batch) {
+            Ok(ranges) => ranges,
+            Err(e) => return Some(Err(e.into())),
+        };
+        Some(KeyColumns::of(&batch).map(|keys| (batch, keys, ranges.into())))
+    }
+
+    /// The objects not yet handed out, as the rest of the current batch or the next batch:
+    /// the batch, its key columns and the objects' row ranges (their keys not yet checked).
+    /// `None` at the end or after an error.
+    pub(crate) fn next_objects(&mut self) -> Option<Result<BatchObjects, StageError>> {
+        loop {
+            if self.failed {
+                return None;
+            }
+            let item = match self.current.take() {
+                Some(current) if !current.2.is_empty() => Some(Ok(current)),
+                _ => self.next_batch(),
+            };
+            match item {
+                None => return None,
+                Some(Err(e)) => {
+                    self.failed = true;
+                    return Some(Err(e));
+                }
+                Some(Ok(current)) if current.2.is_empty() => {}
+                Some(Ok(current)) => return Some(Ok(current)),
+            }
+        }
+    }
+
+    /// Checks the keys of the object at rows `start..end` of a batch with key columns `keys`
+    /// (as [`ObjectReader`] does for every object it hands out) and remembers its id.
+    pub(crate) fn check_keys<'k>(
+        &mut self,
+        keys: &'k KeyColumns,
+        start: usize,
+        end: usize,
+    ) -> Result<(&'k str, &'k str, Option<&'k str>), StageError> {
+        keys.object(start, end, &mut self.seen)
+    }
+
+    /// Ends the reader (after an error).
+    pub(crate) fn fail(&mut self) {
+        self.failed = true;
     }
 }
 
@@ -243,11 +319,16 @@ impl Iterator for ObjectReader {
     }
 }
 
-/// The objects of a panel stream as [`RecordedObject`]s: readings in time order (a `t` that
-/// goes back within an object is an error), continuous sensors as `f64` (null and non-finite
-/// readings are NaN, missing), discrete (text) sensors as indices into the states declared in
-/// their `dfr.states` field metadata (a value not among them is an error naming the object and
-/// the sensor).
+/// The objects of a panel stream as [`RecordedObject`]s, or a batch of them at a time as a
+/// [`PanelBatch`] ([`next_batch`](Self::next_batch), for stages that work column by column):
+/// readings in time order (a `t` that goes back within an object is an error), continuous
+/// sensors as `f64` (null and non-finite readings are NaN, missing), discrete (text) sensors as
+/// indices into the states declared in their `dfr.states` field metadata (a value not among
+/// them is an error naming the object and the sensor). Objects before an error are handed out
+/// first; after it the reader ends.
+///
+/// Each input batch is decoded once, column by column; memory holds one input batch, its
+/// decoded columns, and one object.
 pub struct PanelObjects {
     objects: ObjectReader,
     sensors: Vec<SensorMeta>,
@@ -255,6 +336,10 @@ pub struct PanelObjects {
     states: Vec<Option<HashMap<String, u32>>>,
     /// Whether each sensor's field declares its states (else they are taken as seen).
     declared: Vec<bool>,
+    /// The decoded batch being handed out object by object, and its next object.
+    current: Option<(PanelBatch, usize)>,
+    /// An error met while decoding a batch, handed out after the objects before it.
+    error: Option<StageError>,
 }
 
 impl std::fmt::Debug for PanelObjects {
@@ -266,7 +351,8 @@ impl std::fmt::Debug for PanelObjects {
 impl PanelObjects {
     /// Reads a panel stream; its schema must be a panel's. A discrete sensor whose field
     /// declares no states (`dfr.states`; every panel dfr writes declares them) takes its states
-    /// in the order they are first seen, and [`sensors`](Self::sensors) lists those seen so far.
+    /// in the order they are first seen, and [`sensors`](Self::sensors) lists those seen so far
+    /// (through the batch being read).
     pub fn new(input: BatchReader) -> Result<Self, StageError> {
         let schema = input.schema();
         TableKind::Panel.check_schema(&schema).map_err(StageError::Input)?;
@@ -281,7 +367,14 @@ impl PanelObjects {
             .collect();
         let declared =
             sensors.iter().map(|s| s.kind.states().is_some_and(|s| !s.is_empty())).collect();
-        Ok(PanelObjects { objects: ObjectReader::new(input), sensors, states, declared })
+        Ok(PanelObjects {
+            objects: ObjectReader::new(input),
+            sensors,
+            states,
+            declared,
+            current: None,
+            error: None,
+        })
     }
 
     /// The panel's sensors, in column order.
@@ -301,88 +394,154 @@ impl PanelObjects {
         }
     }
 
-    fn decode(&mut self, rows: ObjectRows) -> Result<RecordedObject, StageError> {
-        let batch = &rows.batch;
-        let id = &rows.id;
+    /// The next objects, decoded, as one batch of whole objects (the objects of one input
+    /// batch not yet handed out by [`next`](Iterator::next)); `None` at the end. The objects
+    /// before an error come first, then the error; after it the reader ends.
+    pub fn next_batch(&mut self) -> Option<Result<PanelBatch, StageError>> {
+        loop {
+            if let Some((mut batch, next)) = self.current.take()
+                && next < batch.spans.len()
+            {
+                batch.spans.drain(..next);
+                return Some(Ok(batch));
+            }
+            if let Some(e) = self.error.take() {
+                return Some(Err(e));
+            }
+            let (batch, keys, ranges) = match self.objects.next_objects()? {
+                Ok(next) => next,
+                Err(e) => return Some(Err(e)),
+            };
+            let (decoded, error) = self.decode(batch, keys, ranges);
+            if let Some(e) = error {
+                self.objects.fail();
+                self.error = Some(e);
+            }
+            if !decoded.spans.is_empty() {
+                return Some(Ok(decoded));
+            }
+        }
+    }
+
+    /// Decodes the objects at `ranges` of `batch`, in order, up to the first that is wrong:
+    /// the batch of those before it and the error.
+    fn decode(
+        &mut self,
+        batch: RecordBatch,
+        keys: KeyColumns,
+        ranges: VecDeque<(usize, usize)>,
+    ) -> (PanelBatch, Option<StageError>) {
+        let rows = batch.num_rows();
+        let mut decoded = PanelBatch {
+            keys,
+            spans: Vec::with_capacity(ranges.len()),
+            t: Vec::with_capacity(rows),
+            series: Vec::with_capacity(self.sensors.len()),
+        };
+        let error = self.decode_into(&batch, ranges, &mut decoded).err();
+        (decoded, error)
+    }
+
+    fn decode_into(
+        &mut self,
+        batch: &RecordBatch,
+        ranges: VecDeque<(usize, usize)>,
+        out: &mut PanelBatch,
+    ) -> Result<(), StageError> {
         let t = cast(batch.column(3), &DataType::Float64)?;
         let t = t.as_primitive::<Float64Type>();
-        let mut times = Vec::with_capacity(t.len());
-        for r in 0..t.len() {
-            if t.is_null(r) || !t.value(r).is_finite() {
-                return Err(StageError::Input(format!(
-                    "object '{id}': reading {} has no time t",
-                    r + 1
-                )));
-            }
-            let x = t.value(r);
-            if let Some(&last) = times.last()
-                && x < last
-            {
-                return Err(StageError::Input(format!(
-                    "object '{id}': t goes back from {last} to {x} at reading {}; the panel must \
-                     be sorted by object and then t",
-                    r + 1
-                )));
-            }
-            times.push(x);
-        }
-        let mut series = Vec::with_capacity(self.sensors.len());
-        let declared = self.declared.clone();
-        for (k, (sensor, states)) in self.sensors.iter_mut().zip(&mut self.states).enumerate() {
+        // Continuous sensors never fail: decoded whole. Discrete ones are decoded object by
+        // object below (a state not declared is an error naming the object, and undeclared
+        // states are numbered in the order they are seen).
+        let mut texts = Vec::with_capacity(self.sensors.len());
+        for (k, states) in self.states.iter().enumerate() {
             let column = batch.column(4 + k);
-            series.push(match states {
+            match states {
                 None => {
                     let v = cast(column, &DataType::Float64)?;
                     let v = v.as_primitive::<Float64Type>();
-                    Series::Continuous(
-                        (0..v.len())
-                            .map(|r| {
-                                let x = if v.is_null(r) { f64::NAN } else { v.value(r) };
-                                if x.is_finite() { x } else { f64::NAN }
-                            })
+                    let values = v.values();
+                    let finite = |x: f64| if x.is_finite() { x } else { f64::NAN };
+                    out.series.push(Series::Continuous(match v.nulls() {
+                        None => values.iter().map(|&x| finite(x)).collect(),
+                        Some(nulls) => values
+                            .iter()
+                            .zip(nulls.iter())
+                            .map(|(&x, valid)| if valid { finite(x) } else { f64::NAN })
                             .collect(),
-                    )
+                    }));
+                    texts.push(None);
                 }
-                Some(states) => {
-                    let v = text(batch, 4 + k)?;
-                    let mut out = Vec::with_capacity(v.len());
-                    for r in 0..v.len() {
-                        if v.is_null(r) || v.value(r).is_empty() {
-                            out.push(None);
-                            continue;
-                        }
-                        let value = v.value(r);
-                        let i = match (states.get(value), &mut sensor.kind) {
-                            (Some(&i), _) => i,
-                            (None, SensorKind::Discrete { states: seen }) if !declared[k] => {
-                                seen.push(value.to_string());
-                                let i = (seen.len() - 1) as u32;
-                                states.insert(value.to_string(), i);
-                                i
-                            }
-                            (None, _) => {
-                                return Err(StageError::Input(format!(
-                                    "object '{id}': sensor '{}' holds '{value}', which is not one \
-                                     of its declared states",
-                                    sensor.name
-                                )));
-                            }
-                        };
-                        out.push(Some(i));
-                    }
-                    Series::Discrete(out)
+                Some(_) => {
+                    out.series.push(Series::Discrete(Vec::with_capacity(batch.num_rows())));
+                    texts.push(Some(text(batch, 4 + k)?));
                 }
-            });
+            }
         }
-        let split = match rows.split.as_deref() {
-            None => None,
-            Some(s) => Some(Split::parse(s).ok_or_else(|| {
-                StageError::Input(format!(
-                    "object '{id}': split is '{s}'; it must be train, test or null"
-                ))
-            })?),
-        };
-        Ok(RecordedObject { id: rows.id, label: rows.label, split, t: times, series })
+        for (start, end) in ranges {
+            let (id, _, split) = self.objects.check_keys(&out.keys, start, end)?;
+            for r in start..end {
+                if t.is_null(r) || !t.value(r).is_finite() {
+                    return Err(StageError::Input(format!(
+                        "object '{id}': reading {} has no time t",
+                        r - start + 1
+                    )));
+                }
+                let x = t.value(r);
+                if r > start
+                    && let Some(&last) = out.t.last()
+                    && x < last
+                {
+                    return Err(StageError::Input(format!(
+                        "object '{id}': t goes back from {last} to {x} at reading {}; the panel \
+                         must be sorted by object and then t",
+                        r - start + 1
+                    )));
+                }
+                out.t.push(x);
+            }
+            for (k, text) in texts.iter().enumerate() {
+                let (Some(v), Series::Discrete(codes)) = (text, &mut out.series[k]) else {
+                    continue;
+                };
+                let (sensor, states) = (&mut self.sensors[k], &mut self.states[k]);
+                let Some(states) = states.as_mut() else { continue };
+                for r in start..end {
+                    if v.is_null(r) || v.value(r).is_empty() {
+                        codes.push(None);
+                        continue;
+                    }
+                    let value = v.value(r);
+                    let i = match (states.get(value), &mut sensor.kind) {
+                        (Some(&i), _) => i,
+                        (None, SensorKind::Discrete { states: seen }) if !self.declared[k] => {
+                            seen.push(value.to_string());
+                            let i = (seen.len() - 1) as u32;
+                            states.insert(value.to_string(), i);
+                            i
+                        }
+                        (None, _) => {
+                            return Err(StageError::Input(format!(
+                                "object '{id}': sensor '{}' holds '{value}', which is not one of \
+                                 its declared states",
+                                sensor.name
+                            )));
+                        }
+                    };
+                    codes.push(Some(i));
+                }
+            }
+            let split = match split {
+                None => None,
+                Some(s) => Some(Split::parse(s).ok_or_else(|| {
+                    StageError::Input(format!(
+                        "object '{id}': split is '{s}'; it must be train, test or null"
+                    ))
+                })?),
+            };
+            out.spans.push(PanelSpan { start, end, split });
+        }
+        Ok(())
     }
 }
 
@@ -390,15 +549,20 @@ impl Iterator for PanelObjects {
     type Item = Result<RecordedObject, StageError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let rows = match self.objects.next()? {
-            Ok(rows) => rows,
-            Err(e) => return Some(Err(e)),
-        };
-        let object = self.decode(rows);
-        if object.is_err() {
-            self.objects.failed = true;
+        loop {
+            if let Some((batch, next)) = self.current.as_mut()
+                && *next < batch.spans.len()
+            {
+                let object = batch.object(*next);
+                *next += 1;
+                return Some(Ok(object));
+            }
+            self.current = None;
+            match self.next_batch()? {
+                Ok(batch) => self.current = Some((batch, 0)),
+                Err(e) => return Some(Err(e)),
+            }
         }
-        Some(object)
     }
 }
 
