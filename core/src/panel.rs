@@ -58,13 +58,10 @@ impl ContentHasher {
         push_str(p, object.split.map_or("", Split::as_str));
         p.extend_from_slice(&(object.t.len() as u64).to_le_bytes());
         p.reserve(8 * object.t.len() * (1 + object.series.len()));
-        p.extend(object.t.iter().flat_map(|t| t.to_bits().to_le_bytes()));
+        push_words(p, object.t.iter().map(|t| t.to_bits()));
         for series in &object.series {
             match series {
-                Series::Continuous(v) => p.extend(v.iter().flat_map(|x| {
-                    let bits = if x.is_finite() { x.to_bits() } else { u64::MAX };
-                    bits.to_le_bytes()
-                })),
+                Series::Continuous(v) => push_words(p, v.iter().map(|&x| reading_bits(x))),
                 Series::Discrete(v) => {
                     p.extend(v.iter().flat_map(|x| x.map_or(u32::MAX, |i| i).to_le_bytes()))
                 }
@@ -105,7 +102,7 @@ impl ContentHasher {
             push_str(p, object.split.map_or("", Split::as_str));
             p.extend_from_slice(&(object.rows as u64).to_le_bytes());
             p.reserve(8 * object.rows * (1 + sensors));
-            p.extend(t.values()[start..end].iter().flat_map(|t| t.to_bits().to_le_bytes()));
+            push_words(p, t.values()[start..end].iter().map(|t| t.to_bits()));
             for (s, states) in self.states.iter().enumerate() {
                 let column = batch.column(KEY_COLUMNS.len() + s);
                 match states {
@@ -115,11 +112,15 @@ impl ContentHasher {
                             .ok_or_else(|| format!("sensor column {s} is not Float64"))?;
                         let values = &v.values()[start..end];
                         let nulls = v.nulls();
-                        p.extend(values.iter().enumerate().flat_map(|(i, x)| {
-                            let valid = nulls.is_none_or(|n| n.is_valid(start + i));
-                            let bits = if valid && x.is_finite() { x.to_bits() } else { u64::MAX };
-                            bits.to_le_bytes()
-                        }));
+                        match nulls {
+                            None => push_words(p, values.iter().map(|&x| reading_bits(x))),
+                            Some(n) => push_words(
+                                p,
+                                values.iter().enumerate().map(|(i, &x)| {
+                                    if n.is_valid(start + i) { reading_bits(x) } else { u64::MAX }
+                                }),
+                            ),
+                        }
                     }
                     Some(index) => {
                         let v = column
@@ -154,6 +155,21 @@ impl ContentHasher {
     pub fn finish(mut self) -> String {
         self.hasher.update(&self.pending);
         hex::encode(self.hasher.finalize())
+    }
+}
+
+/// A continuous reading's canonical bits: a missing (non-finite) one is `u64::MAX`.
+fn reading_bits(x: f64) -> u64 {
+    if x.is_finite() { x.to_bits() } else { u64::MAX }
+}
+
+/// Appends each word's 8 little-endian bytes: the buffer grown once, then filled, rather than
+/// appended to byte by byte.
+fn push_words(p: &mut Vec<u8>, words: impl ExactSizeIterator<Item = u64>) {
+    let at = p.len();
+    p.resize(at + 8 * words.len(), 0);
+    for (slot, word) in p[at..].chunks_exact_mut(8).zip(words) {
+        slot.copy_from_slice(&word.to_le_bytes());
     }
 }
 

@@ -40,6 +40,9 @@ pub(crate) struct ObjectRow {
 #[derive(Debug)]
 pub(crate) struct WrittenDataset {
     pub temp: NamedTempFile,
+    /// The temporary file, written but not yet synced to the disk: [`WrittenDataset::sync`]
+    /// does it (beside the catalog's inserts) before it is renamed into place.
+    pub unsynced: Option<File>,
     pub content_hash: String,
     pub file_sha256: String,
     pub file_bytes: u64,
@@ -55,6 +58,42 @@ impl WrittenDataset {
 
     pub(crate) fn max_length(&self) -> usize {
         self.objects.iter().map(|o| o.length).max().unwrap_or(0)
+    }
+
+    /// Starts syncing the file to the disk on a thread of its own (a tenth of an import's
+    /// time on this machine's disk: 25–35 ms for 60 MB), so that the catalog's rows are
+    /// inserted meanwhile; [`Syncing::wait`] before the rename.
+    pub(crate) fn sync(&mut self) -> Syncing {
+        let path = self.temp.path().to_path_buf();
+        let handle = self.unsynced.take().map(|file| {
+            std::thread::Builder::new().name("dataset-fsync".into()).spawn(move || file.sync_all())
+        });
+        Syncing { path, handle }
+    }
+}
+
+/// A file being synced to the disk ([`WrittenDataset::sync`]).
+#[derive(Debug)]
+pub(crate) struct Syncing {
+    path: PathBuf,
+    handle: Option<std::io::Result<std::thread::JoinHandle<std::io::Result<()>>>>,
+}
+
+impl Syncing {
+    /// Waits for the sync; its error names the file.
+    pub(crate) fn wait(self) -> Result<(), StoreError> {
+        let path = self.path;
+        match self.handle {
+            None => Ok(()),
+            Some(Err(source)) => Err(StoreError::Io { path, source }),
+            Some(Ok(handle)) => match handle.join() {
+                Ok(synced) => synced.map_err(|source| StoreError::Io { path, source }),
+                Err(_) => Err(StoreError::Io {
+                    path,
+                    source: std::io::Error::other("the thread syncing the file failed"),
+                }),
+            },
+        }
     }
 }
 
@@ -206,9 +245,9 @@ pub(crate) fn write_temp(
     let file = sink
         .into_inner()
         .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
-    file.sync_all().map_err(io(&temp_path))?;
     Ok(WrittenDataset {
         temp,
+        unsynced: Some(file),
         content_hash: tally.hasher.finish(),
         file_sha256: digest.sha256,
         file_bytes: digest.bytes,

@@ -356,10 +356,13 @@ impl Workspace {
         format: &str,
         origin: &str,
         sensors: &[SensorMeta],
-        written: WrittenDataset,
+        mut written: WrittenDataset,
         replace: bool,
     ) -> Result<Committed, StoreError> {
         let file = &format!("{DATASETS_DIR}/{name}-{}.parquet", &written.content_hash[..16]);
+        // The file reaches the disk while the catalog's rows are inserted, and before it is
+        // renamed into place.
+        let syncing = written.sync();
         let err = self.catalog_err();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
         let existing: Option<(String, String, String)> =
@@ -436,6 +439,7 @@ impl Workspace {
             }
             query.execute(&mut *tx).await.map_err(&err)?;
         }
+        syncing.wait()?;
         let final_path = self.root.join(file);
         written
             .temp
