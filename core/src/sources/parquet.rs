@@ -552,7 +552,8 @@ impl FastScan {
             let tr = t.value(r);
             match self.current.as_mut() {
                 Some(c) if c.id == id => {
-                    if c.label != label || c.split.as_deref() != split || !(tr > c.last_t) {
+                    // Times are finite (checked above): not increasing is `<=`.
+                    if c.label != label || c.split.as_deref() != split || tr <= c.last_t {
                         return false;
                     }
                     c.last_t = tr;
