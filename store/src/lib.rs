@@ -10,6 +10,7 @@ mod error;
 mod health;
 mod output_path;
 mod page_checksums;
+mod panel_reader;
 mod parallel_parquet;
 mod read_only_sql;
 mod runs;

@@ -230,6 +230,27 @@ impl CheckedFile {
         Ok(())
     }
 
+    /// The same file opened again, for a second reader on another thread: its own file handle
+    /// (a cloned handle shares the file position, and two threads seeking it would read each
+    /// other's bytes), the same checksums, its own record of the pages checked. A file that is
+    /// no longer the one first opened (another length) is refused as damaged.
+    pub(crate) fn reopen(&self) -> std::io::Result<CheckedFile> {
+        let file = File::open(&self.path)?;
+        if file.metadata()?.len() != self.len {
+            return Err(std::io::Error::other(damaged_message(
+                &self.path,
+                "it changed while it was being read",
+            )));
+        }
+        Ok(CheckedFile {
+            file,
+            path: self.path.clone(),
+            len: self.len,
+            blocks: self.blocks.clone(),
+            checked: self.blocks.iter().map(|_| AtomicBool::new(false)).collect(),
+        })
+    }
+
     /// Checks every page of the file (what `dfr doctor` does); returns how many were checked.
     pub fn check_all(&self) -> Result<usize> {
         self.check(0, self.len, None)?;

@@ -601,12 +601,19 @@ impl Workspace {
 }
 
 /// Streams a stored Parquet file (a dataset, a run's table) as Arrow record batches, checking
-/// each page's checksum as it is read (see [`crate::page_checksums`]).
+/// each page's checksum as it is read (see [`crate::page_checksums`]), its columns decoded on
+/// two threads a few batches ahead (see [`crate::panel_reader`]).
 pub fn open_panel_file(
     path: &Path,
 ) -> Result<Box<dyn arrow::array::RecordBatchReader + Send>, StoreError> {
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let (file, metadata) = crate::page_checksums::open_checked(path, Default::default())?;
+    // Its columns decoded on two threads where there are two cores (the same batches).
+    let file = match crate::panel_reader::read_in_two(file, &metadata, 8192) {
+        Ok(Ok(two)) => return Ok(Box::new(two)),
+        Ok(Err(file)) => file,
+        Err(e) => return Err(parquet_err(e)),
+    };
     let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::new_with_metadata(
         file, metadata,
     )

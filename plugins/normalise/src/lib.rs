@@ -464,13 +464,26 @@ struct Columns {
 
 impl Columns {
     fn new(sensors: usize) -> Self {
-        Columns {
+        let mut columns = Columns {
             object_id: StringBuilder::new(),
             label: StringBuilder::new(),
             split: StringBuilder::new(),
             t: Vec::new(),
             values: (0..sensors).map(|_| (Vec::new(), Vec::new())).collect(),
             rows: 0,
+        };
+        columns.reserve();
+        columns
+    }
+
+    /// Room for a batch's rows (a batch ends past [`BATCH_ROWS`] by at most one object; a
+    /// longer one grows the columns once more).
+    fn reserve(&mut self) {
+        let rows = BATCH_ROWS + BATCH_ROWS / 8;
+        self.t.reserve(rows);
+        for (values, valid) in &mut self.values {
+            values.reserve(rows);
+            valid.reserve(rows);
         }
     }
 
@@ -496,6 +509,7 @@ impl Columns {
             arrays.push(Arc::new(Float64Array::new(std::mem::take(values).into(), nulls)));
         }
         self.rows = 0;
+        self.reserve();
         RecordBatch::try_new(schema.clone(), arrays)
     }
 }

@@ -14,6 +14,7 @@
 //! Memory holds at most one input batch plus one object, whatever the number of objects.
 
 use std::collections::{HashMap, HashSet, VecDeque};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use arrow::array::{Array, AsArray, RecordBatch, StringArray};
 use arrow::compute::{cast, concat_batches};
@@ -146,8 +147,50 @@ pub struct ObjectReader {
     schema: SchemaRef,
     /// The batch being cut, its key columns as text, and its objects not yet handed out.
     current: Option<BatchObjects>,
-    seen: HashSet<String>,
+    seen: SeenIds,
     failed: bool,
+}
+
+/// The ids of the objects read so far (to refuse an object whose rows come back later). Ids
+/// are the reader's own data, not an adversary's: hashed with a fast multiplicative hash
+/// (FxHash's) rather than SipHash, which was most of the cost of remembering them.
+type SeenIds = HashSet<String, BuildHasherDefault<IdHasher>>;
+
+/// FxHash (rustc's): a word at a time, rotate, xor, multiply; finished with MurmurHash3's
+/// mixer so that the low bits (the hash table's bucket) depend on every byte.
+#[derive(Debug, Default, Clone, Copy)]
+pub(crate) struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        const K: u64 = 0x51_7c_c1_b7_27_22_0a_95;
+        let mut add = |word: u64| self.0 = (self.0.rotate_left(5) ^ word).wrapping_mul(K);
+        let mut chunks = bytes.chunks_exact(8);
+        for chunk in &mut chunks {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(chunk);
+            add(u64::from_le_bytes(word));
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
+            let mut word = [0u8; 8];
+            word[..rest.len()].copy_from_slice(rest);
+            add(u64::from_le_bytes(word) ^ ((rest.len() as u64) << 56));
+        }
+    }
+
+    fn write_u8(&mut self, i: u8) {
+        self.write(&[i]);
+    }
+
+    fn finish(&self) -> u64 {
+        let mut h = self.0;
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
+        h ^ (h >> 33)
+    }
 }
 
 /// A batch of whole objects, its key columns, and the row ranges of its objects not yet handed
@@ -174,7 +217,7 @@ impl KeyColumns {
         &self,
         start: usize,
         end: usize,
-        seen: &mut HashSet<String>,
+        seen: &mut SeenIds,
     ) -> Result<(&str, &str, Option<&str>), StageError> {
         let KeyColumns { ids, labels, splits } = self;
         if (start..end).any(|r| ids.is_null(r)) {
@@ -217,7 +260,7 @@ impl ObjectReader {
             whole: WholeObjects::new(input),
             schema,
             current: None,
-            seen: HashSet::new(),
+            seen: SeenIds::default(),
             failed: false,
         }
     }
