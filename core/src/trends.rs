@@ -430,6 +430,10 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         let lists = CompactValues::of(batch.column(5))?;
         let external = |e: S::Error| ArrowError::ExternalError(e.into());
         for r in 0..batch.num_rows() {
+            // A trend without steps is a pair without rows in the long layout: nothing to see.
+            if lists.trend(r).is_empty() {
+                continue;
+            }
             let id = ids.value(r);
             if self.current.as_ref().is_none_or(|c| c.id != id) {
                 self.end_object().map_err(external)?;
@@ -717,6 +721,39 @@ mod tests {
         let mut c = TrendCollector::new(0.0, Vec::new());
         let e = c.observe(&twice).expect_err("the same pair twice");
         assert!(e.to_string().contains("object 'object-0': pair s0,s1 has two"), "{e}");
+    }
+
+    #[test]
+    fn a_compact_batch_is_collected_as_its_long_rows_are() {
+        use std::sync::Arc;
+
+        use arrow::array::{ListArray, RecordBatch, StringArray};
+        use arrow::datatypes::Float64Type;
+        let text = |v: &[&str]| Arc::new(StringArray::from(v.to_vec())) as arrow::array::ArrayRef;
+        // o1 has a short trend with a missing value and an empty one; o2 and o3 only empty ones.
+        let values = ListArray::from_iter_primitive::<Float64Type, _, _>([
+            Some(vec![Some(0.1), None, Some(-0.7)]),
+            Some(vec![]),
+            Some(vec![Some(0.4)]),
+            Some(vec![]),
+            Some(vec![]),
+        ]);
+        let batch = RecordBatch::try_new(
+            dfr_plugin_sdk::compact_trends_schema(),
+            vec![
+                text(&["o1", "o1", "o1", "o2", "o3"]),
+                text(&["x", "x", "x", "y", "y"]),
+                Arc::new(StringArray::from(vec![None::<&str>; 5])),
+                text(&["p", "p", "q", "p", "p"]),
+                text(&["q", "r", "r", "q", "q"]),
+                Arc::new(values),
+            ],
+        )
+        .expect("a compact batch");
+        let long = dfr_plugin_sdk::compact_to_long(&batch).expect("long rows");
+        let (objects, classes) = collected(std::slice::from_ref(&batch));
+        assert_eq!(objects.len(), 2, "empty trends are no trends");
+        assert_eq!(format!("{:?}", (objects, classes)), format!("{:?}", collected(&[long])));
     }
 
     /// A sink that refuses everything.
