@@ -18,6 +18,7 @@
 //!
 //! Run: `cargo bench -p dfr-store --bench trend_queries`. Sizes can be changed for measuring the
 //! layout: `DFR_BENCH_OBJECTS` (150000), `DFR_BENCH_ROW_GROUP_ROWS`, `DFR_BENCH_PAGE_ROWS`,
+//! `DFR_BENCH_PEAK_PAGE_ROWS`,
 //! `DFR_BENCH_BUFFER_ROWS` (the writer's defaults), `DFR_BENCH_OTHER_RUNS` (100); and
 //! `DFR_BENCH_WORKSPACE=DIR` builds the workspace there (a new folder) and keeps it.
 
@@ -195,6 +196,7 @@ fn trend_queries(c: &mut Criterion) {
         buffer_rows: env("DFR_BENCH_BUFFER_ROWS", defaults.buffer_rows),
         row_group_rows: env("DFR_BENCH_ROW_GROUP_ROWS", defaults.row_group_rows),
         page_rows: env("DFR_BENCH_PAGE_ROWS", defaults.page_rows),
+        peak_page_rows: env("DFR_BENCH_PEAK_PAGE_ROWS", defaults.peak_page_rows),
     };
     let other_runs = env("DFR_BENCH_OTHER_RUNS", 100);
     // A temporary workspace, removed at the end; or DFR_BENCH_WORKSPACE, kept for inspection

@@ -48,7 +48,7 @@ use parquet::arrow::arrow_reader::{
     ArrowPredicate, ArrowPredicateFn, ArrowReaderMetadata, ArrowReaderOptions,
     ParquetRecordBatchReaderBuilder, RowFilter, RowSelection, RowSelector,
 };
-use parquet::basic::{Compression, Encoding, ZstdLevel};
+use parquet::basic::{Compression, ZstdLevel};
 use parquet::errors::ParquetError;
 use parquet::file::metadata::{KeyValue, PageIndexPolicy, ParquetMetaData, SortingColumn};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -112,20 +112,27 @@ fn local_peaks_type() -> DataType {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SummaryLayout {
     /// Rows buffered before they are sorted and written as row groups: the writer's memory
-    /// bound (about 50 bytes a row; two buffers live at once, one filling while the other is
+    /// bound (about 55 bytes a row; two buffers live at once, one filling while the other is
     /// encoded).
     pub buffer_rows: usize,
     /// Rows per row group of the file at most (the unit a `--pair` query prunes); every
     /// buffer's last row group may be shorter.
     pub row_group_rows: usize,
     /// Rows per data page (the unit the page index prunes within a row group, e.g. for
-    /// `--peak-at`).
+    /// `--pair` and `--class`).
     pub page_rows: usize,
+    /// Rows per data page of `peak_t`, the unit `--peak-at` prunes.
+    pub peak_page_rows: usize,
 }
 
 impl Default for SummaryLayout {
     fn default() -> Self {
-        SummaryLayout { buffer_rows: 4 * 131_072, row_group_rows: 131_072, page_rows: 4096 }
+        SummaryLayout {
+            buffer_rows: 1 << 20,
+            row_group_rows: 131_072,
+            page_rows: 4096,
+            peak_page_rows: 512,
+        }
     }
 }
 
@@ -446,10 +453,19 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
                 "a, b, peak_t (nulls last), class, object_id, within each row group".to_string(),
             ),
         ]));
+    // Finer pages for the column `--peak-at` prunes by: within a buffer's sorted rows, a pair's
+    // trends peaking at one t are a run of only about buffer_rows / (pairs × T) rows (1 700 for
+    // 12 sensors and T = 10), shorter than the other columns' pages. Its pages are small (a
+    // few hundred bytes: small integers in runs), so finer ones cost little.
+    builder = builder.set_column_data_page_row_count_limit(
+        ColumnPath::from("peak_t"),
+        layout.peak_page_rows.max(1),
+    );
+    // Sorted by pair first, an object's id repeats once per pair of a row group: a dictionary
+    // saved 2 % of the file and cost `--pair` queries a third more time (docs/trends.md).
+    builder = builder.set_column_dictionary_enabled(ColumnPath::from("object_id"), false);
     for column in ["peak_value", "mean", "std"] {
-        builder = builder
-            .set_column_dictionary_enabled(ColumnPath::from(column), false)
-            .set_column_encoding(ColumnPath::from(column), float_encoding());
+        builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
     // Page statistics (the column index, held in memory until the footer is written) only for
     // the columns queries prune by.
@@ -462,14 +478,6 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
         builder = builder.set_column_statistics_enabled(path, EnabledStatistics::Chunk);
     }
     builder.build()
-}
-
-/// The float columns' encoding (see docs/trends.md, "Choosing the sizes").
-fn float_encoding() -> Encoding {
-    match std::env::var("DFR_SUMMARIES_FLOAT_ENCODING").as_deref() {
-        Ok("byte_stream_split") => Encoding::BYTE_STREAM_SPLIT,
-        _ => Encoding::PLAIN,
-    }
 }
 
 /// What the writer hands its encoding thread.
@@ -558,6 +566,7 @@ impl SummaryWriter {
             buffer_rows: layout.buffer_rows.clamp(1, u32::MAX as usize / 2),
             row_group_rows: layout.row_group_rows.max(1),
             page_rows: layout.page_rows.max(1),
+            peak_page_rows: layout.peak_page_rows.max(1),
         };
         // No queue: a full buffer waits for the thread to finish the one before, so that two
         // buffers live at once.
@@ -1187,9 +1196,13 @@ fn with_max_abs(batch: &RecordBatch) -> Result<RecordBatch, ArrowError> {
     )
 }
 
-/// The ranks of the text values of one column across every batch of a query, in string order.
-#[derive(Debug, Default)]
-struct TextRanks(HashMap<String, u32>);
+/// The ranks of the text values of one column across every batch of a query, in string order,
+/// and those values, as the one dictionary the merged batches share.
+#[derive(Debug)]
+struct TextRanks {
+    ranks: HashMap<String, u32>,
+    values: ArrayRef,
+}
 
 impl TextRanks {
     fn of<'b>(texts: impl Iterator<Item = Text<'b>>) -> Self {
@@ -1203,12 +1216,15 @@ impl TextRanks {
         }
         values.sort_unstable();
         values.dedup();
-        TextRanks(values.into_iter().enumerate().map(|(i, v)| (v.to_string(), i as u32)).collect())
+        TextRanks {
+            ranks: values.iter().enumerate().map(|(i, v)| (v.to_string(), i as u32)).collect(),
+            values: Arc::new(values.into_iter().map(Some).collect::<StringArray>()),
+        }
     }
 
     /// The rank of every row of `text`.
     fn of_rows(&self, text: Text<'_>, rows: usize) -> Vec<u32> {
-        let rank = |v: &str| self.0.get(v).copied().unwrap_or(0);
+        let rank = |v: &str| self.ranks.get(v).copied().unwrap_or(0);
         match text {
             Text::Plain(values) => (0..rows).map(|r| rank(values.value(r))).collect(),
             Text::Dictionary(keys, values) => {
@@ -1218,6 +1234,17 @@ impl TextRanks {
                     .collect()
             }
         }
+    }
+
+    /// `ranks` (of a dictionary-encoded column's rows) as a column with the shared dictionary,
+    /// so that concatenating the merged pieces does not merge dictionaries.
+    fn recode(&self, ranks: &[u32]) -> Result<ArrayRef, ArrowError> {
+        let keys: arrow::array::Int32Array =
+            ranks.iter().map(|&r| r as i32).collect::<Vec<_>>().into();
+        Ok(Arc::new(arrow::array::DictionaryArray::<Int32Type>::try_new(
+            keys,
+            Arc::clone(&self.values),
+        )?))
     }
 }
 
@@ -1267,12 +1294,13 @@ fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowErro
     let ranks_a = TextRanks::of(columns.iter().map(|c| c.a));
     let ranks_b = TextRanks::of(columns.iter().map(|c| c.b));
     let ranks_class = TextRanks::of(columns.iter().map(|c| c.class));
-    let prefixes_of = |batch: &RecordBatch| -> Result<Vec<u128>, ArrowError> {
+    // Each row's key prefix, and the batch with `a`, `b` and `class` over shared dictionaries.
+    let keyed = |batch: &RecordBatch| -> Result<(Vec<u128>, RecordBatch), ArrowError> {
         let c = Columns::of(batch)?;
         let n = batch.num_rows();
         let (a, b) = (ranks_a.of_rows(c.a, n), ranks_b.of_rows(c.b, n));
         let class = ranks_class.of_rows(c.class, n);
-        Ok((0..n)
+        let prefixes = (0..n)
             .map(|r| {
                 let peak = if c.peak_t.is_null(r) {
                     u32::MAX
@@ -1284,7 +1312,18 @@ fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowErro
                     | (u128::from(peak) << 32)
                     | u128::from(class[r])
             })
-            .collect())
+            .collect();
+        let schema = batch.schema();
+        let mut columns = batch.columns().to_vec();
+        for (name, ranks, of) in
+            [("a", &a, &ranks_a), ("b", &b, &ranks_b), ("class", &class, &ranks_class)]
+        {
+            let Ok(i) = schema.index_of(name) else { continue };
+            if matches!(schema.field(i).data_type(), DataType::Dictionary(_, _)) {
+                columns[i] = of.recode(ranks)?;
+            }
+        }
+        Ok((prefixes, RecordBatch::try_new(schema, columns)?))
     };
     let schema = all[0].schema();
     drop(columns);
@@ -1294,13 +1333,16 @@ fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowErro
         let mut starts = Vec::with_capacity(batches.len());
         let mut ids = Vec::with_capacity(batches.len());
         let mut prefixes = Vec::new();
+        let mut recoded = Vec::with_capacity(batches.len());
         for batch in &batches {
             starts.push(prefixes.len());
-            prefixes.extend(prefixes_of(batch)?);
-            let id = arrow::compute::cast(column(batch, "object_id")?, &DataType::Utf8)?;
+            let (keys, batch) = keyed(batch)?;
+            prefixes.extend(keys);
+            let id = arrow::compute::cast(column(&batch, "object_id")?, &DataType::Utf8)?;
             ids.push(id.as_string::<i32>().clone());
+            recoded.push(batch);
         }
-        merging.push(Run { batches, ids, starts, prefixes, at: 0 });
+        merging.push(Run { batches: recoded, ids, starts, prefixes, at: 0 });
     }
     // The merged order as pieces: (run, first row, rows).
     let mut pieces: Vec<(usize, usize, usize)> = Vec::new();
@@ -1640,7 +1682,7 @@ mod tests {
     }
 
     const SMALL: SummaryLayout =
-        SummaryLayout { buffer_rows: 97, row_group_rows: 64, page_rows: 16 };
+        SummaryLayout { buffer_rows: 97, row_group_rows: 64, page_rows: 16, peak_page_rows: 16 };
 
     #[test]
     fn each_buffer_becomes_sorted_row_groups_and_queries_see_one_sorted_whole() {
@@ -1802,7 +1844,7 @@ mod tests {
 
     /// A layout whose buffers hold 150 objects: a row group holds about one pair of them.
     const QUERIED: SummaryLayout =
-        SummaryLayout { buffer_rows: 2250, row_group_rows: 128, page_rows: 16 };
+        SummaryLayout { buffer_rows: 2250, row_group_rows: 128, page_rows: 16, peak_page_rows: 8 };
 
     #[test]
     fn queries_read_only_the_row_groups_and_pages_that_can_match() {
