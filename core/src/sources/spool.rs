@@ -51,10 +51,10 @@ impl Spool {
         let name = display_name(input);
         let read_err = |source| SourceError::Io { path: name.clone(), source };
         let write_err = |source| SourceError::Io { path: dir.to_path_buf(), source };
-        let mut reader: Box<dyn Read> = if input == Path::new(STDIN) {
-            Box::new(std::io::stdin().lock())
+        let mut reader: Reader = if input == Path::new(STDIN) {
+            Reader::Stdin(std::io::stdin().lock())
         } else {
-            Box::new(File::open(input).map_err(read_err)?)
+            Reader::File(File::open(input).map_err(read_err)?)
         };
         let created = create_folders(dir).map_err(write_err)?;
         // Built before the copy so that the folders go again if anything below fails.
@@ -65,6 +65,24 @@ impl Spool {
             .suffix(".tmp")
             .tempfile_in(dir)
             .map_err(write_err)?;
+        // A regular file is copied by the kernel (`copy_file_range`), not through this
+        // process's memory (a profile of `dfr import` of a 67 MB Parquet file: the copy into
+        // and out of the buffer was a third of the importing thread's samples). Should it
+        // fail, the copy starts again through a buffer, whose errors say which side failed.
+        if let Some(file) = regular_file(input, &mut reader) {
+            match std::io::copy(file, temp.as_file_mut()) {
+                Ok(n) => {
+                    spool.bytes = n;
+                    return spool.finish(temp, write_err);
+                }
+                Err(_) => {
+                    use std::io::Seek;
+                    file.rewind().map_err(read_err)?;
+                    temp.as_file_mut().set_len(0).map_err(write_err)?;
+                    temp.as_file_mut().rewind().map_err(write_err)?;
+                }
+            }
+        }
         let mut buf = vec![0u8; CHUNK];
         loop {
             let n = match reader.read(&mut buf) {
@@ -76,16 +94,25 @@ impl Spool {
             temp.write_all(&buf[..n]).map_err(write_err)?;
             spool.bytes += n as u64;
         }
+        spool.finish(temp, write_err)
+    }
+
+    /// Ends the copy into `temp`: flushed, kept, refused when empty.
+    fn finish(
+        mut self,
+        mut temp: tempfile::NamedTempFile,
+        write_err: impl Fn(std::io::Error) -> SourceError,
+    ) -> Result<Spool, SourceError> {
         temp.flush().map_err(write_err)?;
-        spool.temp = Some(temp.into_temp_path());
+        self.temp = Some(temp.into_temp_path());
         crate::fault::point("import:spooled");
-        if spool.bytes == 0 {
+        if self.bytes == 0 {
             return Err(SourceError::invalid(
-                Location::file(&name),
+                Location::file(&self.name),
                 "the input is empty (0 bytes): there is nothing to import",
             ));
         }
-        Ok(spool)
+        Ok(self)
     }
 
     /// The copy, for the importers to read (as often as they need).
@@ -141,6 +168,31 @@ impl Drop for Spool {
                 break;
             }
         }
+    }
+}
+
+/// What a spool copies: standard input or a file.
+enum Reader {
+    Stdin(std::io::StdinLock<'static>),
+    File(File),
+}
+
+impl Read for Reader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Reader::Stdin(r) => r.read(buf),
+            Reader::File(f) => f.read(buf),
+        }
+    }
+}
+
+/// The input's file, when it is a regular one (not a pipe, a FIFO or a device).
+fn regular_file<'r>(input: &Path, reader: &'r mut Reader) -> Option<&'r mut File> {
+    match reader {
+        Reader::File(f) if input != Path::new(STDIN) && f.metadata().is_ok_and(|m| m.is_file()) => {
+            Some(f)
+        }
+        _ => None,
     }
 }
 
