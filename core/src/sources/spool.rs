@@ -66,9 +66,9 @@ impl Spool {
             .tempfile_in(dir)
             .map_err(write_err)?;
         // A regular file is copied by the kernel (`copy_file_range`), not through this
-        // process's memory (a profile of `dfr import` of a 67 MB Parquet file: the copy into
-        // and out of the buffer was a third of the importing thread's samples). Should it
-        // fail, the copy starts again through a buffer, whose errors say which side failed.
+        // process's memory (in a profile of `dfr import` of a 67 MB Parquet file, the copy
+        // through the buffer was the importing thread's largest item). Should it fail, the
+        // copy starts again through a buffer, whose errors say which side failed.
         if let Some(file) = regular_file(input, &mut reader) {
             match std::io::copy(file, temp.as_file_mut()) {
                 Ok(n) => {
