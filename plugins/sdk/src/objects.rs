@@ -821,6 +821,33 @@ mod tests {
         assert!(e.contains("object 'a': sensor 'g' holds 'ajar'"), "{e}");
     }
 
+    #[test]
+    fn objects_before_an_error_in_a_batch_come_first_whole_or_batched() {
+        let objects = vec![
+            object("a", vec![0.0, 1.0]),
+            object("b", vec![0.0, 2.0, 1.0]),
+            object("c", vec![0.0]),
+        ];
+        let reader = || panel_reader(vec![panel(&objects)]);
+        let mut one = PanelObjects::new(reader()).expect("a panel");
+        assert_eq!(one.next().expect("a").expect("a reads"), objects[0]);
+        let e = one.next().expect("b").expect_err("b goes back in t").to_string();
+        assert!(e.contains("object 'b': t goes back from 2 to 1 at reading 3"), "{e}");
+        assert!(one.next().is_none(), "the reader ends after an error");
+
+        let mut batched = PanelObjects::new(reader()).expect("a panel");
+        let batch = batched.next_batch().expect("a batch").expect("reads");
+        assert_eq!(batch.objects().len(), 1);
+        let a = batch.objects()[0];
+        assert_eq!((batch.id(&a), batch.label(&a), a.split), ("a", "lift", Some(Split::Test)));
+        assert_eq!(batch.t(&a), &[0.0, 1.0]);
+        assert_eq!(batch.continuous(0, &a), Some(&[0.0, 1.0][..]));
+        assert_eq!(batch.discrete(1, &a), Some(&[Some(1), None][..]));
+        assert_eq!(batch.object(0), objects[0]);
+        assert!(batched.next_batch().expect("the error").is_err());
+        assert!(batched.next_batch().is_none());
+    }
+
     /// A trends row: object, "a,b", t, value.
     type TrendRow<'a> = (&'a str, &'a str, i64, Option<f64>);
 
