@@ -45,6 +45,9 @@ Options = Optional[Mapping[str, Any]]
 #: The column holding object ids (the long layout of ``dfr import``).
 OBJECT_ID = "object_id"
 
+#: Rows of a row group in the trends files the workers write (pyarrow's default size).
+ROW_GROUP = 1 << 20
+
 #: The columns of the trends layout (docs/plugins.md) and their Arrow types, as the store
 #: keeps a run's trends.
 TRENDS_COLUMNS = (("object_id", "string"), ("label", "string"), ("split", "string"),
@@ -239,11 +242,21 @@ def _write_stream(stream: Any, target: str, storage_options: Options,
     rows = 0
 
     def write(sink: Any) -> None:
+        # Batches gathered into row groups of about ROW_GROUP rows: a row group per small
+        # batch would compress worse and grow the footer.
         nonlocal rows
+        pending: List[Any] = []
+        held = 0
         with pq.ParquetWriter(sink, reader.schema, compression="zstd") as writer:
             for batch in reader:
-                writer.write_batch(batch)
+                pending.append(batch)
+                held += batch.num_rows
                 rows += batch.num_rows
+                if held >= ROW_GROUP:
+                    writer.write_table(pa.Table.from_batches(pending, reader.schema))
+                    pending, held = [], 0
+            if pending:
+                writer.write_table(pa.Table.from_batches(pending, reader.schema))
 
     try:
         if not _is_url(target):
