@@ -199,6 +199,14 @@ pub(crate) fn write_temp(
                 }
                 progress(objects);
             }
+            if objects > 0 {
+                // A source hands over columns from its first call on, or never: objects after
+                // batches would be counted apart from them.
+                return Err(StoreError::Io {
+                    path: temp_path.clone(),
+                    source: std::io::Error::other("the source stopped handing over columns"),
+                });
+            }
             let tally = by_object.insert(Tally::new(ContentHasher::new(&sensors), object_count));
             while let Some(object) = source.next_object()? {
                 tally.hasher.update(&object);
