@@ -88,5 +88,38 @@ fn normalise(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, resample, normalise);
+/// The stage as the host runs it: fit on a stream of panel batches, then apply (every output
+/// batch read), the objects cut across input batches of 8192 rows as a Parquet reader's are.
+fn stage(c: &mut Criterion) {
+    use dfr_plugin_sdk::arrow::array::{RecordBatch, RecordBatchIterator};
+    use dfr_plugin_sdk::panel::PanelBatchBuilder;
+    let objects = objects();
+    let mut builder = PanelBatchBuilder::new(&sensors());
+    objects.iter().for_each(|o| builder.push(o));
+    let all = builder.finish();
+    let batches: Vec<RecordBatch> = (0..all.num_rows())
+        .step_by(8192)
+        .map(|at| all.slice(at, 8192.min(all.num_rows() - at)))
+        .collect();
+    let input = || {
+        Box::new(RecordBatchIterator::new(batches.clone().into_iter().map(Ok), all.schema()))
+            as dfr_plugin_sdk::BatchReader
+    };
+    let mut group = c.benchmark_group("stage");
+    group.throughput(Throughput::Elements(OBJECTS as u64));
+    group.bench_function(format!("fit+apply/pick/{OBJECTS}x{LENGTH}x12"), |b| {
+        b.iter(|| {
+            let params = json!({"timepoints": 10, "resample": "pick", "mode": "train"});
+            let mut n =
+                Normaliser::new(Params::of::<Normaliser>(params).expect("valid")).expect("valid");
+            n.fit(input()).expect("fits");
+            for batch in n.apply(input()).expect("applies") {
+                black_box(batch.expect("normalises"));
+            }
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, resample, normalise, stage);
 criterion_main!(benches);

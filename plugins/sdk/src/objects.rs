@@ -549,12 +549,20 @@ impl PanelObjects {
                 };
                 let (sensor, states) = (&mut self.sensors[k], &mut self.states[k]);
                 let Some(states) = states.as_mut() else { continue };
+                // Runs of one state are the rule: the last state read is tried first.
+                let mut last: Option<(&str, u32)> = None;
                 for r in start..end {
                     if v.is_null(r) || v.value(r).is_empty() {
                         codes.push(None);
                         continue;
                     }
                     let value = v.value(r);
+                    if let Some((text, i)) = last
+                        && text == value
+                    {
+                        codes.push(Some(i));
+                        continue;
+                    }
                     let i = match (states.get(value), &mut sensor.kind) {
                         (Some(&i), _) => i,
                         (None, SensorKind::Discrete { states: seen }) if !self.declared[k] => {
@@ -571,6 +579,7 @@ impl PanelObjects {
                             )));
                         }
                     };
+                    last = Some((value, i));
                     codes.push(Some(i));
                 }
             }
