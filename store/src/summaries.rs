@@ -128,7 +128,7 @@ pub struct SummaryLayout {
 impl Default for SummaryLayout {
     fn default() -> Self {
         SummaryLayout {
-            buffer_rows: 1 << 20,
+            buffer_rows: 1 << 19,
             row_group_rows: 131_072,
             page_rows: 4096,
             peak_page_rows: 512,
@@ -454,7 +454,7 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
             ),
         ]));
     // Finer pages for the column `--peak-at` prunes by: within a buffer's sorted rows, a pair's
-    // trends peaking at one t are a run of only about buffer_rows / (pairs × T) rows (1 700 for
+    // trends peaking at one t are a run of only about buffer_rows / (pairs × T) rows (880 for
     // 12 sensors and T = 10), shorter than the other columns' pages. Its pages are small (a
     // few hundred bytes: small integers in runs), so finer ones cost little.
     builder = builder.set_column_data_page_row_count_limit(
