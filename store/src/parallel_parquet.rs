@@ -104,6 +104,12 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
         if self.rows_in_group > 0 { self.close_row_group() } else { Ok(()) }
     }
 
+    /// Adds `kv` to the footer's key-value metadata (written by [`close`](Self::close)): for
+    /// what is known only once every row is written.
+    pub fn append_key_value_metadata(&mut self, kv: parquet::file::metadata::KeyValue) {
+        self.file.append_key_value_metadata(kv);
+    }
+
     fn encode(&mut self, batch: &RecordBatch) -> Result<()> {
         if self.columns.is_none() {
             self.columns = Some(self.factory.create_column_writers(self.row_group)?);

@@ -63,6 +63,31 @@ use crate::{ObjectTrendRow, ParallelParquetWriter, StoreError, TrendQuery};
 /// a, b, peak_t, class, object_id.
 const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
 
+/// The footer's key for how many row groups each sorted buffer (run) was written as, in order.
+const RUNS_KEY: &str = "dfr.runs";
+
+/// Each row group's sorted run, by index: from [`RUNS_KEY`] in files written since issue #17
+/// (each row group its own run if it is missing or does not add up); one run for the files
+/// written before, sorted as a whole (or, the earliest, not sorted, read in file order).
+fn runs_of(metadata: &ParquetMetaData) -> Vec<usize> {
+    let groups = metadata.num_row_groups();
+    let kv = metadata.file_metadata().key_value_metadata();
+    let value = |key: &str| {
+        kv.and_then(|kv| kv.iter().find(|e| e.key == key)).and_then(|e| e.value.as_deref())
+    };
+    if !value("dfr.sort").is_some_and(|s| s.contains("within each row group")) {
+        return vec![0; groups];
+    }
+    let counts: Option<Vec<usize>> =
+        value(RUNS_KEY).map(|v| v.split(',').filter_map(|c| c.trim().parse().ok()).collect());
+    match counts {
+        Some(counts) if counts.iter().sum::<usize>() == groups => {
+            counts.iter().enumerate().flat_map(|(run, &n)| std::iter::repeat_n(run, n)).collect()
+        }
+        _ => (0..groups).collect(),
+    }
+}
+
 /// The most rows a writer reserves room for up front (a layout may allow more).
 const MAX_RESERVED_ROWS: usize = 1 << 20;
 
@@ -510,10 +535,13 @@ fn encode(
         ParallelParquetWriter::try_new(file, summaries_file_schema(), final_properties(&layout))
             .map_err(parquet_err)?;
     let mut columns: Option<(Arc<NameSnapshot>, NameColumns)> = None;
+    let mut runs: Vec<usize> = Vec::new();
     for job in jobs {
         let (mut buffer, names) = match job {
             Job::Rows(buffer, names) => (buffer, names),
             Job::Finish => {
+                let runs: Vec<String> = runs.iter().map(usize::to_string).collect();
+                writer.append_key_value_metadata(KeyValue::new(RUNS_KEY.into(), runs.join(",")));
                 let (groups, digest) = writer.close().map_err(parquet_err)?;
                 temp.commit().map_err(io)?;
                 return Ok(Some((groups.len(), digest)));
@@ -524,6 +552,7 @@ fn encode(
         }
         let Some((_, named)) = columns.as_ref() else { continue };
         let order = buffer.order(named);
+        runs.push(order.len().div_ceil(layout.row_group_rows.max(1)));
         for rows in order.chunks(layout.row_group_rows.max(1)) {
             let batch = buffer.batch(rows, named).map_err(|e| arrow_error(path, e))?;
             writer.write(&batch).map_err(parquet_err)?;
@@ -1095,8 +1124,38 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
     let filter_columns: Vec<&str> = conditions(q).iter().map(|(c, _)| *c).collect();
     let strength_of = strength_column(&schema);
     let strongest: Strongest = Arc::new(Mutex::new(BinaryHeap::new()));
-    // One reader per row group, so that each group's rows come out as the sorted run it is.
-    let read_group = |(g, selection): &(usize, Option<RowSelection>)| {
+    // One reader per sorted run (a buffer's row groups), so that its rows come out sorted.
+    let run_of = runs_of(&parquet_meta);
+    let mut by_run: Vec<(Vec<usize>, Option<RowSelection>)> = Vec::new();
+    let mut last_run = None;
+    for (g, _) in &groups {
+        let run = run_of.get(*g).copied().unwrap_or(*g);
+        if last_run != Some(run) {
+            by_run.push((Vec::new(), None));
+            last_run = Some(run);
+        }
+        if let Some((kept, _)) = by_run.last_mut() {
+            kept.push(*g);
+        }
+    }
+    for (kept, selection) in &mut by_run {
+        let parts: Vec<Option<&RowSelection>> = kept
+            .iter()
+            .map(|g| groups.iter().find(|(x, _)| x == g).and_then(|(_, s)| s.as_ref()))
+            .collect();
+        if parts.iter().any(Option::is_some) {
+            let mut selectors: Vec<RowSelector> = Vec::new();
+            for (g, part) in kept.iter().zip(parts) {
+                match part {
+                    Some(s) => selectors.extend(Vec::<RowSelector>::from(s.clone())),
+                    None => selectors
+                        .push(RowSelector::select(parquet_meta.row_group(*g).num_rows() as usize)),
+                }
+            }
+            *selection = Some(RowSelection::from(selectors));
+        }
+    }
+    let read_group = |(g, selection): &(Vec<usize>, Option<RowSelection>)| {
         let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
         if !filter_columns.is_empty() {
             let projection =
@@ -1112,7 +1171,7 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
         let mut builder =
             ParquetRecordBatchReaderBuilder::new_with_metadata(file.clone(), metadata.clone())
                 .with_batch_size(QUERY_BATCH_ROWS)
-                .with_row_groups(vec![*g]);
+                .with_row_groups(g.clone());
         if let Some(selection) = selection {
             builder = builder.with_row_selection(selection.clone());
         }
@@ -1129,7 +1188,7 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
             .collect::<Result<Vec<RecordBatch>, StoreError>>()
     };
     let runs: Vec<Vec<RecordBatch>> =
-        groups.iter().map(read_group).collect::<Result<_, StoreError>>()?;
+        by_run.iter().map(read_group).collect::<Result<_, StoreError>>()?;
     scan.rows_matched = runs.iter().flatten().map(|b| b.num_rows() as u64).sum();
 
     let batches = match q.top {
@@ -1274,7 +1333,7 @@ impl Run {
     /// Where the rows with the key prefix of row `self.at` end.
     fn segment_end(&self) -> usize {
         let p = self.prefixes[self.at];
-        self.at + self.prefixes[self.at..].partition_point(|&x| x == p)
+        (self.at + self.prefixes[self.at..].partition_point(|&x| x == p)).max(self.at + 1)
     }
 }
 
