@@ -788,8 +788,8 @@ fn mine_into(
     let reader = chain.stream_tapped(0, tap, source)?;
     let schema = reader.schema();
     // Object summaries go to the sorted writer as each object completes (bounded memory: it
-    // spills sorted runs beside the file and merges them at the end).
-    // The sorted writer runs on a thread of its own, beside the collector's.
+    // sorts each buffer and writes it into the file as sorted row groups, on a thread of its
+    // own while the collector fills the next).
     let summaries = BackgroundSummaryWriter::create(&summaries_file)?;
     let started = Instant::now();
     let outcome = std::thread::scope(|scope| {
