@@ -28,7 +28,7 @@ use arrow::datatypes::{DataType, Field, Float64Type, Schema, SchemaRef};
 use arrow::error::ArrowError;
 use serde_json::json;
 
-use crate::metadata::{ParamSpec, ParamType, PluginMetadata, trends_schema};
+use crate::metadata::{ParamSpec, ParamType, PluginMetadata, trend_key_fields, trends_schema};
 use crate::stage::{BatchReader, Params, StageError};
 
 /// The parameter by which a miner offers the compact layout (choices `long`, `compact`).
@@ -122,14 +122,8 @@ pub fn values_type() -> DataType {
 /// The schema of a compact trends table: `object_id, label, split, a, b, values`, tagged
 /// `dfr.table = trends` and `dfr.layout = compact`.
 pub fn compact_trends_schema() -> SchemaRef {
-    let fields = vec![
-        Field::new("object_id", DataType::Utf8, false),
-        Field::new("label", DataType::Utf8, false),
-        Field::new("split", DataType::Utf8, true),
-        Field::new("a", DataType::Utf8, false),
-        Field::new("b", DataType::Utf8, false),
-        Field::new(VALUES_COLUMN, values_type(), false),
-    ];
+    let mut fields = trend_key_fields();
+    fields.push(Field::new(VALUES_COLUMN, values_type(), false));
     let metadata = std::collections::HashMap::from([
         ("dfr.table".to_string(), "trends".to_string()),
         ("dfr.layout".to_string(), "compact".to_string()),

@@ -177,18 +177,25 @@ pub fn features_schema(names: &[String]) -> arrow::datatypes::SchemaRef {
 /// layout").
 pub fn trends_schema() -> arrow::datatypes::SchemaRef {
     use arrow::datatypes::Field;
-    let fields = vec![
+    let mut fields = trend_key_fields();
+    fields.push(Field::new("t", DataType::Int64, false));
+    fields.push(Field::new("dfr", DataType::Float64, true));
+    let metadata =
+        std::collections::HashMap::from([("dfr.table".to_string(), "trends".to_string())]);
+    std::sync::Arc::new(Schema::new(fields).with_metadata(metadata))
+}
+
+/// The columns that say whose trend a row is, first in both trends layouts (long and compact):
+/// `object_id, label, split, a, b`.
+pub(crate) fn trend_key_fields() -> Vec<arrow::datatypes::Field> {
+    use arrow::datatypes::Field;
+    vec![
         Field::new("object_id", DataType::Utf8, false),
         Field::new("label", DataType::Utf8, false),
         Field::new("split", DataType::Utf8, true),
         Field::new("a", DataType::Utf8, false),
         Field::new("b", DataType::Utf8, false),
-        Field::new("t", DataType::Int64, false),
-        Field::new("dfr", DataType::Float64, true),
-    ];
-    let metadata =
-        std::collections::HashMap::from([("dfr.table".to_string(), "trends".to_string())]);
-    std::sync::Arc::new(Schema::new(fields).with_metadata(metadata))
+    ]
 }
 
 impl fmt::Display for TableKind {
