@@ -79,6 +79,29 @@ impl ClassTrendBuilder {
         }
     }
 
+    /// Adds one object's trend whose every value is present (`values[t − 1]`) and whose peak
+    /// t is already known: the collector's fast path, the same sums in the same order as
+    /// [`ClassTrendBuilder::add`].
+    #[inline]
+    fn add_present(&mut self, values: &[f64], peak_t: Option<usize>) {
+        let len = values.len();
+        if self.sums.len() < len {
+            self.sums.resize(len, 0.0);
+            self.counts.resize(len, 0);
+        }
+        for ((sum, count), &v) in self.sums.iter_mut().zip(self.counts.iter_mut()).zip(values) {
+            *sum += v;
+            *count += 1;
+        }
+        self.objects += 1;
+        if let Some(t) = peak_t {
+            if self.peaks_at.len() < t {
+                self.peaks_at.resize(t, 0);
+            }
+            self.peaks_at[t - 1] += 1;
+        }
+    }
+
     /// The class-level trend.
     pub fn finish(&self) -> ClassTrend {
         let mean: Vec<Option<f64>> = self
@@ -194,19 +217,39 @@ impl ObjectTrendSink for Vec<ObjectTrend> {
     }
 }
 
+/// Whether two short texts are equal: a byte loop the compiler inlines, rather than a call to
+/// `memcmp` for every row of a stream (names and ids are a few bytes; longer ones take `==`).
+#[inline]
+fn same_text(x: &[u8], y: &[u8]) -> bool {
+    if x.len() != y.len() {
+        return false;
+    }
+    if x.len() > 32 {
+        return x == y;
+    }
+    x.iter().zip(y).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
+}
+
 /// Dense ids (0, 1, …, in order of first appearance) for sensor pairs by name, looked up by
 /// `&str` without allocating. Streams name a pair on every row, so the common cases are fast.
+///
+/// Ids are given in order of first appearance, so the cycle in which a miner repeats its pairs
+/// (at every t, or object after object) is the ids 0, 1, 2, …: a row's pair is nearly always
+/// the id after the previous row's, or the previous row's again, checked by comparing the
+/// names rather than hashing them. The names are also kept end to end in id order
+/// ([`PairIndex::cycle_matches`]), so that a block of rows naming pairs `k, k + 1, …` is
+/// recognised by comparing its bytes once instead of row by row.
 #[derive(Debug, Default)]
 pub struct PairIndex {
     names: Vec<(String, String)>,
     ids: HashMap<String, HashMap<String, usize>>,
-    /// Pair ids in the order rows first presented them, and each id's place in that cycle: a
-    /// miner repeats its pairs in one order (at every t, or t after t for one pair), so a row's
-    /// pair is nearly always the previous row's or the next in the cycle, checked by comparing
-    /// the names rather than hashing them.
-    cycle: Vec<usize>,
-    place: Vec<usize>,
     last: usize,
+    /// The `a` names, then the `b` names, of ids 0, 1, … end to end, and where each ends
+    /// (`ends[0] = 0`, `ends[id + 1]` the end of `id`'s name).
+    a_bytes: Vec<u8>,
+    a_ends: Vec<usize>,
+    b_bytes: Vec<u8>,
+    b_ends: Vec<usize>,
 }
 
 impl PairIndex {
@@ -231,36 +274,77 @@ impl PairIndex {
         self.names.is_empty()
     }
 
+    #[inline]
     fn is(&self, id: usize, a: &str, b: &str) -> bool {
         let (x, y) = &self.names[id];
-        x == a && y == b
+        same_text(x.as_bytes(), a.as_bytes()) && same_text(y.as_bytes(), b.as_bytes())
     }
 
     /// The id of the pair (a, b), registering it when new.
+    #[inline]
     pub fn of(&mut self, a: &str, b: &str) -> usize {
-        if let Some(&id) = self.cycle.get(self.last) {
-            if self.is(id, a, b) {
-                return id;
-            }
-            let next = (self.last + 1) % self.cycle.len();
-            if self.is(self.cycle[next], a, b) {
+        let n = self.names.len();
+        if n > 0 {
+            let next = if self.last + 1 == n { 0 } else { self.last + 1 };
+            if self.is(next, a, b) {
                 self.last = next;
-                return self.cycle[next];
+                return next;
+            }
+            if self.is(self.last, a, b) {
+                return self.last;
             }
         }
+        self.of_slow(a, b)
+    }
+
+    /// [`PairIndex::of`] by hashing, registering the pair when new.
+    #[cold]
+    fn of_slow(&mut self, a: &str, b: &str) -> usize {
         let id = match self.ids.get(a).and_then(|partners| partners.get(b)) {
             Some(&id) => id,
             None => {
                 let id = self.names.len();
                 self.names.push((a.to_string(), b.to_string()));
                 self.ids.entry(a.to_string()).or_default().insert(b.to_string(), id);
-                self.place.push(self.cycle.len());
-                self.cycle.push(id);
+                if self.a_ends.is_empty() {
+                    self.a_ends.push(0);
+                    self.b_ends.push(0);
+                }
+                self.a_bytes.extend_from_slice(a.as_bytes());
+                self.a_ends.push(self.a_bytes.len());
+                self.b_bytes.extend_from_slice(b.as_bytes());
+                self.b_ends.push(self.b_bytes.len());
                 id
             }
         };
-        self.last = self.place[id];
+        self.last = id;
         id
+    }
+
+    /// Whether rows `start..end` of the text columns `a` and `b` name the pairs `first`,
+    /// `first + 1`, … in that order: the rows' bytes and lengths compared with the ids' names
+    /// in one pass, not row by row.
+    fn cycle_matches(
+        &self,
+        a: &arrow::array::StringArray,
+        b: &arrow::array::StringArray,
+        start: usize,
+        end: usize,
+        first: usize,
+    ) -> bool {
+        let len = end - start;
+        if first + len > self.names.len() {
+            return false;
+        }
+        let same = |column: &arrow::array::StringArray, bytes: &[u8], ends: &[usize]| {
+            let offsets = &column.value_offsets()[start..=end];
+            let ends = &ends[first..=first + len];
+            let (base, ours) = (offsets[0] as usize, ends[0]);
+            offsets.iter().zip(ends).all(|(&o, &e)| (o as usize).wrapping_sub(base) == e - ours)
+                && column.value_data().get(base..offsets[len] as usize)
+                    == bytes.get(ours..ends[len])
+        };
+        same(a, &self.a_bytes, &self.a_ends) && same(b, &self.b_bytes, &self.b_ends)
     }
 }
 
@@ -281,9 +365,10 @@ impl NameIndex {
     }
 
     /// The id of `name`, registering it when new.
+    #[inline]
     pub fn of(&mut self, name: &str) -> usize {
         if let Some(last) = self.last
-            && self.names[last] == name
+            && same_text(self.names[last].as_bytes(), name.as_bytes())
         {
             return last;
         }
@@ -336,6 +421,10 @@ pub struct TrendCollector<S> {
     present: Vec<usize>,
     handed: Vec<usize>,
     in_object: Vec<bool>,
+    /// `Some(k)` while the current object's compact rows have been exactly the pairs 0 … k − 1
+    /// in that order (the cycle's fast path, which marks nothing in `in_object`); `None` once
+    /// one of its rows went row by row.
+    on_cycle: Option<usize>,
     objects: u64,
     /// The summary being handed on (reused from trend to trend).
     summary: TrendSummary,
@@ -356,6 +445,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             present: Vec::new(),
             handed: Vec::new(),
             in_object: Vec::new(),
+            on_cycle: Some(0),
             objects: 0,
             summary: TrendSummary::default(),
             sink,
@@ -415,6 +505,15 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     /// A compact batch: each row is one (object, pair)'s whole trend, summarised and handed to
     /// the sink at once, in row order (the order the long path hands an object's pairs in: that
     /// of their first rows). A pair given twice for one object is an error naming them.
+    ///
+    /// The batch is read a run of rows of one object at a time. When the run's rows name the
+    /// pairs that follow on from the object's rows so far in the pairs' cycle (ids `k, k + 1,
+    /// …`; the stock miner writes every object's pairs in one order) and every trend in it has
+    /// steps, the run's `a` and `b` bytes are compared with the cycle's once
+    /// ([`PairIndex::cycle_matches`]) and its rows need no per-row lookup; trends without
+    /// missing values are summarised from their slice of the list
+    /// ([`TrendSummary::summarise_present`]). Anything else — another order, a pair not seen
+    /// before, a repeated pair, an empty trend — goes row by row, as before.
     fn observe_compact(
         &mut self,
         batch: &arrow::array::RecordBatch,
@@ -428,52 +527,145 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         };
         let (ids, labels, a, b) = (text(0)?, text(1)?, text(3)?, text(4)?);
         let lists = CompactValues::of(batch.column(5))?;
-        let external = |e: S::Error| ArrowError::ExternalError(e.into());
-        for r in 0..batch.num_rows() {
-            // A trend without steps is a pair without rows in the long layout: nothing to see.
-            if lists.trend(r).is_empty() {
-                continue;
+        let n = batch.num_rows();
+        let mut start = 0;
+        while start < n {
+            let id = ids.value(start).as_bytes();
+            let mut end = start + 1;
+            while end < n && same_text(ids.value(end).as_bytes(), id) {
+                end += 1;
             }
-            let id = ids.value(r);
-            if self.current.as_ref().is_none_or(|c| c.id != id) {
-                self.end_object().map_err(external)?;
-                let class = self.class_id(labels.value(r));
-                self.objects += 1;
-                self.current = Some(CurrentObject { id: id.to_string(), class });
+            self.observe_object_rows(&ids, &labels, &a, &b, &lists, start, end)?;
+            start = end;
+        }
+        Ok(())
+    }
+
+    /// Rows `start..end` of a compact batch, all of one object id: on the cycle's fast path when
+    /// they follow it, else row by row.
+    #[allow(clippy::too_many_arguments)]
+    fn observe_object_rows(
+        &mut self,
+        ids: &arrow::array::StringArray,
+        labels: &arrow::array::StringArray,
+        a: &arrow::array::StringArray,
+        b: &arrow::array::StringArray,
+        lists: &CompactValues,
+        start: usize,
+        end: usize,
+    ) -> Result<(), arrow::error::ArrowError> {
+        let external = |e: S::Error| arrow::error::ArrowError::ExternalError(e.into());
+        let fast = (start..end).all(|r| !lists.trend(r).is_empty()) && {
+            let continues = self.current.as_ref().is_some_and(|c| c.id == ids.value(start));
+            let next = if continues { self.on_cycle } else { Some(0) };
+            next.is_some_and(|k| self.pairs.cycle_matches(a, b, start, end, k))
+        };
+        if !fast {
+            for r in start..end {
+                self.observe_compact_row(ids, labels, a, b, lists, r)?;
             }
-            let pair = self.pairs.of(a.value(r), b.value(r));
-            if self.in_object.len() <= pair {
-                self.values.resize_with(pair + 1, Vec::new);
-                self.in_object.resize(pair + 1, false);
-            }
-            if self.in_object[pair] {
-                let (x, y) = self.pairs.names(pair);
-                return Err(ArrowError::InvalidArgumentError(format!(
-                    "object '{id}': pair {x},{y} has two compact trends rows"
-                )));
-            }
-            self.in_object[pair] = true;
-            self.handed.push(pair);
-            let Some(object) = &self.current else { continue };
+            return Ok(());
+        }
+        let id = ids.value(start);
+        if self.current.as_ref().is_none_or(|c| c.id != id) {
+            self.end_object().map_err(external)?;
+            let class = self.class_id(labels.value(start));
+            self.objects += 1;
+            self.current = Some(CurrentObject { id: id.to_string(), class });
+        }
+        let Some(object) = &self.current else { return Ok(()) };
+        let first = self.on_cycle.unwrap_or(0);
+        let pairs = first + (end - start);
+        self.on_cycle = Some(pairs);
+        let builders = &mut self.builders[object.class];
+        if builders.len() < pairs {
+            builders.resize_with(pairs, ClassTrendBuilder::new);
+        }
+        let class = &self.classes.names()[object.class];
+        for (r, pair) in (start..end).zip(first..) {
             let trend = lists.trend(r);
             let summary = &mut self.summary;
-            summary.summarise_by(trend.len(), |i| trend.get(i), self.local_threshold);
-            let builders = &mut self.builders[object.class];
-            if builders.len() <= pair {
-                builders.resize_with(pair + 1, ClassTrendBuilder::new);
+            match trend.present() {
+                Some(values) => {
+                    summary.summarise_present(values, self.local_threshold);
+                    builders[pair].add_present(values, summary.peak_t);
+                }
+                None => {
+                    summary.summarise_by(trend.len(), |i| trend.get(i), self.local_threshold);
+                    builders[pair].add_by(trend.len(), |i| trend.get(i), summary.peak_t);
+                }
             }
-            builders[pair].add_by(trend.len(), |i| trend.get(i), summary.peak_t);
             let (x, y) = &self.pairs.names[pair];
             self.sink
-                .accept(ObjectTrendRef {
-                    object_id: &object.id,
-                    class: &self.classes.names()[object.class],
-                    a: x,
-                    b: y,
-                    summary,
-                })
+                .accept(ObjectTrendRef { object_id: &object.id, class, a: x, b: y, summary })
                 .map_err(external)?;
         }
+        Ok(())
+    }
+
+    /// One compact row, looked up and checked on its own.
+    fn observe_compact_row(
+        &mut self,
+        ids: &arrow::array::StringArray,
+        labels: &arrow::array::StringArray,
+        a: &arrow::array::StringArray,
+        b: &arrow::array::StringArray,
+        lists: &CompactValues,
+        r: usize,
+    ) -> Result<(), arrow::error::ArrowError> {
+        use arrow::error::ArrowError;
+        let external = |e: S::Error| ArrowError::ExternalError(e.into());
+        // A trend without steps is a pair without rows in the long layout: nothing to see.
+        let trend = lists.trend(r);
+        if trend.is_empty() {
+            return Ok(());
+        }
+        let id = ids.value(r);
+        if self.current.as_ref().is_none_or(|c| c.id != id) {
+            self.end_object().map_err(external)?;
+            let class = self.class_id(labels.value(r));
+            self.objects += 1;
+            self.current = Some(CurrentObject { id: id.to_string(), class });
+        }
+        let pair = self.pairs.of(a.value(r), b.value(r));
+        if self.in_object.len() <= pair {
+            self.values.resize_with(pair + 1, Vec::new);
+            self.in_object.resize(pair + 1, false);
+        }
+        // The pairs handed on the cycle's fast path are marked now that a row of the object is
+        // not on it (the rest of the object goes row by row).
+        if let Some(k) = self.on_cycle.take() {
+            for p in 0..k {
+                self.in_object[p] = true;
+                self.handed.push(p);
+            }
+        }
+        if self.in_object[pair] {
+            let (x, y) = self.pairs.names(pair);
+            return Err(ArrowError::InvalidArgumentError(format!(
+                "object '{id}': pair {x},{y} has two compact trends rows"
+            )));
+        }
+        self.in_object[pair] = true;
+        self.handed.push(pair);
+        let Some(object) = &self.current else { return Ok(()) };
+        let summary = &mut self.summary;
+        summary.summarise_by(trend.len(), |i| trend.get(i), self.local_threshold);
+        let builders = &mut self.builders[object.class];
+        if builders.len() <= pair {
+            builders.resize_with(pair + 1, ClassTrendBuilder::new);
+        }
+        builders[pair].add_by(trend.len(), |i| trend.get(i), summary.peak_t);
+        let (x, y) = &self.pairs.names[pair];
+        self.sink
+            .accept(ObjectTrendRef {
+                object_id: &object.id,
+                class: &self.classes.names()[object.class],
+                a: x,
+                b: y,
+                summary,
+            })
+            .map_err(external)?;
         Ok(())
     }
 
@@ -492,6 +684,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
 
     /// Summarises the object that just completed and hands its summaries to the sink.
     fn end_object(&mut self) -> Result<(), S::Error> {
+        self.on_cycle = Some(0);
         let Some(object) = self.current.take() else { return Ok(()) };
         for &pair in &self.handed {
             self.in_object[pair] = false;
@@ -754,6 +947,127 @@ mod tests {
         let (objects, classes) = collected(std::slice::from_ref(&batch));
         assert_eq!(objects.len(), 2, "empty trends are no trends");
         assert_eq!(format!("{:?}", (objects, classes)), format!("{:?}", collected(&[long])));
+    }
+
+    /// One compact row: object, label, a, b and the trend's values.
+    type CompactRow<'a> = (&'a str, &'a str, &'a str, &'a str, Vec<Option<f64>>);
+
+    /// A compact trends batch of these rows (no split).
+    fn compact(rows: &[CompactRow<'_>]) -> arrow::array::RecordBatch {
+        use std::sync::Arc;
+
+        use arrow::array::{ListArray, RecordBatch, StringArray};
+        use arrow::datatypes::Float64Type;
+        let text = |column: usize| {
+            let values = rows.iter().map(|r| [r.0, r.1, r.2, r.3][column]);
+            Arc::new(StringArray::from(values.collect::<Vec<_>>())) as arrow::array::ArrayRef
+        };
+        let values = ListArray::from_iter_primitive::<Float64Type, _, _>(
+            rows.iter().map(|r| Some(r.4.clone())),
+        );
+        RecordBatch::try_new(
+            dfr_plugin_sdk::compact_trends_schema(),
+            vec![
+                text(0),
+                text(1),
+                Arc::new(StringArray::from(vec![None::<&str>; rows.len()])),
+                text(2),
+                text(3),
+                Arc::new(values),
+            ],
+        )
+        .expect("a compact batch")
+    }
+
+    /// The summaries and class trends of compact batches, and of the same batches as long rows:
+    /// the fast paths must give what the long path gives.
+    fn both_ways(batches: &[arrow::array::RecordBatch]) {
+        let long: Vec<_> = batches
+            .iter()
+            .map(|b| dfr_plugin_sdk::compact_to_long(b).expect("long rows"))
+            .collect();
+        let (objects, classes) = collected(batches);
+        let (long_objects, long_classes) = collected(&long);
+        assert_eq!(format!("{objects:?}"), format!("{long_objects:?}"));
+        assert_eq!(format!("{classes:?}"), format!("{long_classes:?}"));
+    }
+
+    #[test]
+    fn the_pairs_cycle_fast_path_gives_the_row_by_row_answer_wherever_the_cycle_breaks() {
+        let v = |x: f64| vec![Some(x), Some(-2.0 * x), Some(0.5 * x), Some(x * x)];
+        let gap = |x: f64| vec![Some(x), None, Some(0.5 * x)];
+        // The first object sets the cycle (p,q), (p,r), (q,r); the others follow it, leave a
+        // pair out, take them in another order, carry missing values or a shorter trend, and
+        // continue across batches at every point of the cycle.
+        let rows: Vec<CompactRow<'_>> = vec![
+            ("o1", "x", "p", "q", v(0.1)),
+            ("o1", "x", "p", "r", v(0.2)),
+            ("o1", "x", "q", "r", v(0.3)),
+            ("o2", "y", "p", "q", v(0.4)),
+            ("o2", "y", "p", "r", gap(0.5)),
+            ("o2", "y", "q", "r", v(0.6)),
+            ("o3", "x", "p", "q", v(0.7)),
+            ("o3", "x", "q", "r", v(0.8)),
+            ("o4", "x", "p", "r", v(0.9)),
+            ("o4", "x", "p", "q", v(1.0)),
+            ("o4", "x", "q", "r", v(1.1)),
+            ("o5", "y", "p", "q", vec![Some(0.3)]),
+            ("o5", "y", "p", "r", v(1.2)),
+            ("o5", "y", "q", "r", vec![]),
+            ("o6", "y", "p", "q", v(1.3)),
+            ("o6", "y", "p", "r", v(1.4)),
+            ("o6", "y", "q", "r", v(1.5)),
+            ("o7", "x", "p", "q", v(1.6)),
+            ("o7", "x", "p", "r", v(1.7)),
+            ("o7", "x", "q", "r", v(1.8)),
+        ];
+        for size in 1..=rows.len() {
+            let batches: Vec<_> = rows.chunks(size).map(compact).collect();
+            both_ways(&batches);
+        }
+        let (objects, _) = collected(&[compact(&rows)]);
+        assert_eq!(objects.len(), 19, "o3 has two pairs and o5's empty trend is none");
+        assert_eq!(objects[4].summary.peak_t, Some(1), "o2's trend with a gap");
+        assert_eq!(objects[4].summary.mean, Some(0.375), "o2's gap is left out");
+    }
+
+    #[test]
+    fn a_pair_repeated_after_the_cycles_fast_path_is_refused() {
+        let v = vec![Some(0.1), Some(0.2)];
+        let first: Vec<CompactRow<'_>> =
+            vec![("o1", "x", "p", "q", v.clone()), ("o1", "x", "p", "r", v.clone())];
+        // o2 follows the cycle in the first batch, then repeats (p,q) in the next.
+        let second: Vec<CompactRow<'_>> =
+            vec![("o2", "x", "p", "q", v.clone()), ("o2", "x", "p", "r", v.clone())];
+        let third: Vec<CompactRow<'_>> = vec![("o2", "x", "p", "q", v.clone())];
+        let mut c = TrendCollector::new(0.0, Vec::new());
+        c.observe(&compact(&first)).expect("o1");
+        c.observe(&compact(&second)).expect("o2 on the cycle");
+        let e = c.observe(&compact(&third)).expect_err("(p,q) twice for o2");
+        assert!(e.to_string().contains("object 'o2': pair p,q has two"), "{e}");
+        // Within one batch too, and for objects whose ids differ only in their last byte.
+        let mut c = TrendCollector::new(0.0, Vec::new());
+        let rows: Vec<CompactRow<'_>> = vec![
+            ("oa", "x", "p", "q", v.clone()),
+            ("oa", "x", "p", "r", v.clone()),
+            ("ob", "x", "p", "q", v.clone()),
+            ("ob", "x", "p", "r", v.clone()),
+            ("ob", "x", "p", "q", v.clone()),
+        ];
+        let e = c.observe(&compact(&rows)).expect_err("(p,q) twice for ob");
+        assert!(e.to_string().contains("object 'ob': pair p,q has two"), "{e}");
+        assert_eq!(c.sink.len(), 4, "oa and ob's first two rows were handed on");
+    }
+
+    #[test]
+    fn short_texts_compare_by_every_byte() {
+        assert!(same_text(b"object-17", b"object-17"));
+        assert!(!same_text(b"object-17", b"object-18"));
+        assert!(!same_text(b"object-1", b"object-17"));
+        assert!(same_text(b"", b""));
+        let long = "x".repeat(40);
+        assert!(same_text(long.as_bytes(), long.as_bytes()));
+        assert!(!same_text(long.as_bytes(), "y".repeat(40).as_bytes()));
     }
 
     /// A sink that refuses everything.

@@ -148,7 +148,7 @@ pub struct TrendValues<'a> {
     offset: usize,
 }
 
-impl TrendValues<'_> {
+impl<'a> TrendValues<'a> {
     /// How many steps the trend has.
     #[inline]
     pub fn len(&self) -> usize {
@@ -167,6 +167,16 @@ impl TrendValues<'_> {
         match self.nulls {
             Some(n) if n.is_null(self.offset + i) => None,
             _ => Some(self.values[i]),
+        }
+    }
+
+    /// The values at t = 1 … [`TrendValues::len`] as one slice when none of them is missing
+    /// (the common case, read without an `Option` per value), else `None`.
+    #[inline]
+    pub fn present(&self) -> Option<&'a [f64]> {
+        match self.nulls {
+            Some(n) if (0..self.values.len()).any(|i| n.is_null(self.offset + i)) => None,
+            _ => Some(self.values),
         }
     }
 }

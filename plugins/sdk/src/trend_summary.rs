@@ -81,6 +81,52 @@ impl TrendSummary {
         self.max_abs = peak.map(|(_, v)| v.abs());
         self.std = mean.map(|m| (sum_sq / n as f64 - m * m).max(0.0).sqrt());
     }
+
+    /// [`TrendSummary::summarise`] of a trend whose every value is present (`values[t − 1]`):
+    /// the collector's fast path for a compact row without nulls, one pass over a slice with
+    /// no `Option` per value. The same operations in the same order as
+    /// [`TrendSummary::summarise_by`], so the same bits (a unit test compares the two).
+    #[inline]
+    pub fn summarise_present(&mut self, values: &[f64], local_threshold: f64) {
+        self.local_peaks.clear();
+        let len = values.len();
+        let Some(&first) = values.first() else {
+            self.peak_t = None;
+            self.peak_value = None;
+            self.mean = None;
+            self.max_abs = None;
+            self.std = None;
+            return;
+        };
+        let (mut peak_i, mut peak_v, mut peak_m) = (0usize, first, first.abs());
+        let (mut sum, mut sum_sq) = (0.0, 0.0);
+        let mut left = f64::NAN; // |dFr| one step back (none at i = 0)
+        let mut here = peak_m;
+        for i in 0..len {
+            let v = values[i];
+            let right = if i + 1 < len { values[i + 1].abs() } else { f64::NAN };
+            if i > 0 && here > peak_m {
+                (peak_i, peak_v, peak_m) = (i, v, here);
+            }
+            sum += v;
+            sum_sq += v * v;
+            if here >= local_threshold
+                && (i == 0 || here > left)
+                && (i + 1 == len || here > right)
+                && len > 1
+            {
+                self.local_peaks.push(i + 1);
+            }
+            left = here;
+            here = right;
+        }
+        let mean = sum / len as f64;
+        self.peak_t = Some(peak_i + 1);
+        self.peak_value = Some(peak_v);
+        self.mean = Some(mean);
+        self.max_abs = Some(peak_v.abs());
+        self.std = Some((sum_sq / len as f64 - mean * mean).max(0.0).sqrt());
+    }
 }
 
 #[cfg(test)]
@@ -116,6 +162,38 @@ mod tests {
         assert_eq!(reused, TrendSummary::of(&second, 0.0));
         reused.summarise(&[None, None], 0.0);
         assert_eq!(reused, TrendSummary::default());
+    }
+
+    #[test]
+    fn a_trend_without_missing_values_summarises_the_same_bits_either_way() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let mut fast = TrendSummary::default();
+        for len in 0..14 {
+            for round in 0..300 {
+                // Ties (repeated magnitudes, a plateau, zeros) as well as random values.
+                let values: Vec<f64> = (0..len)
+                    .map(|i| match round % 4 {
+                        0 => next(),
+                        1 => [0.5, -0.5, 0.25, 0.5][i % 4],
+                        2 => 0.0,
+                        _ => (next() * 4.0).round() / 4.0,
+                    })
+                    .collect();
+                let wrapped: Vec<Option<f64>> = values.iter().map(|&v| Some(v)).collect();
+                for threshold in [0.0, 0.3, f64::INFINITY] {
+                    fast.summarise_present(&values, threshold);
+                    let want = TrendSummary::of(&wrapped, threshold);
+                    // Debug prints each f64 in its shortest round-trip form: same text, same bits.
+                    assert_eq!(format!("{fast:?}"), format!("{want:?}"), "{values:?}");
+                }
+            }
+        }
     }
 
     #[test]
