@@ -169,6 +169,9 @@ struct ChunkMiner {
     /// end of each name in those bytes, copied once per row of pairs.
     a_row: NameRow,
     b_row: NameRow,
+    /// The compact layout's `a` and `b` columns for this many objects (every object's rows are
+    /// the same row of pairs): built once, and sliced for each chunk instead of built again.
+    pair_columns: std::sync::Mutex<Option<(usize, StringArray, StringArray)>>,
 }
 
 /// The names of one row of pairs, ready to be copied into a string column.
@@ -232,8 +235,22 @@ impl StringColumn {
     }
 
     fn finish(self, nulls: Option<NullBuffer>) -> Result<StringArray, ArrowError> {
+        if let Some(n) = &nulls
+            && n.len() + 1 != self.offsets.len()
+        {
+            return Err(ArrowError::InvalidArgumentError(format!(
+                "a text column of {} rows has {} null flags",
+                self.offsets.len() - 1,
+                n.len()
+            )));
+        }
         let offsets = OffsetBuffer::new(ScalarBuffer::from(self.offsets));
-        StringArray::try_new(offsets, Buffer::from_vec(self.bytes), nulls)
+        // SAFETY: every value was appended whole from a `&str` (`repeat`, `row`), so the bytes
+        // are valid UTF-8 and every offset is at a value's boundary; the offsets start at 0
+        // and never decrease (`end` refused a column past i32::MAX bytes), and the nulls, if
+        // any, are one per row (checked above). Validating it all again was a pass over every
+        // byte of every batch.
+        Ok(unsafe { StringArray::new_unchecked(offsets, Buffer::from_vec(self.bytes), nulls) })
     }
 }
 
@@ -285,6 +302,16 @@ fn object_readings(
 }
 
 /// The values of a trends table: a missing one (NaN: a reading either side missing) is null,
+/// never NaN (its slot holds 0). `all_finite`, when the caller already knows every value is
+/// finite, skips the pass that looks for them.
+fn values_array_of(values: Vec<f64>, all_finite: bool) -> Float64Array {
+    if all_finite {
+        return Float64Array::new(ScalarBuffer::from(values), None);
+    }
+    values_array(values)
+}
+
+/// The values of a trends table: a missing one (NaN: a reading either side missing) is null,
 /// never NaN (its slot holds 0).
 fn values_array(mut values: Vec<f64>) -> Float64Array {
     let valid = BooleanBuffer::from_iter(values.iter().map(|x| x.is_finite()));
@@ -303,7 +330,35 @@ impl ChunkMiner {
             TrendsLayout::Long => trends_schema(),
             TrendsLayout::Compact => compact_trends_schema(),
         };
-        ChunkMiner { names, pairs, epsilon, layout, schema, a_row, b_row }
+        let pair_columns = std::sync::Mutex::new(None);
+        ChunkMiner { names, pairs, epsilon, layout, schema, a_row, b_row, pair_columns }
+    }
+
+    /// The compact layout's `a` and `b` columns for `objects` objects: slices of the columns
+    /// built once for the most objects a chunk has had (zero-copy), built anew only when a
+    /// chunk has more.
+    fn pair_columns(&self, objects: usize) -> Result<(StringArray, StringArray), ArrowError> {
+        let rows = objects * self.pairs.len();
+        if let Ok(cached) = self.pair_columns.lock()
+            && let Some((n, a, b)) = cached.as_ref()
+            && *n >= objects
+        {
+            return Ok((a.slice(0, rows), b.slice(0, rows)));
+        }
+        let column = |row: &NameRow| -> Result<StringArray, ArrowError> {
+            let mut c = StringColumn::with_capacity(rows, row.bytes.len() * objects);
+            for _ in 0..objects {
+                c.row(row)?;
+            }
+            c.finish(None)
+        };
+        let (a, b) = (column(&self.a_row)?, column(&self.b_row)?);
+        if let Ok(mut cached) = self.pair_columns.lock()
+            && cached.as_ref().is_none_or(|(n, _, _)| *n < objects)
+        {
+            *cached = Some((objects, a.clone(), b.clone()));
+        }
+        Ok((a, b))
     }
 
     /// Mines the objects at `ranges` (row ranges of one object each) into their rows of the
@@ -337,11 +392,11 @@ impl ChunkMiner {
         let mut label = StringColumn::with_capacity(rows, text_of(&cols.labels));
         let mut split = StringColumn::with_capacity(rows, rows * 5);
         let mut split_valid = BooleanBufferBuilder::new(rows);
-        let mut a = StringColumn::with_capacity(rows, self.a_row.bytes.len() * mined.len());
-        let mut b = StringColumn::with_capacity(rows, self.b_row.bytes.len() * mined.len());
+        let (a, b) = self.pair_columns(mined.len())?;
         let mut offsets: Vec<i32> = Vec::with_capacity(rows + 1);
         offsets.push(0);
         let mut values = vec![0.0f64; total];
+        let mut all_finite = true;
         let all = self.pairs.is_all(v);
         let mut scratch = ObjectScratch::default();
         let (mut readings, mut sweep) = (Vec::new(), Vec::new());
@@ -360,11 +415,15 @@ impl ChunkMiner {
                 &mut scratch,
                 &mut sweep,
             );
+            let mut finite = true;
             for (pair, trend) in values[at..at + n].chunks_exact_mut(steps).enumerate() {
                 for (t, x) in trend.iter_mut().enumerate() {
-                    *x = sweep[t * p + pair];
+                    let value = sweep[t * p + pair];
+                    finite &= value.is_finite();
+                    *x = value;
                 }
             }
+            all_finite &= finite;
             at += n;
             let step = i32::try_from(steps).map_err(|_| {
                 ArrowError::InvalidArgumentError("an object has over 2^31 time points".into())
@@ -384,15 +443,13 @@ impl ChunkMiner {
                 split.repeat(cols.splits.value(start), p)?;
                 split_valid.append_n(p, true);
             }
-            a.row(&self.a_row)?;
-            b.row(&self.b_row)?;
         }
         let split_nulls =
             Some(NullBuffer::new(split_valid.finish())).filter(|n| n.null_count() > 0);
         let list = ListArray::try_new(
             Arc::new(Field::new_list_field(DataType::Float64, true)),
             OffsetBuffer::new(ScalarBuffer::from(offsets)),
-            Arc::new(values_array(values)),
+            Arc::new(values_array_of(values, all_finite)),
             None,
         )?;
         RecordBatch::try_new(
@@ -401,8 +458,8 @@ impl ChunkMiner {
                 Arc::new(id.finish(None)?),
                 Arc::new(label.finish(None)?),
                 Arc::new(split.finish(split_nulls)?),
-                Arc::new(a.finish(None)?),
-                Arc::new(b.finish(None)?),
+                Arc::new(a),
+                Arc::new(b),
                 Arc::new(list),
             ],
         )
@@ -741,6 +798,34 @@ mod tests {
                 let back = dfr_plugin_sdk::compact_to_long(c).expect("converts");
                 assert_eq!(rows(std::slice::from_ref(&back)), rows(std::slice::from_ref(l)));
             }
+        }
+    }
+
+    #[test]
+    fn the_compact_pair_columns_are_shared_between_chunks_and_grow_with_them() {
+        // A batch of 3 objects, then one of 600 (chunks of 220, 220, 160): the pair columns are
+        // built for 3 objects, built again for 220 and sliced for 160, and every batch still
+        // converts back to the long layout's rows.
+        let small = panel(&[10, 4, 10], 12);
+        let big = panel(&vec![10; 600], 12);
+        let run = |layout: &str| {
+            let mut miner = DfrMiner::new(
+                Params::of::<DfrMiner>(json!({"layout": layout})).expect("valid parameters"),
+            )
+            .expect("valid parameters");
+            let schema = small.schema();
+            let input: BatchReader =
+                Box::new(RecordBatchIterator::new([Ok(small.clone()), Ok(big.clone())], schema));
+            let out: Vec<RecordBatch> =
+                miner.apply(input).expect("a panel").collect::<Result<_, _>>().expect("mined");
+            out
+        };
+        let (long, compact) = (run("long"), run("compact"));
+        assert_eq!(compact.len(), long.len());
+        assert!(compact.len() >= 4, "{} batches", compact.len());
+        for (c, l) in compact.iter().zip(&long) {
+            let back = dfr_plugin_sdk::compact_to_long(c).expect("converts");
+            assert_eq!(rows(std::slice::from_ref(&back)), rows(std::slice::from_ref(l)));
         }
     }
 
