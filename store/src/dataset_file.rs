@@ -12,7 +12,7 @@ use arrow::array::RecordBatch;
 use dfr_core::panel::{ContentHasher, PanelBatchBuilder};
 use dfr_core::sources::PanelRows;
 use dfr_core::{PanelSource, Split};
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 use tempfile::NamedTempFile;
@@ -137,9 +137,17 @@ pub(crate) fn write_temp(
         .set_created_by(format!("dfr {}", env!("CARGO_PKG_VERSION")));
     // A continuous sensor's readings rarely repeat: a dictionary of them grows to its size
     // limit and is thrown away, page after page (a fifth of an import's encoding time).
-    // Ids, labels, splits, times and states repeat, and keep theirs.
+    // Ids, labels, splits, times and states repeat, and keep theirs. The readings are stored
+    // BYTE_STREAM_SPLIT (the k-th bytes of all values together, then zstd): the sign and
+    // exponent bytes of sensor values compress well apart from the mantissas, and zstd gives
+    // up quickly on the noisy ones. On the import benchmark's random walks the file is 16 %
+    // smaller (49.3 MB, not 58.9 MB) and the encoding cheaper than plain zstd; a Parquet
+    // reader reads the encoding (parquet-rs, pyarrow and polars checked).
     for sensor in sensors.iter().filter(|s| s.kind.states().is_none()) {
-        props = props.set_column_dictionary_enabled(ColumnPath::from(sensor.name.as_str()), false);
+        let column = ColumnPath::from(sensor.name.as_str());
+        props = props
+            .set_column_dictionary_enabled(column.clone(), false)
+            .set_column_encoding(column, Encoding::BYTE_STREAM_SPLIT);
     }
     let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
@@ -176,6 +184,7 @@ pub(crate) fn write_temp(
                         tally.count(object.id, object.label, object.split, object.rows);
                     }
                 }
+                tally.find_repeated();
                 Ok::<_, std::io::Error>(tally)
             })
             .map_err(io(&temp_path));
@@ -223,6 +232,7 @@ pub(crate) fn write_temp(
                 // As above: a refused batch means the writer's result holds the error.
                 let _ = batches.send(builder.finish());
             }
+            tally.find_repeated();
             Ok(())
         })();
         drop(batches);
@@ -250,6 +260,14 @@ pub(crate) fn write_temp(
         Some(Err(source)) => return Err(StoreError::Io { path: temp_path.clone(), source }),
         None => return Err(thread_failed("hasher")),
     };
+    // Object ids are unique within a dataset: the importers check it as they validate, and
+    // this holds it for every source (the catalog keeps no index of them: migration 6).
+    if let Some(id) = &tally.repeated {
+        return Err(StoreError::Source(dfr_core::SourceError::invalid(
+            dfr_core::Location::file(source.origin()),
+            format!("object '{id}' appears twice; object ids must be unique in a dataset"),
+        )));
+    }
     let file = sink
         .into_inner()
         .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
@@ -272,6 +290,8 @@ struct Tally {
     objects: Vec<ObjectRow>,
     readings: u64,
     classes: BTreeMap<String, usize>,
+    /// An object id that two objects have ([`Tally::find_repeated`]).
+    repeated: Option<String>,
 }
 
 impl Tally {
@@ -281,7 +301,20 @@ impl Tally {
             objects: Vec::with_capacity(objects),
             readings: 0,
             classes: BTreeMap::new(),
+            repeated: None,
         }
+    }
+
+    /// Notes the first object id (in file order) that an earlier object has too, if any:
+    /// taken where the tally was kept (the hasher thread, for a source of columns).
+    fn find_repeated(&mut self) {
+        let mut seen = std::collections::HashSet::with_capacity(self.objects.len());
+        self.repeated = self
+            .objects
+            .iter()
+            .map(|o| o.id.as_str())
+            .find(|id| !seen.insert(*id))
+            .map(str::to_string);
     }
 
     /// Counts one object (its hash is the caller's to take).
@@ -302,4 +335,65 @@ pub(crate) fn sync_dir(dir: &Path) -> Result<(), StoreError> {
     File::open(dir)
         .and_then(|d| d.sync_all())
         .map_err(|source| StoreError::Io { path: dir.to_path_buf(), source })
+}
+
+#[cfg(test)]
+mod tests {
+    use dfr_core::panel::{RecordedObject, Series};
+    use dfr_core::{SensorMeta, SourceError};
+
+    use super::*;
+
+    /// A source of the objects it is given, in order: one that breaks the importers' rules.
+    struct Objects {
+        sensors: Vec<SensorMeta>,
+        objects: std::vec::IntoIter<RecordedObject>,
+    }
+
+    impl PanelSource for Objects {
+        fn sensors(&self) -> &[SensorMeta] {
+            &self.sensors
+        }
+        fn object_count(&self) -> Option<usize> {
+            None
+        }
+        fn next_object(&mut self) -> Result<Option<RecordedObject>, SourceError> {
+            Ok(self.objects.next())
+        }
+        fn origin(&self) -> String {
+            "test objects".into()
+        }
+    }
+
+    fn object(id: &str) -> RecordedObject {
+        RecordedObject {
+            id: id.into(),
+            label: "c".into(),
+            split: None,
+            t: vec![0.0, 1.0],
+            series: vec![Series::Continuous(vec![1.0, 2.0])],
+        }
+    }
+
+    /// The catalog keeps no index of object ids (migration 6), so the store itself refuses a
+    /// source whose objects repeat an id, naming it, and leaves no file behind.
+    #[test]
+    fn a_repeated_object_id_is_refused_whatever_the_source() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let objects = vec![object("a"), object("b"), object("a")];
+        let mut source =
+            Objects { sensors: vec![SensorMeta::continuous("v")], objects: objects.into_iter() };
+        let e = write_temp(dir.path(), &mut source, &mut |_| {}).expect_err("refused");
+        let message = e.to_string();
+        assert!(message.contains("object 'a' appears twice"), "{message}");
+        assert!(message.contains("test objects"), "{message}");
+        assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 0, "no file is left");
+
+        let mut source = Objects {
+            sensors: vec![SensorMeta::continuous("v")],
+            objects: vec![object("a"), object("b")].into_iter(),
+        };
+        let written = write_temp(dir.path(), &mut source, &mut |_| {}).expect("unique ids");
+        assert_eq!(written.objects.len(), 2);
+    }
 }

@@ -33,20 +33,32 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
     (3, "trends", include_str!("../migrations/0003_trends.sql")),
     (4, "run owner", include_str!("../migrations/0004_run_owner.sql")),
     (5, "run files", include_str!("../migrations/0005_run_files.sql")),
+    (6, "objects by position", include_str!("../migrations/0006_objects_by_position.sql")),
 ];
 
 /// The migrator over [`MIGRATIONS`], built once (sqlx hashes each script for its checksum).
-static MIGRATOR: LazyLock<Migrator> = LazyLock::new(|| Migrator {
-    migrations: MIGRATIONS
-        .iter()
-        .map(|&(version, description, sql)| {
-            // As sqlx's folder reader: a script opting out of the transaction says so first.
-            let no_tx = sql.starts_with("-- no-transaction");
-            Migration::new(version, description.into(), MigrationType::Simple, sql.into(), no_tx)
-        })
-        .collect(),
-    ..Migrator::DEFAULT
-});
+static MIGRATOR: LazyLock<Migrator> = LazyLock::new(|| migrator(MIGRATIONS));
+
+/// A migrator over `migrations` (the tests build an older catalog with the first few).
+fn migrator(migrations: &[(i64, &'static str, &'static str)]) -> Migrator {
+    Migrator {
+        migrations: migrations
+            .iter()
+            .map(|&(version, description, sql)| {
+                // As sqlx's folder reader: a script opting out of the transaction says so first.
+                let no_tx = sql.starts_with("-- no-transaction");
+                Migration::new(
+                    version,
+                    description.into(),
+                    MigrationType::Simple,
+                    sql.into(),
+                    no_tx,
+                )
+            })
+            .collect(),
+        ..Migrator::DEFAULT
+    }
+}
 
 /// One row of `dfr datasets`.
 #[derive(Debug, Clone, Serialize)]
@@ -189,8 +201,16 @@ impl Workspace {
                 }
                 Err(e) => return Err(e),
                 Ok(ws) => {
-                    // Whatever a killed process left is cleaned up by the next one to open.
-                    let recovered = ws.recover().await?;
+                    // Whatever a killed process left is cleaned up by the next one to open. A
+                    // catalog too damaged even to list its runs is said to be damaged, as the
+                    // first write's check would say (nothing was written to it).
+                    let recovered = match ws.recover().await {
+                        Err(StoreError::Catalog { path, source }) if is_corrupt(&source) => {
+                            let detail = source.to_string();
+                            return Err(StoreError::CatalogDamaged { path, detail });
+                        }
+                        recovered => recovered?,
+                    };
                     for id in &recovered.interrupted_runs {
                         tracing::info!(
                             "run {id} was interrupted (its process ended): marked failed"
@@ -623,6 +643,15 @@ pub fn open_panel_file(
     Ok(Box::new(reader))
 }
 
+/// Whether SQLite found the catalog's file damaged (`SQLITE_CORRUPT`, `SQLITE_NOTADB`, or one
+/// of their extended codes).
+fn is_corrupt(error: &sqlx::Error) -> bool {
+    let sqlx::Error::Database(e) = error else { return false };
+    e.code()
+        .and_then(|code| code.parse::<i64>().ok())
+        .is_some_and(|code| matches!(code & 0xff, 11 | 26))
+}
+
 const SUMMARY_SELECT: &str = "SELECT name, objects, sensors, classes, min_length, max_length, \
      readings, content_hash, origin, format, file, imported_at FROM datasets";
 
@@ -714,6 +743,108 @@ mod tests {
         assert!(!embedded.is_empty());
         assert_eq!(embedded, from_folder);
         assert!(MIGRATOR.iter().all(|m| m.migration_type == MigrationType::Simple));
+    }
+
+    /// A catalog made before migration 6 (the `objects` table with its rowid and three
+    /// indexes) is migrated when opened: the same rows, now in a WITHOUT ROWID table keyed by
+    /// (dataset_id, position) with no other index, read back alike and still cascading.
+    #[tokio::test]
+    async fn a_catalog_from_before_migration_6_keeps_its_objects() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let root = dir.path().join("ws");
+        std::fs::create_dir_all(root.join(DATASETS_DIR)).expect("folders");
+        let old = MIGRATIONS.iter().copied().filter(|m| m.0 <= 5).collect::<Vec<_>>();
+        let options = SqliteConnectOptions::from_str("sqlite:")
+            .expect("options")
+            .filename(root.join(CATALOG_FILE))
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .foreign_keys(true);
+        let pool = SqlitePool::connect_with(options).await.expect("an old catalog");
+        migrator(&old).run(&pool).await.expect("migrations 1-5");
+        let before: String =
+            sqlx::query_scalar("SELECT sql FROM sqlite_master WHERE name = 'objects'")
+                .fetch_one(&pool)
+                .await
+                .expect("the old table");
+        assert!(!before.contains("WITHOUT ROWID"), "{before}");
+        for (id, name) in [(1, "a"), (2, "b")] {
+            sqlx::query(
+                "INSERT INTO datasets (id, name, content_hash, file, file_sha256, file_bytes, \
+                 origin, format, objects, sensors, classes, readings, min_length, max_length) \
+                 VALUES (?, ?, 'h', ?, 's', 1, 'o', 'csv', 3, 1, 2, 6, 1, 3)",
+            )
+            .bind(id)
+            .bind(name)
+            .bind(format!("datasets/{name}.parquet"))
+            .execute(&pool)
+            .await
+            .expect("a dataset row");
+            // Inserted out of key order, as nothing in version 1 required.
+            for (position, object, label, split) in
+                [(2, "z", "y", None), (0, "x", "y", Some("train")), (1, "w", "q", Some("test"))]
+            {
+                sqlx::query("INSERT INTO objects VALUES (?, ?, ?, ?, ?, ?)")
+                    .bind(id)
+                    .bind(position)
+                    .bind(format!("{name}{object}"))
+                    .bind(label)
+                    .bind(split)
+                    .bind(position + 1)
+                    .execute(&pool)
+                    .await
+                    .expect("an object row");
+            }
+        }
+        let dump = "SELECT dataset_id, position, object_id, label, split, length FROM objects \
+                    ORDER BY dataset_id, position";
+        let rows = |pool: SqlitePool| async move {
+            sqlx::query_as::<_, (i64, i64, String, String, Option<String>, i64)>(dump)
+                .fetch_all(&pool)
+                .await
+                .expect("the objects")
+        };
+        let old_rows = rows(pool.clone()).await;
+        pool.close().await;
+
+        let ws = Workspace::open_existing(&root).await.expect("migrates").expect("a catalog");
+        assert_eq!(rows(ws.pool.clone()).await, old_rows);
+        let table: String =
+            sqlx::query_scalar("SELECT sql FROM sqlite_master WHERE name = 'objects'")
+                .fetch_one(&ws.pool)
+                .await
+                .expect("the new table");
+        assert!(table.contains("WITHOUT ROWID"), "{table}");
+        let indexes: Vec<String> = sqlx::query_scalar(
+            "SELECT name FROM sqlite_master WHERE type = 'index' AND tbl_name = 'objects'",
+        )
+        .fetch_all(&ws.pool)
+        .await
+        .expect("the indexes");
+        // A WITHOUT ROWID table is its primary key's b-tree: no index is listed beside it.
+        assert!(indexes.is_empty(), "{indexes:?}");
+        let ids: Vec<_> =
+            ws.objects("b").await.expect("objects").into_iter().map(|o| o.0).collect();
+        assert_eq!(ids, ["bx", "bw", "bz"], "in file order");
+        let counts = ws.detail("a").await.expect("detail").class_counts;
+        let counts: Vec<_> =
+            counts.iter().map(|c| (c.label.as_str(), c.objects, c.train, c.test)).collect();
+        assert_eq!(counts, [("q", 1, 0, 1), ("y", 2, 1, 0)]);
+        let check: String = sqlx::query_scalar("PRAGMA integrity_check")
+            .fetch_one(&ws.pool)
+            .await
+            .expect("integrity_check");
+        assert_eq!(check, "ok");
+        sqlx::query("DELETE FROM datasets WHERE name = 'a'")
+            .execute(&ws.pool)
+            .await
+            .expect("delete");
+        let left: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM objects")
+            .fetch_one(&ws.pool)
+            .await
+            .expect("count");
+        assert_eq!(left, 3, "the deleted dataset's objects go with it");
+        ws.close().await;
     }
 
     #[test]

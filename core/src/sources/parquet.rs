@@ -7,6 +7,7 @@
 
 use std::collections::{HashSet, VecDeque};
 use std::fs::File;
+use std::hash::BuildHasherDefault;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -502,9 +503,43 @@ where
 #[derive(Debug)]
 struct FastScan {
     label_optional: bool,
-    finished: HashSet<String>,
+    /// A 64-bit hash of each finished object's id. A hash met again (the same id, or two ids
+    /// by chance) is not vouched for: [`LongScan`] then compares the ids themselves.
+    finished: HashSet<u64, BuildHasherDefault<IdHash>>,
     current: Option<FastObject>,
+    /// The last finished object, whose text buffers the next one reuses (no allocation an
+    /// object).
+    spare: Option<FastObject>,
     objects: usize,
+}
+
+/// The hash of an object id that [`FastScan`] keeps (SipHash with fixed keys).
+fn id_hash(id: &str) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::hash::DefaultHasher::new();
+    id.hash(&mut hasher);
+    hasher.finish()
+}
+
+/// The hasher of [`FastScan::finished`], whose keys are hashes already: it passes them on.
+#[derive(Debug, Default)]
+struct IdHash(u64);
+
+impl std::hash::Hasher for IdHash {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        // Only `write_u64` is used (a `u64` key); any other key is folded in byte by byte.
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+
+    fn write_u64(&mut self, n: u64) {
+        self.0 = n;
+    }
 }
 
 #[derive(Debug)]
@@ -518,7 +553,13 @@ struct FastObject {
 
 impl FastScan {
     fn new(label_optional: bool) -> Self {
-        FastScan { label_optional, finished: HashSet::new(), current: None, objects: 0 }
+        FastScan {
+            label_optional,
+            finished: HashSet::default(),
+            current: None,
+            spare: None,
+            objects: 0,
+        }
     }
 
     /// Checks one decoded batch; `false` when it cannot vouch for it.
@@ -567,17 +608,27 @@ impl FastScan {
                         || id.trim().is_empty()
                         || (!self.label_optional && label.trim().is_empty())
                         || bad_split
-                        || self.finished.contains(id)
+                        || self.finished.contains(&id_hash(id))
                     {
                         return false;
                     }
-                    self.current = Some(FastObject {
-                        id: id.to_string(),
-                        label: label.to_string(),
-                        split: split.map(str::to_string),
+                    let mut next = self.spare.take().unwrap_or_else(|| FastObject {
+                        id: String::new(),
+                        label: String::new(),
+                        split: None,
                         last_t: tr,
                         readings: false,
                     });
+                    refill(&mut next.id, id);
+                    refill(&mut next.label, label);
+                    match (split, next.split.as_mut()) {
+                        (None, _) => next.split = None,
+                        (Some(s), Some(buffer)) => refill(buffer, s),
+                        (Some(s), None) => next.split = Some(s.to_string()),
+                    }
+                    next.last_t = tr;
+                    next.readings = false;
+                    self.current = Some(next);
                 }
             }
             if let Some(c) = self.current.as_mut()
@@ -595,7 +646,8 @@ impl FastScan {
         if !object.readings {
             return false;
         }
-        self.finished.insert(object.id);
+        self.finished.insert(id_hash(&object.id));
+        self.spare = Some(object);
         self.objects += 1;
         true
     }
@@ -604,6 +656,12 @@ impl FastScan {
     fn finish(mut self) -> Option<usize> {
         (self.end_object() && self.objects > 0).then_some(self.objects)
     }
+}
+
+/// `buffer` holding `text` (its allocation reused).
+fn refill(buffer: &mut String, text: &str) {
+    buffer.clear();
+    buffer.push_str(text);
 }
 
 fn open_reader(path: &Path) -> Result<(Schema, ParquetRecordBatchReader), SourceError> {
@@ -747,9 +805,26 @@ fn declarations(
     Ok(declared)
 }
 
+/// `array` as `to`: [`cast`], but integers to `Float64` by a plain `as` over the values
+/// (what `cast` does too, one value at a time through `num_traits`: 40 % of a table's check
+/// went there, casting an integer `t`). The values and nulls are `cast`'s.
+fn cast_column(array: &ArrayRef, to: &DataType) -> Result<ArrayRef, arrow::error::ArrowError> {
+    use arrow::compute::kernels::arity::unary;
+    use arrow::datatypes::{Int32Type, Int64Type};
+    Ok(match (array.data_type(), to) {
+        (DataType::Int64, DataType::Float64) => {
+            Arc::new(unary::<Int64Type, _, Float64Type>(array.as_primitive(), |v| v as f64))
+        }
+        (DataType::Int32, DataType::Float64) => {
+            Arc::new(unary::<Int32Type, _, Float64Type>(array.as_primitive(), f64::from))
+        }
+        _ => cast(array, to)?,
+    })
+}
+
 fn decode(path: &Path, batch: &RecordBatch, columns: &KeyColumns) -> Result<Decoded, SourceError> {
     let to = |i: usize, dt: &DataType| {
-        cast(batch.column(i), dt).map_err(|e| {
+        cast_column(batch.column(i), dt).map_err(|e| {
             let name = batch.schema().field(i).name().clone();
             SourceError::invalid(Location::file(path), format!("column '{name}': {e}"))
         })
@@ -853,6 +928,22 @@ mod tests {
 
     use super::*;
     use crate::panel::{PanelBatchBuilder, Series, Split};
+
+    /// Integers cast to `Float64` by [`cast_column`] are `cast`'s values and nulls, past
+    /// 2^53 too (where `as` rounds as `num_traits` does).
+    #[test]
+    fn integer_columns_cast_as_arrow_casts_them() {
+        let big = (1i64 << 53) + 1;
+        let columns: [ArrayRef; 2] = [
+            Arc::new(Int64Array::from(vec![Some(1), None, Some(-7), Some(big), Some(i64::MIN)])),
+            Arc::new(arrow::array::Int32Array::from(vec![Some(3), None, Some(i32::MAX)])),
+        ];
+        for column in columns {
+            let fast = cast_column(&column, &DataType::Float64).expect("casts");
+            let slow = cast(&column, &DataType::Float64).expect("casts");
+            assert_eq!(fast.as_ref(), slow.as_ref());
+        }
+    }
 
     fn write_batch(path: &Path, batch: &RecordBatch) {
         let file = File::create(path).expect("create");
