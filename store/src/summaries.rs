@@ -32,13 +32,15 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use arrow::array::{
-    Array, ArrayRef, AsArray, BooleanArray, Float64Array, Int64Array, Int64Builder, ListArray,
-    ListBuilder, RecordBatch, StringArray, StringBuilder, UInt32Array,
+    Array, ArrayRef, AsArray, BooleanArray, DictionaryArray, Float64Array, Int64Array,
+    Int64Builder, ListArray, ListBuilder, RecordBatch, StringArray, UInt32Array,
 };
 use arrow::buffer::{NullBuffer, OffsetBuffer};
 use arrow::compute::kernels::cmp::eq;
-use arrow::compute::{and, concat_batches, or, take};
-use arrow::datatypes::{DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef};
+use arrow::compute::{and, or};
+use arrow::datatypes::{
+    DataType, Field, Float64Type, Int32Type, Int64Type, Schema, SchemaRef, UInt32Type,
+};
 use arrow::error::ArrowError;
 use bytes::Bytes;
 use dfr_core::trends::{NameIndex, ObjectTrend, ObjectTrendRef, ObjectTrendSink, PairIndex};
@@ -48,7 +50,7 @@ use parquet::arrow::arrow_reader::{
     ArrowPredicate, ArrowPredicateFn, ArrowReaderMetadata, ArrowReaderOptions,
     ParquetRecordBatchReaderBuilder, RowFilter, RowSelection, RowSelector,
 };
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::Compression;
 use parquet::errors::ParquetError;
 use parquet::file::metadata::{KeyValue, PageIndexPolicy, ParquetMetaData, SortingColumn};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -207,13 +209,14 @@ impl NameSnapshot {
     }
 }
 
-/// A snapshot's names as Arrow arrays and ranks, for sorting by ids and turning them back into
-/// names with one `take` per column.
+/// A snapshot's names as Arrow arrays and ranks, for sorting by ids and writing the name
+/// columns as dictionary arrays over these values (the same arrays for every batch, so that the
+/// Parquet encoder interns each name once per row group rather than once per row).
 #[derive(Debug)]
 struct NameColumns {
-    class: StringArray,
-    a: StringArray,
-    b: StringArray,
+    class: ArrayRef,
+    a: ArrayRef,
+    b: ArrayRef,
     /// Each pair id's place in (a, b) order, each class id's in name order.
     pair_rank: Vec<u32>,
     class_rank: Vec<u32>,
@@ -222,9 +225,11 @@ struct NameColumns {
 impl NameColumns {
     fn of(names: &NameSnapshot) -> Self {
         NameColumns {
-            class: names.classes.iter().map(|c| Some(c.as_str())).collect(),
-            a: names.pairs.iter().map(|(a, _)| Some(a.as_str())).collect(),
-            b: names.pairs.iter().map(|(_, b)| Some(b.as_str())).collect(),
+            class: Arc::new(
+                names.classes.iter().map(|c| Some(c.as_str())).collect::<StringArray>(),
+            ),
+            a: Arc::new(names.pairs.iter().map(|(a, _)| Some(a.as_str())).collect::<StringArray>()),
+            b: Arc::new(names.pairs.iter().map(|(_, b)| Some(b.as_str())).collect::<StringArray>()),
             pair_rank: ranks_of(names.pairs.iter().collect()),
             class_rank: ranks_of(names.classes.iter().collect()),
         }
@@ -398,16 +403,37 @@ impl Buffer {
         keyed.into_iter().map(|(_, r)| r).collect()
     }
 
-    /// Rows `rows`, in that order, as a batch of [`summaries_file_schema`].
-    fn batch(&self, rows: &[u32], names: &NameColumns) -> Result<RecordBatch, ArrowError> {
+    /// The buffer's object ids as one string array (object `k` at index `k`), built from its
+    /// text without copying row by row: the values of the `object_id` dictionary array.
+    fn object_values(&self) -> Result<ArrayRef, ArrowError> {
+        let too_long = || ArrowError::ComputeError("object ids too long for one buffer".into());
+        let mut offsets: Vec<i32> = Vec::with_capacity(self.object_ends.len() + 1);
+        offsets.push(0);
+        for &end in &self.object_ends {
+            offsets.push(i32::try_from(end).map_err(|_| too_long())?);
+        }
+        let values = arrow::buffer::Buffer::from(self.object_text.as_bytes());
+        Ok(Arc::new(StringArray::try_new(OffsetBuffer::new(offsets.into()), values, None)?))
+    }
+
+    /// Rows `rows`, in that order, as a batch for the file's writer: the columns of
+    /// [`summaries_file_schema`], with `object_id`, `class`, `a` and `b` as dictionary arrays
+    /// (keys gathered by row over `objects`, the buffer's [`object_values`](Self::object_values),
+    /// and over the names' arrays). The Parquet writer stores them as the schema's plain
+    /// strings, dictionary-encoded, interning each distinct value once per row group: no
+    /// string is copied or hashed per row.
+    fn batch(
+        &self,
+        rows: &[u32],
+        names: &NameColumns,
+        objects: &ArrayRef,
+    ) -> Result<RecordBatch, ArrowError> {
         let n = rows.len();
-        let mut object_id = StringBuilder::with_capacity(n, n * 10);
         let mut peak_offsets: Vec<i32> = Vec::with_capacity(n + 1);
         let mut peak_values: Vec<i64> = Vec::with_capacity(n * 2);
         peak_offsets.push(0);
         for &r in rows {
             let r = r as usize;
-            object_id.append_value(self.object_id(self.object[r] as usize));
             let start = if r == 0 { 0 } else { self.local_peak_ends[r - 1] as usize };
             let peaks = &self.local_peaks[start..self.local_peak_ends[r] as usize];
             peak_values.extend(peaks.iter().map(|&p| i64::from(p)));
@@ -418,7 +444,11 @@ impl Buffer {
         let gather_ids = |column: &[u32]| -> UInt32Array {
             rows.iter().map(|&r| column[r as usize]).collect::<Vec<u32>>().into()
         };
+        let dictionary = |keys: &UInt32Array, values: &ArrayRef| -> Result<ArrayRef, ArrowError> {
+            Ok(Arc::new(DictionaryArray::<UInt32Type>::try_new(keys.clone(), Arc::clone(values))?))
+        };
         let (pair_ids, class_ids) = (gather_ids(&self.pair), gather_ids(&self.class));
+        let object_ids = gather_ids(&self.object);
         let numbers = |column: &[f64]| -> ArrayRef {
             let values: Vec<f64> = rows.iter().map(|&r| column[r as usize]).collect();
             let nulls = values
@@ -438,12 +468,12 @@ impl Buffer {
             None,
         )?;
         RecordBatch::try_new(
-            summaries_file_schema(),
+            write_schema(),
             vec![
-                Arc::new(object_id.finish()),
-                take(&names.class, &class_ids, None)?,
-                take(&names.a, &pair_ids, None)?,
-                take(&names.b, &pair_ids, None)?,
+                dictionary(&object_ids, objects)?,
+                dictionary(&class_ids, &names.class)?,
+                dictionary(&pair_ids, &names.a)?,
+                dictionary(&pair_ids, &names.b)?,
                 Arc::new(Int64Array::new(peak_t.into(), peak_nulls)),
                 numbers(&self.peak_value),
                 numbers(&self.mean),
@@ -454,18 +484,41 @@ impl Buffer {
     }
 }
 
-/// The file's writer properties: zstd, statistics per row group and per page (the column
-/// index) for the columns queries prune by, the offset index (so a reader can skip pages), the
-/// sort order of every row group recorded in the footer, `object_id` dictionary-encoded (each
-/// id repeats once per pair within a row group), and the float columns plain (their values are
-/// nearly all distinct).
+/// The schema of the batches the encoding thread hands the file's writer:
+/// [`summaries_file_schema`] with its text columns as `Dictionary<UInt32, Utf8>` (see
+/// [`Buffer::batch`]). The file's own schema, which readers see, stays plain strings.
+fn write_schema() -> SchemaRef {
+    let fields: Vec<Field> = summaries_file_schema()
+        .fields()
+        .iter()
+        .map(|f| match f.data_type() {
+            DataType::Utf8 => f.as_ref().clone().with_data_type(DataType::Dictionary(
+                Box::new(DataType::UInt32),
+                Box::new(DataType::Utf8),
+            )),
+            _ => f.as_ref().clone(),
+        })
+        .collect();
+    Arc::new(Schema::new(fields))
+}
+
+/// The file's writer properties: no compression (see below), statistics per row group and per
+/// page (the column index) for the columns queries prune by, the offset index (so a reader can
+/// skip pages), the sort order of every row group recorded in the footer, `object_id`, `class`,
+/// `a`, `b`, `peak_t` and `local_peaks` dictionary-encoded, the float columns plain.
 fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     let sorting = SORT_KEY
         .iter()
         .map(|&c| SortingColumn { column_idx: c as i32, descending: false, nulls_first: false })
         .collect();
+    // Uncompressed (since issue #17): zstd saved 3.6–6.1 % of the floats, which are nearly
+    // random in their low bytes (7.6 MB of 158 MB on the 100 000-object panel), for most of the
+    // writer's compression time; and a query, which reads its few rows of a page from every
+    // sorted run, decompressed whole pages of every column it decoded (the pages of a pair's
+    // rows peaking at one t are in every run). The other columns are dictionary indices,
+    // which zstd shrinks little (docs/trends.md, "Sizes").
     let mut builder = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_compression(Compression::UNCOMPRESSED)
         .set_statistics_enabled(EnabledStatistics::Page)
         .set_max_row_group_row_count(Some(layout.row_group_rows.max(1)))
         .set_data_page_row_count_limit(layout.page_rows.max(1))
@@ -486,9 +539,10 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
         ColumnPath::from("peak_t"),
         layout.peak_page_rows.max(1),
     );
-    // Sorted by pair first, an object's id repeats once per pair of a row group: a dictionary
-    // saved 2 % of the file and cost `--pair` queries a third more time (docs/trends.md).
-    builder = builder.set_column_dictionary_enabled(ColumnPath::from("object_id"), false);
+    // `object_id` keeps the dictionary encoding: a row group holds a buffer's objects (about
+    // 7 900) once per pair in it (about 16), so its indices (13 bits a row, uncompressed) are
+    // smaller than the plain ids with zstd were, and the writer interns each id once per row
+    // group (the batch's ids are a dictionary array). The floats are nearly all distinct.
     for column in ["peak_value", "mean", "std"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
@@ -553,8 +607,9 @@ fn encode(
         let Some((_, named)) = columns.as_ref() else { continue };
         let order = buffer.order(named);
         runs.push(order.len().div_ceil(layout.row_group_rows.max(1)));
+        let objects = buffer.object_values().map_err(|e| arrow_error(path, e))?;
         for rows in order.chunks(layout.row_group_rows.max(1)) {
-            let batch = buffer.batch(rows, named).map_err(|e| arrow_error(path, e))?;
+            let batch = buffer.batch(rows, named, &objects).map_err(|e| arrow_error(path, e))?;
             writer.write(&batch).map_err(parquet_err)?;
             writer.flush_row_group().map_err(parquet_err)?;
         }
@@ -1155,7 +1210,7 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
             *selection = Some(RowSelection::from(selectors));
         }
     }
-    let read_group = |(g, selection): &(Vec<usize>, Option<RowSelection>)| {
+    let read_group = |file: &SharedFile, (g, selection): &(Vec<usize>, Option<RowSelection>)| {
         let mut predicates: Vec<Box<dyn ArrowPredicate>> = Vec::new();
         if !filter_columns.is_empty() {
             let projection =
@@ -1187,8 +1242,28 @@ pub fn query_object_summaries(path: &Path, q: &TrendQuery) -> Result<ObjectQuery
             })
             .collect::<Result<Vec<RecordBatch>, StoreError>>()
     };
-    let runs: Vec<Vec<RecordBatch>> =
-        by_run.iter().map(read_group).collect::<Result<_, StoreError>>()?;
+    let read_all = |file: &SharedFile, runs: &[(Vec<usize>, Option<RowSelection>)]| {
+        runs.iter().map(|run| read_group(file, run)).collect::<Result<Vec<_>, StoreError>>()
+    };
+    // Several runs are read on two threads, each with a file handle of its own (threads sharing
+    // one handle would race on its position), the first half here and the second beside it.
+    let runs: Vec<Vec<RecordBatch>> = if by_run.len() < 2 {
+        read_all(&file, &by_run)?
+    } else {
+        let io = |source| StoreError::Io { path: path.to_path_buf(), source };
+        let second = SharedFile(Arc::new(file.0.reopen().map_err(io)?));
+        let (first, rest) = by_run.split_at(by_run.len().div_ceil(2));
+        std::thread::scope(|scope| {
+            let other = std::thread::Builder::new()
+                .name("summaries-read".into())
+                .spawn_scoped(scope, || read_all(&second, rest))
+                .map_err(io)?;
+            let mut runs = read_all(&file, first)?;
+            let stopped = || io(std::io::Error::other("a summaries reading thread stopped"));
+            runs.extend(other.join().map_err(|_| stopped())??);
+            Ok::<_, StoreError>(runs)
+        })?
+    };
     scan.rows_matched = runs.iter().flatten().map(|b| b.num_rows() as u64).sum();
 
     let batches = match q.top {
@@ -1307,44 +1382,37 @@ impl TextRanks {
     }
 }
 
-/// One row group's matching rows in a merge: its batches, where each starts, each row's key
-/// without the object id, and the cursor.
+/// One sorted run's matching rows in a merge: each row's key without the object id, its object
+/// id, and where it is, as (batch among the merge's batches, row within it).
 #[derive(Debug)]
-struct Run {
-    batches: Vec<RecordBatch>,
-    ids: Vec<StringArray>,
-    starts: Vec<usize>,
+struct Run<'b> {
     prefixes: Vec<u128>,
-    at: usize,
+    ids: Vec<&'b str>,
+    places: Vec<(usize, usize)>,
 }
 
-impl Run {
-    /// Row `r`'s (batch, row within it).
-    fn locate(&self, r: usize) -> (usize, usize) {
-        let b = self.starts.partition_point(|&s| s <= r) - 1;
-        (b, r - self.starts[b])
-    }
-
-    fn object_id(&self, r: usize) -> &str {
-        let (b, i) = self.locate(r);
-        self.ids[b].value(i)
-    }
-
-    /// Where the rows with the key prefix of row `self.at` end.
-    fn segment_end(&self) -> usize {
-        let p = self.prefixes[self.at];
-        (self.at + self.prefixes[self.at..].partition_point(|&x| x == p)).max(self.at + 1)
+impl Run<'_> {
+    /// Where the rows with the key prefix of row `at` end.
+    fn segment_end(&self, at: usize) -> usize {
+        let p = self.prefixes[at];
+        (at + self.prefixes[at..].partition_point(|&x| x == p)).max(at + 1)
     }
 }
 
-/// The rows of several sorted runs (row groups) in the order of the sort key, as batches of up
-/// to [`QUERY_BATCH_ROWS`] rows. Rows are compared by integer keys — the ranks of `a`, `b` and
-/// `class` among the query's values and `peak_t` — and, only where two runs hold rows with the
-/// same key, by object id: runs whose rows of that key follow one another in id order (ids
-/// that arrived ascending, each buffer after the one before) are taken whole.
+/// The rows of several sorted runs in the order of the sort key, as batches of up to
+/// [`QUERY_BATCH_ROWS`] rows. Rows are compared by integer keys — the ranks of `a`, `b` and
+/// `class` among the query's values and `peak_t` — and, only where several runs hold rows with
+/// the same key, by object id (ties by run): runs whose rows of that key follow one another in
+/// id order (ids that arrived ascending, each buffer after the one before) are taken whole,
+/// others merged row by row with a heap. The merged order is a list of (batch, row) places,
+/// gathered into the result with one `interleave` per output batch: a piece of one row costs
+/// no more than a row of a long piece.
 fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowError> {
-    let runs: Vec<Vec<RecordBatch>> =
-        runs.into_iter().filter(|r| r.iter().any(|b| b.num_rows() > 0)).collect();
+    let runs: Vec<Vec<RecordBatch>> = runs
+        .into_iter()
+        .map(|r| r.into_iter().filter(|b| b.num_rows() > 0).collect::<Vec<_>>())
+        .filter(|r| !r.is_empty())
+        .collect();
     if runs.len() <= 1 {
         return Ok(runs.into_iter().flatten().collect());
     }
@@ -1353,8 +1421,10 @@ fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowErro
     let ranks_a = TextRanks::of(columns.iter().map(|c| c.a));
     let ranks_b = TextRanks::of(columns.iter().map(|c| c.b));
     let ranks_class = TextRanks::of(columns.iter().map(|c| c.class));
-    // Each row's key prefix, and the batch with `a`, `b` and `class` over shared dictionaries.
-    let keyed = |batch: &RecordBatch| -> Result<(Vec<u128>, RecordBatch), ArrowError> {
+    drop(columns);
+    // Each row's key prefix, and the batch with `a`, `b` and `class` over shared dictionaries
+    // (so that interleaving them gathers keys, not strings) and `object_id` as plain strings.
+    let keyed = |batch: &RecordBatch| -> Result<(Vec<u128>, RecordBatch, ArrayRef), ArrowError> {
         let c = Columns::of(batch)?;
         let n = batch.num_rows();
         let (a, b) = (ranks_a.of_rows(c.a, n), ranks_b.of_rows(c.b, n));
@@ -1382,95 +1452,91 @@ fn merge_runs(runs: Vec<Vec<RecordBatch>>) -> Result<Vec<RecordBatch>, ArrowErro
                 columns[i] = of.recode(ranks)?;
             }
         }
-        Ok((prefixes, RecordBatch::try_new(schema, columns)?))
+        let ids = arrow::compute::cast(column(batch, "object_id")?, &DataType::Utf8)?;
+        Ok((prefixes, RecordBatch::try_new(schema, columns)?, ids))
     };
-    let schema = all[0].schema();
-    drop(columns);
-    let mut merging: Vec<Run> = Vec::with_capacity(runs.len());
-    for batches in runs {
-        let batches: Vec<RecordBatch> = batches.into_iter().filter(|b| b.num_rows() > 0).collect();
-        let mut starts = Vec::with_capacity(batches.len());
-        let mut ids = Vec::with_capacity(batches.len());
+    let mut batches: Vec<RecordBatch> = Vec::with_capacity(all.len());
+    let mut ids: Vec<ArrayRef> = Vec::with_capacity(all.len());
+    let mut run_prefixes: Vec<Vec<u128>> = Vec::with_capacity(runs.len());
+    let mut run_batches: Vec<std::ops::Range<usize>> = Vec::with_capacity(runs.len());
+    for run in &runs {
+        let first = batches.len();
         let mut prefixes = Vec::new();
-        let mut recoded = Vec::with_capacity(batches.len());
-        for batch in &batches {
-            starts.push(prefixes.len());
-            let (keys, batch) = keyed(batch)?;
+        for batch in run {
+            let (keys, batch, id) = keyed(batch)?;
             prefixes.extend(keys);
-            let id = arrow::compute::cast(column(&batch, "object_id")?, &DataType::Utf8)?;
-            ids.push(id.as_string::<i32>().clone());
-            recoded.push(batch);
+            batches.push(batch);
+            ids.push(id);
         }
-        merging.push(Run { batches: recoded, ids, starts, prefixes, at: 0 });
+        run_prefixes.push(prefixes);
+        run_batches.push(first..batches.len());
     }
-    // The merged order as pieces: (run, first row, rows).
-    let mut pieces: Vec<(usize, usize, usize)> = Vec::new();
-    while let Some(least) =
-        merging.iter().filter(|r| r.at < r.prefixes.len()).map(|r| r.prefixes[r.at]).min()
-    {
-        let mut segments: Vec<(usize, usize, usize)> = merging
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| r.at < r.prefixes.len() && r.prefixes[r.at] == least)
-            .map(|(i, r)| (i, r.at, r.segment_end()))
-            .collect();
+    drop(all);
+    let mut merging: Vec<Run<'_>> = Vec::with_capacity(runs.len());
+    for (prefixes, range) in run_prefixes.into_iter().zip(run_batches) {
+        let mut run_ids = Vec::with_capacity(prefixes.len());
+        let mut places = Vec::with_capacity(prefixes.len());
+        for b in range {
+            let id = ids[b].as_string::<i32>();
+            run_ids.extend((0..id.len()).map(|i| id.value(i)));
+            places.extend((0..id.len()).map(|i| (b, i)));
+        }
+        merging.push(Run { prefixes, ids: run_ids, places });
+    }
+    let total: usize = merging.iter().map(|r| r.places.len()).sum();
+    let mut order: Vec<(usize, usize)> = Vec::with_capacity(total);
+    let mut at = vec![0usize; merging.len()];
+    let mut segments: Vec<(usize, usize, usize)> = Vec::with_capacity(merging.len());
+    loop {
+        let least = (0..merging.len())
+            .filter(|&k| at[k] < merging[k].prefixes.len())
+            .map(|k| merging[k].prefixes[at[k]])
+            .min();
+        let Some(least) = least else { break };
+        segments.clear();
+        segments.extend(
+            (0..merging.len())
+                .filter(|&k| {
+                    at[k] < merging[k].prefixes.len() && merging[k].prefixes[at[k]] == least
+                })
+                .map(|k| (k, at[k], merging[k].segment_end(at[k]))),
+        );
         let in_id_order = |segments: &[(usize, usize, usize)]| {
             segments.windows(2).all(|w| {
                 let ((x, _, x_end), (y, y_start, _)) = (w[0], w[1]);
-                merging[x].object_id(x_end - 1) < merging[y].object_id(y_start)
+                merging[x].ids[x_end - 1] < merging[y].ids[y_start]
             })
         };
         let ordered = segments.len() == 1 || in_id_order(&segments) || {
-            segments.sort_by(|x, y| merging[x.0].object_id(x.1).cmp(merging[y.0].object_id(y.1)));
+            segments.sort_by(|x, y| merging[x.0].ids[x.1].cmp(merging[y.0].ids[y.1]));
             in_id_order(&segments)
         };
         if ordered {
-            pieces.extend(segments.iter().map(|&(run, start, end)| (run, start, end - start)));
+            for &(run, start, end) in &segments {
+                order.extend_from_slice(&merging[run].places[start..end]);
+            }
         } else {
-            // Interleaved ids: merge these segments row by row, by object id.
-            let mut heads: Vec<(usize, usize, usize)> = segments.clone();
-            while let Some(i) =
-                (0..heads.len()).filter(|&i| heads[i].1 < heads[i].2).min_by(|&i, &j| {
-                    let (x, y) = (heads[i], heads[j]);
-                    merging[x.0].object_id(x.1).cmp(merging[y.0].object_id(y.1)).then(x.0.cmp(&y.0))
-                })
-            {
-                let (run, at, _) = heads[i];
-                match pieces.last_mut() {
-                    Some((r, start, len)) if *r == run && *start + *len == at => *len += 1,
-                    _ => pieces.push((run, at, 1)),
+            // Interleaved ids: merge these segments row by row, by (object id, run).
+            let mut heads: BinaryHeap<Reverse<(&str, usize, usize, usize)>> = segments
+                .iter()
+                .map(|&(run, start, end)| Reverse((merging[run].ids[start], run, start, end)))
+                .collect();
+            while let Some(Reverse((_, run, row, end))) = heads.pop() {
+                order.push(merging[run].places[row]);
+                if row + 1 < end {
+                    heads.push(Reverse((merging[run].ids[row + 1], run, row + 1, end)));
                 }
-                heads[i].1 += 1;
             }
         }
-        for (run, _, end) in segments {
-            merging[run].at = end;
+        for &(run, _, end) in &segments {
+            at[run] = end;
         }
     }
-    // The pieces as slices of the runs' batches, concatenated into batches.
-    let mut out = Vec::new();
-    let mut slices: Vec<RecordBatch> = Vec::new();
-    let mut rows = 0;
-    for (run, mut start, mut len) in pieces {
-        let r = &merging[run];
-        while len > 0 {
-            let (b, i) = r.locate(start);
-            let take_rows = len.min(r.batches[b].num_rows() - i);
-            slices.push(r.batches[b].slice(i, take_rows));
-            rows += take_rows;
-            start += take_rows;
-            len -= take_rows;
-            if rows >= QUERY_BATCH_ROWS {
-                out.push(concat_batches(&schema, &slices)?);
-                slices.clear();
-                rows = 0;
-            }
-        }
-    }
-    if !slices.is_empty() {
-        out.push(concat_batches(&schema, &slices)?);
-    }
-    Ok(out)
+    let refs: Vec<&RecordBatch> = batches.iter().collect();
+    order
+        .chunks(QUERY_BATCH_ROWS)
+        .map(|chunk| arrow::compute::interleave_record_batch(&refs, chunk))
+        .collect()
 }
 
 /// Rows (the few `--top` keeps) back into a batch of [`summaries_schema`].
@@ -1603,6 +1669,7 @@ fn arrow_error(path: &Path, e: ArrowError) -> StoreError {
 #[cfg(test)]
 mod tests {
     use dfr_core::trends::TrendSummary;
+    use parquet::basic::ZstdLevel;
 
     use super::*;
 
