@@ -373,6 +373,13 @@ pub async fn mine(
         stage_params.entry(LAYOUT_PARAM).or_insert_with(|| json!(TrendsLayout::Compact.name()));
     }
     let normaliser = plugins.get(NORMALISER)?;
+    // The two plugin files' SHA-256 (about 30 MB each, in the reuse key below and the run's
+    // record) are each computed once per process: here, on two threads at once, since nothing
+    // is mined before the key is known.
+    std::thread::scope(|scope| {
+        scope.spawn(|| normaliser.sha256().len());
+        miner.sha256();
+    });
     let normaliser_params =
         param_map(json!({"timepoints": t, "resample": resample, "mode": request.normalise}));
     // What makes two runs the same: the dataset's content (checked beside this), each plugin's
@@ -431,17 +438,27 @@ pub async fn mine(
     };
     let started = Instant::now();
     let mut observer = StageProgress { progress, total: 2 };
-    let mut chain =
-        FittedChain::fit_steps_observed(&steps, &source, &mut observer).with_context(|| {
-            if request.normalise == "train" {
-                format!(
-                    "dataset '{}': --normalise train fits on the objects whose split is train",
-                    request.dataset
-                )
-            } else {
-                format!("dataset '{}'", request.dataset)
-            }
-        })?;
+    // The catalog's quick check, which the run's first write (`Run::start`) waits for, runs
+    // on SQLite's thread while the normaliser fits on this one: on a catalog of 94 MB it took
+    // 0.16–0.48 s, all of it before mining began. It is started (its connection taken, the
+    // query handed to SQLite's thread) before the fit and awaited after it; its answer is kept
+    // for `Run::start`, which reports a damaged catalog as before.
+    let mut check = std::pin::pin!(ws.ensure_writable());
+    let checked = started_on_its_thread(check.as_mut(), CHECK_START_WAITS).await;
+    let fitted = FittedChain::fit_steps_observed(&steps, &source, &mut observer);
+    if checked.is_none() {
+        let _ = check.await;
+    }
+    let mut chain = fitted.with_context(|| {
+        if request.normalise == "train" {
+            format!(
+                "dataset '{}': --normalise train fits on the objects whose split is train",
+                request.dataset
+            )
+        } else {
+            format!("dataset '{}'", request.dataset)
+        }
+    })?;
     for r in chain.records().iter().filter(|r| r.fit_seconds > 0.0) {
         progress.step(&format!(
             "fitted the {} stage on '{}' in {:.2} s",
@@ -528,6 +545,30 @@ pub async fn mine(
         seconds,
         report,
     })
+}
+
+/// How many times the catalog's quick check is waited for before the fit starts: once, for
+/// the pool's check of the connection it takes (`test_before_acquire`); the next poll hands
+/// the query itself to SQLite's thread.
+const CHECK_START_WAITS: usize = 1;
+
+/// Polls `future` until it is ready (its output) or has been woken and polled again after
+/// `waits` waits (`None`: it is still running, on the thread that does its work, such as
+/// SQLite's). Whatever the future does, this waits no longer than awaiting it would.
+async fn started_on_its_thread<F: Future>(
+    mut future: std::pin::Pin<&mut F>,
+    waits: usize,
+) -> Option<F::Output> {
+    let mut waited = 0;
+    std::future::poll_fn(|cx| match future.as_mut().poll(cx) {
+        std::task::Poll::Ready(output) => std::task::Poll::Ready(Some(output)),
+        std::task::Poll::Pending if waited >= waits => std::task::Poll::Ready(None),
+        std::task::Poll::Pending => {
+            waited += 1;
+            std::task::Poll::Pending
+        }
+    })
+    .await
 }
 
 /// The answer of a repeated `dfr mine`: the stored run `id` of the same dataset, plugins and

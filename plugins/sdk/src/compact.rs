@@ -229,7 +229,11 @@ pub fn trend_values(batch: &RecordBatch) -> usize {
     match TrendsLayout::of_schema(&batch.schema()) {
         TrendsLayout::Long => batch.num_rows(),
         TrendsLayout::Compact => CompactValues::of(batch.column(5))
-            .map(|v| (0..batch.num_rows()).map(|r| v.trend(r).len()).sum())
+            .map(|v| match &v.rows {
+                // Without null lists, the items are the span of the offsets.
+                None => (v.offsets.last() - v.offsets.first()).max(0) as usize,
+                Some(_) => (0..batch.num_rows()).map(|r| v.trend(r).len()).sum(),
+            })
             .unwrap_or(0),
     }
 }
@@ -332,6 +336,7 @@ mod tests {
             ("o2", "x", "y", vec![Some(-0.5)]),
         ]);
         assert_eq!(trend_values(&batch), 6);
+        assert_eq!(trend_values(&batch.slice(1, 2)), 3, "a slice counts its own items");
         let long = compact_to_long(&batch).expect("converts");
         assert_eq!(long.schema(), trends_schema());
         crate::TableKind::Trends.check_schema(&long.schema()).expect("a long trends table");

@@ -98,28 +98,46 @@ impl TrendSummary {
             self.std = None;
             return;
         };
-        let (mut peak_i, mut peak_v, mut peak_m) = (0usize, first, first.abs());
+        // The sums and the peak in one loop with nothing else in it (no push, so no spill of
+        // the running sums): the first largest magnitude, as `summarise_by` keeps it.
+        let (mut peak_i, mut peak_m) = (0usize, first.abs());
         let (mut sum, mut sum_sq) = (0.0, 0.0);
-        let mut left = f64::NAN; // |dFr| one step back (none at i = 0)
-        let mut here = peak_m;
-        for i in 0..len {
-            let v = values[i];
-            let right = if i + 1 < len { values[i + 1].abs() } else { f64::NAN };
-            if i > 0 && here > peak_m {
-                (peak_i, peak_v, peak_m) = (i, v, here);
-            }
+        for (i, &v) in values.iter().enumerate() {
             sum += v;
             sum_sq += v * v;
-            if here >= local_threshold
-                && (i == 0 || here > left)
-                && (i + 1 == len || here > right)
-                && len > 1
-            {
-                self.local_peaks.push(i + 1);
+            let magnitude = v.abs();
+            if magnitude > peak_m {
+                (peak_i, peak_m) = (i, magnitude);
             }
-            left = here;
-            here = right;
         }
+        // Local peaks: above both neighbours (one at the ends) and the threshold; a trend of
+        // one value has none. Up to 64 values they are found without a branch per value (a
+        // missing neighbour is −∞, which every magnitude is above), as a bit mask, then listed.
+        if len > 1 && len <= 64 {
+            let (mut mask, mut left, mut here) = (0u64, f64::NEG_INFINITY, first.abs());
+            for i in 0..len {
+                let right = if i + 1 < len { values[i + 1].abs() } else { f64::NEG_INFINITY };
+                let peak = (here >= local_threshold) & (here > left) & (here > right);
+                mask |= u64::from(peak) << i;
+                (left, here) = (here, right);
+            }
+            while mask != 0 {
+                self.local_peaks.push(mask.trailing_zeros() as usize + 1);
+                mask &= mask - 1;
+            }
+        } else if len > 1 {
+            let magnitude = |i: usize| values[i].abs();
+            for i in 0..len {
+                let here = magnitude(i);
+                if here >= local_threshold
+                    && (i == 0 || here > magnitude(i - 1))
+                    && (i + 1 == len || here > magnitude(i + 1))
+                {
+                    self.local_peaks.push(i + 1);
+                }
+            }
+        }
+        let peak_v = values[peak_i];
         let mean = sum / len as f64;
         self.peak_t = Some(peak_i + 1);
         self.peak_value = Some(peak_v);
@@ -174,7 +192,7 @@ mod tests {
             ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         let mut fast = TrendSummary::default();
-        for len in 0..14 {
+        for len in (0..14).chain([63, 64, 65, 130]) {
             for round in 0..300 {
                 // Ties (repeated magnitudes, a plateau, zeros) as well as random values.
                 let values: Vec<f64> = (0..len)
@@ -182,6 +200,7 @@ mod tests {
                         0 => next(),
                         1 => [0.5, -0.5, 0.25, 0.5][i % 4],
                         2 => 0.0,
+                        3 if i == 1 => f64::NAN,
                         _ => (next() * 4.0).round() / 4.0,
                     })
                     .collect();
