@@ -10,7 +10,8 @@
 //! - class level (SQLite): `--peak-at 6`; `--pair s03,s07`; `--class c05 --peak-at 6 --top 10`;
 //! - object level (Parquet, pruned by statistics): `--pair s03,s07`; `--peak-at 6`;
 //!   `--pair s03,s07 --peak-at 6`; `--class c05 --top 10`. Each iteration opens the file and
-//!   reads its footer and page index, as `dfr trends` does.
+//!   reads its footer and page index, as `dfr trends` does; `open_only` (a class no row group
+//!   holds) times that opening and the pruning alone.
 //!
 //! With `DFR_BENCH_TRENDS=runs/<id>/trends.parquet` it also times reading one pair's full trends
 //! from a mined run's stored trends (what `dfr plot --pair` reads), for the stored-versus-
@@ -233,6 +234,8 @@ fn trend_queries(c: &mut Criterion) {
     group.finish();
 
     let object_queries = [
+        // No row group can match: opening the file, its footer and page index, and pruning.
+        ("open_only", TrendQuery { class: Some("nosuch".into()), ..TrendQuery::default() }),
         ("pair", TrendQuery { pair: pair("s03", "s07"), ..TrendQuery::default() }),
         ("peak_at_6", TrendQuery { peak_at: Some(6), ..TrendQuery::default() }),
         (
@@ -265,7 +268,7 @@ fn trend_queries(c: &mut Criterion) {
     }
     // The same query with every row turned into an `ObjectTrendRow` (strings and all), as
     // `dfr trends --json` does before printing: the cost of materialising a million rows.
-    let (_, q) = &object_queries[1];
+    let (_, q) = &object_queries[2];
     group.bench_function("peak_at_6_as_rows", |b| {
         b.iter(|| {
             let found = query_object_summaries(&built.summaries, q).expect("query");

@@ -158,7 +158,7 @@ impl Default for SummaryLayout {
             buffer_rows: 1 << 19,
             row_group_rows: 131_072,
             page_rows: 4096,
-            peak_page_rows: 512,
+            peak_page_rows: 1024,
         }
     }
 }
@@ -534,7 +534,10 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     // Finer pages for the column `--peak-at` prunes by: within a buffer's sorted rows, a pair's
     // trends peaking at one t are a run of only about buffer_rows / (pairs × T) rows (880 for
     // 12 sensors and T = 10), shorter than the other columns' pages. Its pages are small (a
-    // few hundred bytes: small integers in runs), so finer ones cost little.
+    // few hundred bytes: small integers in runs), so finer ones cost little to read; but every
+    // page is an entry of the page index and of the footer's checksums, read by every query:
+    // 1 024 rows answered the benchmark's queries as fast as 512 or faster, and opened the file
+    // in 3.2 ms instead of 4.2 (docs/trends.md).
     builder = builder.set_column_data_page_row_count_limit(
         ColumnPath::from("peak_t"),
         layout.peak_page_rows.max(1),
