@@ -555,7 +555,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         end: usize,
     ) -> Result<(), arrow::error::ArrowError> {
         let external = |e: S::Error| arrow::error::ArrowError::ExternalError(e.into());
-        let fast = (start..end).all(|r| !lists.trend(r).is_empty()) && {
+        let fast = lists.steps_in_every_row(start, end) && {
             let continues = self.current.as_ref().is_some_and(|c| c.id == ids.value(start));
             let next = if continues { self.on_cycle } else { Some(0) };
             next.is_some_and(|k| self.pairs.cycle_matches(a, b, start, end, k))

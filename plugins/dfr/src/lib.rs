@@ -134,16 +134,20 @@ impl Stage for DfrMiner {
                 Pairs::from_indices(&SensorPairs::resolve(&schema, "pairs", Some(list))?.pairs)
             }
         };
-        Ok(Box::new(DfrStream::new(input, names, pairs, self.epsilon, self.layout)))
+        Ok(Box::new(DfrStream::new(input, names, pairs, self.epsilon, self.layout)?))
     }
 }
 
 /// The miner's output stream: whole-object input batches, each cut into chunks of objects of
 /// at most [`CHUNK_ROWS`] output rows; one chunk per core is mined at a time (rayon) and the
-/// chunks' outputs are handed out in input order. Memory holds one input batch and one output
-/// batch per core, whatever the number of objects.
+/// chunks' outputs are handed out in input order. Memory holds two input batches and one
+/// output batch per core, whatever the number of objects.
+///
+/// The input is read one batch ahead on a thread of its own ([`Prefetch`]): pulling a batch
+/// runs everything upstream (the dataset's decoding, the normaliser), which would otherwise
+/// wait while the chunks are mined, and the chunks wait while it runs.
 struct DfrStream {
-    objects: WholeObjects,
+    objects: Prefetch,
     miner: Arc<ChunkMiner>,
     /// The input batch being mined, and the object chunks of it not yet mined.
     current: Option<(Arc<PanelColumns>, VecDeque<ObjectChunk>)>,
@@ -153,6 +157,75 @@ struct DfrStream {
 
 /// The row ranges (one per object) of a chunk of objects mined together.
 type ObjectChunk = Vec<(usize, usize)>;
+
+/// An input batch's columns and its objects cut into chunks.
+type Prepared = (Arc<PanelColumns>, VecDeque<ObjectChunk>);
+
+/// Input batches read ahead: a thread pulls the whole-object batches (and so runs the stages
+/// upstream), reads their columns and cuts their objects into chunks, at most one batch ahead
+/// of the miner. The batches and their order are those of reading them in place.
+struct Prefetch {
+    batches: std::sync::mpsc::Receiver<Result<Prepared, ArrowError>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Prefetch {
+    fn new(input: BatchReader, pairs: usize) -> Result<Self, ArrowError> {
+        let (to, batches) = std::sync::mpsc::sync_channel(1);
+        let thread = std::thread::Builder::new()
+            .name("dfr-input".into())
+            .spawn(move || {
+                let mut objects = WholeObjects::new(input);
+                for batch in objects.by_ref() {
+                    let prepared = batch.and_then(|batch| {
+                        let cols = PanelColumns::of(&batch)?;
+                        let ranges = object_ranges(&batch)?;
+                        Ok((Arc::new(cols), chunk_objects(ranges, pairs, CHUNK_ROWS)))
+                    });
+                    let failed = prepared.is_err();
+                    if to.send(prepared).is_err() || failed {
+                        break;
+                    }
+                }
+                // The input (and everything upstream of it) is released before the stream's
+                // end is seen.
+                drop(objects);
+                drop(to);
+            })
+            .map_err(|e| {
+                ArrowError::ExternalError(
+                    format!("cannot start the miner's input thread: {e}").into(),
+                )
+            })?;
+        Ok(Prefetch { batches, thread: Some(thread) })
+    }
+
+    /// The next input batch, `None` at the end; a panic of the reading thread is an error, never
+    /// an early end.
+    fn next(&mut self) -> Option<Result<Prepared, ArrowError>> {
+        match self.batches.recv() {
+            Ok(prepared) => Some(prepared),
+            Err(_) => match self.thread.take().map(std::thread::JoinHandle::join) {
+                Some(Err(_)) => Some(Err(ArrowError::ExternalError(
+                    "the dfr miner's input thread panicked".into(),
+                ))),
+                _ => None,
+            },
+        }
+    }
+}
+
+impl Drop for Prefetch {
+    /// Stops the reading thread (its next send fails) and waits for it, so that no thread
+    /// outlives the stream.
+    fn drop(&mut self) {
+        let (_, hung_up) = std::sync::mpsc::sync_channel(0);
+        drop(std::mem::replace(&mut self.batches, hung_up));
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
 
 /// Output rows per mined chunk (about 10 MB of trends): large enough that a chunk's work
 /// dwarfs its scheduling, small enough that memory stays bounded.
@@ -564,14 +637,14 @@ impl DfrStream {
         pairs: Pairs,
         epsilon: f64,
         layout: TrendsLayout,
-    ) -> Self {
-        DfrStream {
-            objects: WholeObjects::new(input),
+    ) -> Result<Self, ArrowError> {
+        Ok(DfrStream {
+            objects: Prefetch::new(input, pairs.len())?,
             miner: Arc::new(ChunkMiner::new(names, pairs, epsilon, layout)),
             current: None,
             queue: VecDeque::new(),
             failed: false,
-        }
+        })
     }
 
     /// Mines the next chunks of the current batch, one per core, into the queue.
@@ -607,19 +680,8 @@ impl Iterator for DfrStream {
                 return None;
             }
             if self.current.is_none() {
-                let batch = match self.objects.next()? {
-                    Ok(b) => b,
-                    Err(e) => {
-                        self.failed = true;
-                        return Some(Err(e));
-                    }
-                };
-                let columns = PanelColumns::of(&batch).and_then(|cols| {
-                    let ranges = object_ranges(&batch)?;
-                    Ok((cols, chunk_objects(ranges, self.miner.pairs.len(), CHUNK_ROWS)))
-                });
-                match columns {
-                    Ok((cols, chunks)) => self.current = Some((Arc::new(cols), chunks)),
+                match self.objects.next()? {
+                    Ok(prepared) => self.current = Some(prepared),
                     Err(e) => {
                         self.failed = true;
                         return Some(Err(e));
@@ -827,6 +889,37 @@ mod tests {
             let back = dfr_plugin_sdk::compact_to_long(c).expect("converts");
             assert_eq!(rows(std::slice::from_ref(&back)), rows(std::slice::from_ref(l)));
         }
+    }
+
+    #[test]
+    fn an_error_upstream_reaches_the_output_after_the_batches_before_it() {
+        let batch = panel(&[10, 10, 10], 4);
+        let schema = batch.schema();
+        let input: BatchReader = Box::new(RecordBatchIterator::new(
+            [Ok(batch.clone()), Ok(batch.clone()), Err(ArrowError::ComputeError("boom".into()))],
+            schema,
+        ));
+        let mut miner =
+            DfrMiner::new(Params::of::<DfrMiner>(json!({})).expect("defaults")).expect("valid");
+        let out: Vec<Result<RecordBatch, ArrowError>> =
+            miner.apply(input).expect("a panel").collect();
+        let e = out.iter().find_map(|r| r.as_ref().err()).expect("the error is handed on");
+        assert!(e.to_string().contains("boom"), "{e}");
+        assert!(out.first().is_some_and(Result::is_ok), "the rows before it come first");
+        assert!(out.last().is_some_and(Result::is_err), "nothing after it");
+    }
+
+    #[test]
+    fn a_stream_dropped_early_stops_its_input_thread() {
+        let batch = panel(&vec![10; 50], 4);
+        let schema = batch.schema();
+        let many = std::iter::repeat_n(batch, 200).map(Ok);
+        let input: BatchReader = Box::new(RecordBatchIterator::new(many, schema));
+        let mut miner =
+            DfrMiner::new(Params::of::<DfrMiner>(json!({})).expect("defaults")).expect("valid");
+        let mut stream = miner.apply(input).expect("a panel");
+        assert!(stream.next().is_some_and(|b| b.is_ok()));
+        drop(stream); // joins the input thread, which must not wait for a reader that is gone
     }
 
     #[test]

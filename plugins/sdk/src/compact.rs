@@ -212,6 +212,17 @@ impl CompactValues {
         }
     }
 
+    /// Whether every row of `start..end` has at least one step (no null list, no empty one):
+    /// from the offsets alone.
+    #[inline]
+    pub fn steps_in_every_row(&self, start: usize, end: usize) -> bool {
+        let no_null_rows = match &self.rows {
+            None => true,
+            Some(n) => (start..end).all(|r| n.is_valid(r)),
+        };
+        no_null_rows && self.offsets[start..=end].windows(2).all(|w| w[1] > w[0])
+    }
+
     /// Where row `r`'s values start in [`CompactValues::values`].
     fn start(&self, r: usize) -> usize {
         self.offsets[r] as usize
@@ -337,6 +348,11 @@ mod tests {
         ]);
         assert_eq!(trend_values(&batch), 6);
         assert_eq!(trend_values(&batch.slice(1, 2)), 3, "a slice counts its own items");
+        let lists = CompactValues::of(batch.column(5)).expect("a values column");
+        assert!(lists.steps_in_every_row(0, 3));
+        let gappy = compact(&[("o1", "x", "y", vec![Some(0.1)]), ("o1", "x", "z", vec![])]);
+        let lists = CompactValues::of(gappy.column(5)).expect("a values column");
+        assert!(lists.steps_in_every_row(0, 1) && !lists.steps_in_every_row(0, 2));
         let long = compact_to_long(&batch).expect("converts");
         assert_eq!(long.schema(), trends_schema());
         crate::TableKind::Trends.check_schema(&long.schema()).expect("a long trends table");

@@ -88,6 +88,17 @@ impl TrendSummary {
     /// [`TrendSummary::summarise_by`], so the same bits (a unit test compares the two).
     #[inline]
     pub fn summarise_present(&mut self, values: &[f64], local_threshold: f64) {
+        // T = 10 (the default) gives trends of 9 values: a copy of the body for that length,
+        // which the compiler unrolls.
+        match <&[f64; 9]>::try_from(values) {
+            Ok(nine) => self.present_body(nine, local_threshold),
+            Err(_) => self.present_body(values, local_threshold),
+        }
+    }
+
+    /// [`TrendSummary::summarise_present`]'s body, inlined into each copy.
+    #[inline(always)]
+    fn present_body(&mut self, values: &[f64], local_threshold: f64) {
         self.local_peaks.clear();
         let len = values.len();
         let Some(&first) = values.first() else {
