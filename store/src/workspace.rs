@@ -441,23 +441,46 @@ impl Workspace {
             .await
             .map_err(&err)?;
         }
+        // The object rows, in key order (the table is keyed by (dataset_id, position): each
+        // row is appended to its b-tree), 500 a statement. The next statement's arguments are
+        // bound on this thread while SQLite's worker thread inserts the previous ones: binding
+        // was a third of the inserts' time, waited for in turn.
         const CHUNK: usize = 500;
-        for (chunk_index, chunk) in written.objects.chunks(CHUNK).enumerate() {
+        let sql = |rows: usize| {
             let mut sql = String::from(
                 "INSERT INTO objects (dataset_id, position, object_id, label, split, length) VALUES ",
             );
-            sql.push_str(&vec!["(?, ?, ?, ?, ?, ?)"; chunk.len()].join(", "));
-            let mut query = sqlx::query(&sql);
+            sql.push_str(&vec!["(?, ?, ?, ?, ?, ?)"; rows].join(", "));
+            sql
+        };
+        let (full, last) = (sql(CHUNK), sql(written.objects.len() % CHUNK));
+        let objects = &written.objects;
+        let statement = |chunk_index: usize| {
+            let from = chunk_index * CHUNK;
+            let chunk = objects.get(from..objects.len().min(from + CHUNK))?;
+            if chunk.is_empty() {
+                return None;
+            }
+            let mut query = sqlx::query(if chunk.len() == CHUNK { &full } else { &last });
             for (i, object) in chunk.iter().enumerate() {
                 query = query
                     .bind(id)
-                    .bind((chunk_index * CHUNK + i) as i64)
+                    .bind((from + i) as i64)
                     .bind(&object.id)
                     .bind(&object.label)
                     .bind(object.split.map(|s| s.as_str()))
                     .bind(object.length as i64);
             }
-            query.execute(&mut *tx).await.map_err(&err)?;
+            Some(query)
+        };
+        let mut next = statement(0);
+        let mut chunk_index = 0;
+        while let Some(query) = next.take() {
+            chunk_index += 1;
+            let (inserted, following) =
+                tokio::join!(query.execute(&mut *tx), async { statement(chunk_index) });
+            inserted.map_err(&err)?;
+            next = following;
         }
         syncing.wait()?;
         let final_path = self.root.join(file);
@@ -725,6 +748,38 @@ mod tests {
         let mut stream = ws.open_dataset("demo").await.expect("opens");
         let object = stream.next_object().expect("reads").expect("object");
         assert_eq!(object.t, vec![0.0, 1.0]);
+        ws.close().await;
+    }
+
+    /// More objects than one insert statement holds (500): every row at its position, in
+    /// file order, with its label, split and length.
+    #[tokio::test]
+    async fn every_object_row_is_inserted_across_statements() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut text = String::from("object_id,label,split,t,v\n");
+        for i in 0..1201 {
+            let split = ["train", "test", ""][i % 3];
+            for t in 0..=(i % 2) {
+                text.push_str(&format!("id{i},c{},{split},{t},{i}\n", i % 7));
+            }
+        }
+        let path = csv(dir.path(), "many.csv", &text);
+        let ws = Workspace::open_or_create(&dir.path().join("ws")).await.expect("workspace");
+        let mut src = CsvSource::open(&path, &ImportOptions::default()).expect("valid");
+        ws.import(&mut src, "many", "csv", false, &mut |_| {}).await.expect("imports");
+        let rows: Vec<(i64, String, String, Option<String>, i64)> = sqlx::query_as(
+            "SELECT position, object_id, label, split, length FROM objects ORDER BY position",
+        )
+        .fetch_all(&ws.pool)
+        .await
+        .expect("rows");
+        assert_eq!(rows.len(), 1201);
+        for (i, (position, id, label, split, length)) in rows.into_iter().enumerate() {
+            assert_eq!((position, id.as_str()), (i as i64, format!("id{i}").as_str()));
+            assert_eq!(label, format!("c{}", i % 7));
+            assert_eq!(split.as_deref(), [Some("train"), Some("test"), None][i % 3]);
+            assert_eq!(length, 1 + (i % 2) as i64);
+        }
         ws.close().await;
     }
 
