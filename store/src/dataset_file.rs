@@ -7,9 +7,13 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
-use arrow::array::RecordBatch;
+use std::sync::Arc;
 
-use dfr_core::panel::{ContentHasher, PanelBatchBuilder};
+use arrow::array::{ArrayRef, DictionaryArray, RecordBatch, StringArray, UInt32Array};
+use arrow::datatypes::UInt32Type;
+use arrow::error::ArrowError;
+
+use dfr_core::panel::{ContentHasher, LABEL, OBJECT_ID, PanelBatchBuilder};
 use dfr_core::sources::PanelRows;
 use dfr_core::{PanelSource, Split};
 use parquet::basic::{Compression, Encoding, ZstdLevel};
@@ -203,7 +207,9 @@ pub(crate) fn write_temp(
                 objects += rows.objects.len() as u64;
                 // A refused batch means the writer (or the hasher) stopped on an error, which
                 // its result carries.
-                if batches.send(rows.batch.clone()).is_err() || rows_out.send(rows).is_err() {
+                let keyed = keyed_by_object(&rows)
+                    .map_err(|e| parquet_err(parquet::errors::ParquetError::from(e)))?;
+                if batches.send(keyed).is_err() || rows_out.send(rows).is_err() {
                     return Ok(());
                 }
                 progress(objects);
@@ -281,6 +287,45 @@ pub(crate) fn write_temp(
         readings: tally.readings,
         classes: tally.classes,
     })
+}
+
+/// `rows`' batch for the dataset's writer, with its `object_id` and `label` columns as
+/// dictionary arrays keyed by object (the batch's objects' ids and labels as the values):
+/// the Parquet writer then interns each object's id and label once, not once a reading (a
+/// hash of the string for every row was the largest part of encoding an imported table). The
+/// writer's schema keeps them plain strings, stored dictionary-encoded as before: the file's
+/// bytes are the same. A batch whose objects do not account for its rows is passed as it is.
+fn keyed_by_object(rows: &PanelRows) -> Result<RecordBatch, ArrowError> {
+    let batch = &rows.batch;
+    let schema = batch.schema();
+    let columns = [OBJECT_ID, LABEL].map(|name| schema.index_of(name).ok());
+    let [Some(id_column), Some(label_column)] = columns else { return Ok(batch.clone()) };
+    if rows.objects.iter().map(|o| o.rows).sum::<usize>() != batch.num_rows() {
+        return Ok(batch.clone());
+    }
+    let Ok(objects) = u32::try_from(rows.objects.len()) else { return Ok(batch.clone()) };
+    let mut keys: Vec<u32> = Vec::with_capacity(batch.num_rows());
+    for (k, object) in (0..objects).zip(&rows.objects) {
+        keys.extend(std::iter::repeat_n(k, object.rows));
+    }
+    let keys = UInt32Array::from(keys);
+    let keyed = |values: StringArray| -> Result<ArrayRef, ArrowError> {
+        Ok(Arc::new(DictionaryArray::<UInt32Type>::try_new(keys.clone(), Arc::new(values))?))
+    };
+    let mut arrays = batch.columns().to_vec();
+    arrays[id_column] = keyed(StringArray::from_iter_values(rows.objects.iter().map(|o| &o.id)))?;
+    arrays[label_column] =
+        keyed(StringArray::from_iter_values(rows.objects.iter().map(|o| &o.label)))?;
+    let fields: Vec<arrow::datatypes::FieldRef> = schema
+        .fields()
+        .iter()
+        .zip(&arrays)
+        .map(|(f, a)| Arc::new(f.as_ref().clone().with_data_type(a.data_type().clone())))
+        .collect();
+    RecordBatch::try_new(
+        Arc::new(arrow::datatypes::Schema::new_with_metadata(fields, schema.metadata().clone())),
+        arrays,
+    )
 }
 
 /// What an import counts of its objects as they pass: the content hash, the catalog's rows,

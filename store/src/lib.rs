@@ -7,6 +7,7 @@
 
 mod dataset_file;
 mod error;
+mod file_writer_thread;
 mod health;
 mod output_path;
 mod page_checksums;

@@ -57,6 +57,7 @@ use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::file::reader::{ChunkReader, Length};
 use parquet::schema::types::ColumnPath;
 
+use crate::file_writer_thread::FileWriterThread;
 use crate::page_checksums::{CheckedFile, open_checked};
 use crate::{ObjectTrendRow, ParallelParquetWriter, StoreError, TrendQuery};
 
@@ -503,7 +504,7 @@ fn write_schema() -> SchemaRef {
 }
 
 /// The file's writer properties: no compression (see below), statistics per row group and per
-/// page (the column index) for the columns queries prune by, the offset index (so a reader can
+/// page (the column index) for the columns queries prune by and for no other, the offset index (so a reader can
 /// skip pages), the sort order of every row group recorded in the footer, `object_id`, `class`,
 /// `a`, `b`, `peak_t` and `local_peaks` dictionary-encoded, the float columns plain.
 fn final_properties(layout: &SummaryLayout) -> WriterProperties {
@@ -549,15 +550,16 @@ fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     for column in ["peak_value", "mean", "std"] {
         builder = builder.set_column_dictionary_enabled(ColumnPath::from(column), false);
     }
-    // Page statistics (the column index, held in memory until the footer is written) only for
-    // the columns queries prune by.
+    // Statistics (per row group, and per page: the column index, held in memory until the
+    // footer is written) only for the columns queries prune by: the others' were never read,
+    // and cost the writer a comparison a value (of a string, for `object_id`).
     for column in ["object_id", "peak_value", "mean", "std", "local_peaks"] {
         let path = if column == "local_peaks" {
             ColumnPath::new(vec![column.into(), "list".into(), "item".into()])
         } else {
             ColumnPath::from(column)
         };
-        builder = builder.set_column_statistics_enabled(path, EnabledStatistics::Chunk);
+        builder = builder.set_column_statistics_enabled(path, EnabledStatistics::None);
     }
     builder.build()
 }
@@ -588,6 +590,8 @@ fn encode(
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
     let file = temp.file().try_clone().map_err(io)?;
+    // The kernel's copy of the file's bytes runs on a thread of its own, beside the encoding.
+    let file = FileWriterThread::spawn("summaries-write", file).map_err(io)?;
     let mut writer =
         ParallelParquetWriter::try_new(file, summaries_file_schema(), final_properties(&layout))
             .map_err(parquet_err)?;
@@ -599,7 +603,8 @@ fn encode(
             Job::Finish => {
                 let runs: Vec<String> = runs.iter().map(usize::to_string).collect();
                 writer.append_key_value_metadata(KeyValue::new(RUNS_KEY.into(), runs.join(",")));
-                let (groups, digest) = writer.close().map_err(parquet_err)?;
+                let (file, groups, digest) = writer.into_inner().map_err(parquet_err)?;
+                file.finish().map_err(io)?;
                 temp.commit().map_err(io)?;
                 return Ok(Some((groups.len(), digest)));
             }
