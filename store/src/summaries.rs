@@ -69,6 +69,29 @@ const SORT_KEY: [usize; 5] = [2, 3, 4, 1, 0];
 /// The footer's key for how many row groups each sorted buffer (run) was written as, in order.
 const RUNS_KEY: &str = "dfr.runs";
 
+/// The footer's key for each row group's first and last pair, `[[first a, first b, last a,
+/// last b], …]` in row-group order (JSON), written since issue #17's seventh session. A row
+/// group's rows are sorted by (a, b), so a pair outside that range is not in it: a `--pair`
+/// query skips the row groups beside its pair's, which the separate statistics of `a` and `b`
+/// cannot tell apart (both columns' ranges hold the pair's names).
+const PAIR_RANGES_KEY: &str = "dfr.pair_ranges";
+
+/// Each row group's first and last pair, from [`PAIR_RANGES_KEY`]; `None` when the file does
+/// not say (written before it was kept, or a list that does not match its row groups).
+fn pair_ranges_of(metadata: &ParquetMetaData) -> Option<Vec<[String; 4]>> {
+    let kv = metadata.file_metadata().key_value_metadata()?;
+    let value = kv.iter().find(|e| e.key == PAIR_RANGES_KEY)?.value.as_deref()?;
+    let ranges: Vec<[String; 4]> = serde_json::from_str(value).ok()?;
+    (ranges.len() == metadata.num_row_groups()).then_some(ranges)
+}
+
+/// Whether a row group whose first and last pairs are `range` may hold `(x, y)` or `(y, x)`.
+fn pair_in_range(range: &[String; 4], x: &str, y: &str) -> bool {
+    let first = (range[0].as_str(), range[1].as_str());
+    let last = (range[2].as_str(), range[3].as_str());
+    [(x, y), (y, x)].iter().any(|pair| first <= *pair && *pair <= last)
+}
+
 /// Each row group's sorted run, by index: from [`RUNS_KEY`] in files written since issue #17
 /// (each row group its own run if it is missing or does not add up); one run for the files
 /// written before, sorted as a whole (or, the earliest, not sorted, read in file order).
@@ -485,6 +508,34 @@ impl Buffer {
     }
 }
 
+/// A sorted buffer's row groups: ranges of `order` of at most `max` rows, each ending where a
+/// pair's rows end when one does within it (`pair` is each row's pair, `order` the rows sorted
+/// by pair first), so that a pair's rows are in one row group of the run, not two, unless
+/// they are more than a row group holds. A `--pair` query then opens one row group a run.
+fn pair_aligned_row_groups(order: &[u32], pair: &[u32], max: usize) -> Vec<std::ops::Range<usize>> {
+    let max = max.max(1);
+    let pair_at = |i: usize| pair[order[i] as usize];
+    let mut groups = Vec::with_capacity(order.len().div_ceil(max) + 1);
+    let mut start = 0;
+    while start < order.len() {
+        let mut end = (start + max).min(order.len());
+        if end < order.len() {
+            // Back to the start of the pair that row `end` belongs to, if it starts after
+            // `start`; a pair longer than a row group is cut where the row group fills.
+            let mut cut = end;
+            while cut > start && pair_at(cut - 1) == pair_at(end) {
+                cut -= 1;
+            }
+            if cut > start {
+                end = cut;
+            }
+        }
+        groups.push(start..end);
+        start = end;
+    }
+    groups
+}
+
 /// The schema of the batches the encoding thread hands the file's writer:
 /// [`summaries_file_schema`] with its text columns as `Dictionary<UInt32, Utf8>` (see
 /// [`Buffer::batch`]). The file's own schema, which readers see, stays plain strings.
@@ -597,12 +648,15 @@ fn encode(
             .map_err(parquet_err)?;
     let mut columns: Option<(Arc<NameSnapshot>, NameColumns)> = None;
     let mut runs: Vec<usize> = Vec::new();
+    let mut pair_ranges: Vec<[String; 4]> = Vec::new();
     for job in jobs {
         let (mut buffer, names) = match job {
             Job::Rows(buffer, names) => (buffer, names),
             Job::Finish => {
                 let runs: Vec<String> = runs.iter().map(usize::to_string).collect();
                 writer.append_key_value_metadata(KeyValue::new(RUNS_KEY.into(), runs.join(",")));
+                let ranges = serde_json::to_string(&pair_ranges).map_err(|e| io(e.into()))?;
+                writer.append_key_value_metadata(KeyValue::new(PAIR_RANGES_KEY.into(), ranges));
                 let (file, groups, digest) = writer.into_inner().map_err(parquet_err)?;
                 file.finish().map_err(io)?;
                 temp.commit().map_err(io)?;
@@ -612,11 +666,19 @@ fn encode(
         if !columns.as_ref().is_some_and(|(known, _)| Arc::ptr_eq(known, &names)) {
             columns = Some((Arc::clone(&names), NameColumns::of(&names)));
         }
-        let Some((_, named)) = columns.as_ref() else { continue };
+        let Some((snapshot, named)) = columns.as_ref() else { continue };
         let order = buffer.order(named);
-        runs.push(order.len().div_ceil(layout.row_group_rows.max(1)));
+        let groups = pair_aligned_row_groups(&order, &buffer.pair, layout.row_group_rows);
+        runs.push(groups.len());
+        for group in &groups {
+            let pair_of = |i: usize| &snapshot.pairs[buffer.pair[order[i] as usize] as usize];
+            let ((first_a, first_b), (last_a, last_b)) =
+                (pair_of(group.start), pair_of(group.end - 1));
+            pair_ranges.push([first_a.clone(), first_b.clone(), last_a.clone(), last_b.clone()]);
+        }
         let objects = buffer.object_values().map_err(|e| arrow_error(path, e))?;
-        for rows in order.chunks(layout.row_group_rows.max(1)) {
+        for group in groups {
+            let rows = &order[group];
             let batch = buffer.batch(rows, named, &objects).map_err(|e| arrow_error(path, e))?;
             writer.write(&batch).map_err(parquet_err)?;
             writer.flush_row_group().map_err(parquet_err)?;
@@ -925,6 +987,9 @@ fn prune(
             let all_null = !nulls.is_null(g) && nulls.value(g) == groups[g].num_rows() as u64;
             may_hold(wanted, &mins, &maxes, g, all_null)
         });
+    }
+    if let (Some((x, y)), Some(ranges)) = (&q.pair, pair_ranges_of(metadata)) {
+        keep.retain(|&g| pair_in_range(&ranges[g], x, y));
     }
     let Some(page_index) = metadata.page_index().filter(|_| !conditions.is_empty()) else {
         return Ok(keep.into_iter().map(|g| (g, None)).collect());
@@ -1828,14 +1893,28 @@ mod tests {
         assert_eq!(written.buffers, input.len().div_ceil(97), "a buffer per 97 rows");
         assert_eq!(files_in(dir.path()), ["summaries.parquet"], "no spill file, no temporary");
 
-        // Each buffer of 97 rows: a row group of 64 and one of 33 (the last buffer's rest).
+        // Each buffer of 97 rows (the last one's the rest): row groups of at most 64 rows,
+        // each ending where a pair's rows end unless it is full.
         let groups = row_groups(&path);
         assert_eq!(groups.len(), written.row_groups);
-        let full = input.len() / 97;
-        let rest = input.len() % 97;
-        let mut want: Vec<usize> = (0..full).flat_map(|_| [64, 33]).collect();
-        want.extend([rest.min(64), rest.saturating_sub(64)].into_iter().filter(|&n| n > 0));
-        assert_eq!(groups.iter().map(Vec::len).collect::<Vec<_>>(), want);
+        let run_of = runs_of(&metadata(&path));
+        assert_eq!(run_of.len(), groups.len());
+        let mut run_rows = vec![0; written.buffers];
+        for (g, rows) in groups.iter().enumerate() {
+            assert!(!rows.is_empty() && rows.len() <= 64, "row group {g}: {} rows", rows.len());
+            run_rows[run_of[g]] += rows.len();
+            let next = groups.get(g + 1).filter(|_| run_of.get(g + 1) == Some(&run_of[g]));
+            if let (Some(next), Some(last)) = (next, rows.last()) {
+                let pair = |r: &ObjectTrendRow| (r.a.clone(), r.b.clone());
+                assert!(
+                    rows.len() == 64 || pair(last) != pair(&next[0]),
+                    "row group {g} ends inside a pair without being full"
+                );
+            }
+        }
+        let mut want = vec![97; input.len() / 97];
+        want.extend(Some(input.len() % 97).filter(|&n| n > 0));
+        assert_eq!(run_rows, want);
         for (g, rows) in groups.iter().enumerate() {
             let keys: Vec<_> = rows.iter().map(sort_key).collect();
             assert!(keys.windows(2).all(|w| w[0] < w[1]), "row group {g} is sorted");
@@ -1906,6 +1985,23 @@ mod tests {
             x.iter().map(key_of_row).collect::<Vec<_>>(),
             y.iter().map(key_of_row).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn row_groups_end_where_pairs_end_when_they_can() {
+        // Pairs of 3, 4, 2 and 6 rows, sorted; row groups of at most 5.
+        let pair: Vec<u32> = [0, 0, 0, 1, 1, 1, 1, 2, 2, 3, 3, 3, 3, 3, 3].to_vec();
+        let order: Vec<u32> = (0..pair.len() as u32).collect();
+        assert_eq!(
+            pair_aligned_row_groups(&order, &pair, 5),
+            vec![0..3, 3..7, 7..9, 9..14, 14..15]
+        );
+        // Large enough for all: one row group.
+        assert_eq!(pair_aligned_row_groups(&order, &pair, 100), vec![0..15]);
+        // The order is followed, not the rows' places: reversed rows, reversed pairs.
+        let reversed: Vec<u32> = order.iter().rev().copied().collect();
+        assert_eq!(pair_aligned_row_groups(&reversed, &pair, 7), vec![0..6, 6..12, 12..15]);
+        assert!(pair_aligned_row_groups(&[], &pair, 5).is_empty());
     }
 
     #[test]
