@@ -85,11 +85,11 @@ fn pair_ranges_of(metadata: &ParquetMetaData) -> Option<Vec<[String; 4]>> {
     (ranges.len() == metadata.num_row_groups()).then_some(ranges)
 }
 
-/// Whether a row group whose first and last pairs are `range` may hold `(x, y)` or `(y, x)`.
+/// Whether a row group whose first and last pairs are `range` may hold `a` = `x`, `b` = `y`.
 fn pair_in_range(range: &[String; 4], x: &str, y: &str) -> bool {
     let first = (range[0].as_str(), range[1].as_str());
     let last = (range[2].as_str(), range[3].as_str());
-    [(x, y), (y, x)].iter().any(|pair| first <= *pair && *pair <= last)
+    first <= (x, y) && (x, y) <= last
 }
 
 /// Each row group's sorted run, by index: from [`RUNS_KEY`] in files written since issue #17
@@ -989,7 +989,31 @@ fn prune(
         });
     }
     if let (Some((x, y)), Some(ranges)) = (&q.pair, pair_ranges_of(metadata)) {
-        keep.retain(|&g| pair_in_range(&ranges[g], x, y));
+        // Either way round, the pair must be within the row group's range of pairs and its
+        // names within `a`'s and `b`'s: the range alone would keep (y, x) wherever it falls
+        // between the first and the last pair in name order, though never stored.
+        let statistics = |column: &str| -> Result<Option<(ArrayRef, ArrayRef)>, ParquetError> {
+            if schema.column_with_name(column).is_none() {
+                return Ok(None);
+            }
+            let converter = StatisticsConverter::try_new(column, schema, parquet_schema)?;
+            Ok(Some((
+                converter.row_group_mins(groups.iter())?,
+                converter.row_group_maxes(groups.iter())?,
+            )))
+        };
+        let (a, b) = (statistics("a")?, statistics("b")?);
+        let within = |side: &Option<(ArrayRef, ArrayRef)>, name: &str, g: usize| {
+            side.as_ref().is_none_or(|(lo, hi)| {
+                may_hold(&Wanted::Text(vec![name.to_string()]), lo, hi, g, false)
+            })
+        };
+        let may_be = |g: usize, first: &str, second: &str| {
+            pair_in_range(&ranges[g], first, second)
+                && within(&a, first, g)
+                && within(&b, second, g)
+        };
+        keep.retain(|&g| may_be(g, x, y) || may_be(g, y, x));
     }
     let Some(page_index) = metadata.page_index().filter(|_| !conditions.is_empty()) else {
         return Ok(keep.into_iter().map(|g| (g, None)).collect());
@@ -2118,6 +2142,41 @@ mod tests {
         let got = query_object_summaries(&path, &none).expect("query");
         assert!(got.is_empty());
         assert!(got.scan.row_groups_read.is_empty(), "no row group holds sensor 'nope'");
+    }
+
+    #[test]
+    fn a_pair_query_opens_only_the_row_groups_holding_the_pair() {
+        // Pages as large as row groups: the page index cannot tell a row group holding the
+        // pair from its neighbours, whose `a` and `b` ranges hold the pair's names too; the
+        // footer's first and last pair of each row group can.
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("summaries.parquet");
+        let input = trends(300);
+        // 100 objects a buffer: a pair's rows are 100 of its 1 500, a row group three pairs'
+        // (the one holding (s0,s4), (s0,s5), (s1,s2) has `a` in s0..s1, `b` in s2..s5).
+        let coarse = SummaryLayout {
+            buffer_rows: 1500,
+            row_group_rows: 350,
+            page_rows: 350,
+            peak_page_rows: 350,
+        };
+        write(&path, &input, coarse);
+        let groups = row_groups(&path);
+        let pair = |a: &str, b: &str| Some((a.to_string(), b.to_string()));
+        for (x, y) in [("s1", "s4"), ("s4", "s1"), ("s0", "s5"), ("s3", "s4"), ("s1", "s2")] {
+            let q = TrendQuery { pair: pair(x, y), ..TrendQuery::default() };
+            let got = query_object_summaries(&path, &q).expect("query");
+            assert_eq!(
+                got.rows().map(|r| key_of_row(&r)).collect::<Vec<_>>(),
+                expected(&input, &q)
+            );
+            let holds = |g: usize| {
+                groups[g].iter().any(|r| (r.a == x && r.b == y) || (r.a == y && r.b == x))
+            };
+            let want: Vec<usize> = (0..groups.len()).filter(|&g| holds(g)).collect();
+            assert!(!want.is_empty(), "{x},{y} is in the file");
+            assert_eq!(got.scan.row_groups_read, want, "{x},{y}");
+        }
     }
 
     #[test]
