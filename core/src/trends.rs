@@ -398,6 +398,16 @@ struct CurrentObject {
     class: usize,
 }
 
+/// A compact trends batch's columns, as the collector reads them: the key columns as plain
+/// strings and the trends' lists.
+struct CompactRows {
+    ids: arrow::array::StringArray,
+    labels: arrow::array::StringArray,
+    a: arrow::array::StringArray,
+    b: arrow::array::StringArray,
+    lists: CompactValues,
+}
+
 /// Summarises a trends stream (rows grouped by object, in any t and pair order within an
 /// object; either trends layout, docs/plugins.md) as it streams past: each object's per-pair summaries go to the sink `S` as the object
 /// completes, and per-(class, pair) accumulators build the class-level trends. Memory holds one
@@ -476,12 +486,8 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         let dfr = dfr.as_primitive::<Float64Type>();
         for r in 0..batch.num_rows() {
             let id = ids.value(r);
-            if self.current.as_ref().is_none_or(|c| c.id != id) {
-                self.end_object().map_err(|e| arrow::error::ArrowError::ExternalError(e.into()))?;
-                let class = self.class_id(labels.value(r));
-                self.objects += 1;
-                self.current = Some(CurrentObject { id: id.to_string(), class });
-            }
+            self.enter_object(id, labels.value(r))
+                .map_err(|e| arrow::error::ArrowError::ExternalError(e.into()))?;
             let pair = self.pairs.of(a.value(r), b.value(r));
             if self.values.len() <= pair {
                 self.values.resize_with(pair + 1, Vec::new);
@@ -525,8 +531,14 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         let text = |i: usize| -> Result<arrow::array::StringArray, ArrowError> {
             Ok(cast(batch.column(i), &DataType::Utf8)?.as_string::<i32>().clone())
         };
-        let (ids, labels, a, b) = (text(0)?, text(1)?, text(3)?, text(4)?);
-        let lists = CompactValues::of(batch.column(5))?;
+        let rows = CompactRows {
+            ids: text(0)?,
+            labels: text(1)?,
+            a: text(3)?,
+            b: text(4)?,
+            lists: CompactValues::of(batch.column(5))?,
+        };
+        let ids = &rows.ids;
         let n = batch.num_rows();
         let mut start = 0;
         while start < n {
@@ -535,7 +547,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             while end < n && same_text(ids.value(end).as_bytes(), id) {
                 end += 1;
             }
-            self.observe_object_rows(&ids, &labels, &a, &b, &lists, start, end)?;
+            self.observe_object_rows(&rows, start, end)?;
             start = end;
         }
         Ok(())
@@ -543,17 +555,13 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
 
     /// Rows `start..end` of a compact batch, all of one object id: on the cycle's fast path when
     /// they follow it, else row by row.
-    #[allow(clippy::too_many_arguments)]
     fn observe_object_rows(
         &mut self,
-        ids: &arrow::array::StringArray,
-        labels: &arrow::array::StringArray,
-        a: &arrow::array::StringArray,
-        b: &arrow::array::StringArray,
-        lists: &CompactValues,
+        rows: &CompactRows,
         start: usize,
         end: usize,
     ) -> Result<(), arrow::error::ArrowError> {
+        let CompactRows { ids, labels, a, b, lists } = rows;
         let external = |e: S::Error| arrow::error::ArrowError::ExternalError(e.into());
         let fast = lists.steps_in_every_row(start, end) && {
             let continues = self.current.as_ref().is_some_and(|c| c.id == ids.value(start));
@@ -562,17 +570,12 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
         };
         if !fast {
             for r in start..end {
-                self.observe_compact_row(ids, labels, a, b, lists, r)?;
+                self.observe_compact_row(rows, r)?;
             }
             return Ok(());
         }
         let id = ids.value(start);
-        if self.current.as_ref().is_none_or(|c| c.id != id) {
-            self.end_object().map_err(external)?;
-            let class = self.class_id(labels.value(start));
-            self.objects += 1;
-            self.current = Some(CurrentObject { id: id.to_string(), class });
-        }
+        self.enter_object(id, labels.value(start)).map_err(external)?;
         let Some(object) = &self.current else { return Ok(()) };
         let first = self.on_cycle.unwrap_or(0);
         let pairs = first + (end - start);
@@ -606,13 +609,10 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
     /// One compact row, looked up and checked on its own.
     fn observe_compact_row(
         &mut self,
-        ids: &arrow::array::StringArray,
-        labels: &arrow::array::StringArray,
-        a: &arrow::array::StringArray,
-        b: &arrow::array::StringArray,
-        lists: &CompactValues,
+        rows: &CompactRows,
         r: usize,
     ) -> Result<(), arrow::error::ArrowError> {
+        let CompactRows { ids, labels, a, b, lists } = rows;
         use arrow::error::ArrowError;
         let external = |e: S::Error| ArrowError::ExternalError(e.into());
         // A trend without steps is a pair without rows in the long layout: nothing to see.
@@ -621,12 +621,7 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             return Ok(());
         }
         let id = ids.value(r);
-        if self.current.as_ref().is_none_or(|c| c.id != id) {
-            self.end_object().map_err(external)?;
-            let class = self.class_id(labels.value(r));
-            self.objects += 1;
-            self.current = Some(CurrentObject { id: id.to_string(), class });
-        }
+        self.enter_object(id, labels.value(r)).map_err(external)?;
         let pair = self.pairs.of(a.value(r), b.value(r));
         if self.in_object.len() <= pair {
             self.values.resize_with(pair + 1, Vec::new);
@@ -680,6 +675,18 @@ impl<S: ObjectTrendSink> TrendCollector<S> {
             self.builders.resize_with(id + 1, Vec::new);
         }
         id
+    }
+
+    /// Makes `id` (of class `label`) the current object: when it is not already, the one
+    /// before is ended (summarised and handed on) and the new one counted.
+    fn enter_object(&mut self, id: &str, label: &str) -> Result<(), S::Error> {
+        if self.current.as_ref().is_none_or(|c| c.id != id) {
+            self.end_object()?;
+            let class = self.class_id(label);
+            self.objects += 1;
+            self.current = Some(CurrentObject { id: id.to_string(), class });
+        }
+        Ok(())
     }
 
     /// Summarises the object that just completed and hands its summaries to the sink.
