@@ -151,10 +151,25 @@ pub struct ObjectReader {
     failed: bool,
 }
 
-/// The ids of the objects read so far (to refuse an object whose rows come back later). Ids
-/// are the reader's own data, not an adversary's: hashed with a fast multiplicative hash
-/// (FxHash's) rather than SipHash, which was most of the cost of remembering them.
-type SeenIds = HashSet<String, BuildHasherDefault<IdHasher>>;
+/// The ids of the objects read so far (to refuse an object whose rows come back later), as
+/// 128-bit fingerprints ([`fingerprint`]) rather than the ids themselves: about 19 bytes an
+/// object instead of about 70 (the string, its heap block and the table's slot), which at a
+/// million objects was some 50 MB for every stage reading the stream (three in `dfr mine`).
+/// The table hashes the fingerprints with [`IdHasher`] (FxHash's multiply; the ids are the
+/// reader's own data, not an adversary's).
+type SeenIds = HashSet<u128, BuildHasherDefault<IdHasher>>;
+
+/// An id's 128-bit fingerprint: FxHash's 64 bits beside SipHash-1-3's (std's `DefaultHasher`,
+/// fixed keys) of its bytes. Two different ids share one only if both hashes collide; for the
+/// SipHash half alone the chance among a million ids is about 3 in 100 million, and a
+/// collision could only refuse a good stream (naming the id), never pass a bad one.
+fn fingerprint(id: &str) -> u128 {
+    let mut fx = IdHasher::default();
+    fx.write(id.as_bytes());
+    let mut sip = std::hash::DefaultHasher::new();
+    sip.write(id.as_bytes());
+    (u128::from(fx.finish()) << 64) | u128::from(sip.finish())
+}
 
 /// FxHash (rustc's): a word at a time, rotate, xor, multiply; finished with MurmurHash3's
 /// mixer so that the low bits (the hash table's bucket) depend on every byte.
@@ -236,7 +251,7 @@ impl KeyColumns {
         if (start + 1..end).any(|r| split(r) != first) {
             return Err(StageError::Input(format!("object '{id}' changes split within its rows")));
         }
-        if !seen.insert(id.to_string()) {
+        if !seen.insert(fingerprint(id)) {
             return Err(StageError::Input(format!(
                 "object '{id}' appears again after other objects; the rows of one object must be \
                  together"
@@ -806,6 +821,19 @@ mod tests {
         let got: Vec<_> =
             PanelObjects::new(reader).expect("a panel").collect::<Result<_, _>>().expect("reads");
         assert_eq!(got, objects, "readings, missing states and splits survive the round trip");
+    }
+
+    #[test]
+    fn id_fingerprints_are_stable_and_tell_ids_apart() {
+        assert_eq!(fingerprint("o17"), fingerprint("o17"));
+        // Ids of one and of several 8-byte words, a byte apart, and the empty id.
+        let ids: Vec<String> = (0..200_000)
+            .map(|i| format!("o{i}"))
+            .chain((0..1000).map(|i| format!("robot-7/day-2026-12-15/take-{i:05}")))
+            .chain(["".to_string(), "a".to_string(), "a\0".to_string()])
+            .collect();
+        let distinct: HashSet<u128> = ids.iter().map(|id| fingerprint(id)).collect();
+        assert_eq!(distinct.len(), ids.len());
     }
 
     #[test]
