@@ -7,7 +7,6 @@
 
 use std::collections::{HashSet, VecDeque};
 use std::fs::File;
-use std::hash::BuildHasherDefault;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -18,6 +17,7 @@ use arrow::array::{
 use arrow::buffer::{BooleanBuffer, NullBuffer};
 use arrow::compute::{cast, concat};
 use arrow::datatypes::{DataType, Float64Type, Schema};
+use dfr_plugin_sdk::IdFingerprints;
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 use parquet::file::metadata::ParquetMetaData;
 
@@ -503,43 +503,14 @@ where
 #[derive(Debug)]
 struct FastScan {
     label_optional: bool,
-    /// A 64-bit hash of each finished object's id. A hash met again (the same id, or two ids
-    /// by chance) is not vouched for: [`LongScan`] then compares the ids themselves.
-    finished: HashSet<u64, BuildHasherDefault<IdHash>>,
+    /// Each finished object's id, as a fingerprint. One met again (the same id, or two ids by
+    /// chance) is not vouched for: [`LongScan`] then compares the ids themselves.
+    finished: IdFingerprints,
     current: Option<FastObject>,
     /// The last finished object, whose text buffers the next one reuses (no allocation an
     /// object).
     spare: Option<FastObject>,
     objects: usize,
-}
-
-/// The hash of an object id that [`FastScan`] keeps (SipHash with fixed keys).
-fn id_hash(id: &str) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut hasher = std::hash::DefaultHasher::new();
-    id.hash(&mut hasher);
-    hasher.finish()
-}
-
-/// The hasher of [`FastScan::finished`], whose keys are hashes already: it passes them on.
-#[derive(Debug, Default)]
-struct IdHash(u64);
-
-impl std::hash::Hasher for IdHash {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        // Only `write_u64` is used (a `u64` key); any other key is folded in byte by byte.
-        for &b in bytes {
-            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        }
-    }
-
-    fn write_u64(&mut self, n: u64) {
-        self.0 = n;
-    }
 }
 
 #[derive(Debug)]
@@ -555,7 +526,7 @@ impl FastScan {
     fn new(label_optional: bool) -> Self {
         FastScan {
             label_optional,
-            finished: HashSet::default(),
+            finished: IdFingerprints::default(),
             current: None,
             spare: None,
             objects: 0,
@@ -608,7 +579,7 @@ impl FastScan {
                         || id.trim().is_empty()
                         || (!self.label_optional && label.trim().is_empty())
                         || bad_split
-                        || self.finished.contains(&id_hash(id))
+                        || self.finished.contains(id)
                     {
                         return false;
                     }
@@ -646,7 +617,7 @@ impl FastScan {
         if !object.readings {
             return false;
         }
-        self.finished.insert(id_hash(&object.id));
+        self.finished.insert(&object.id);
         self.spare = Some(object);
         self.objects += 1;
         true
@@ -746,7 +717,7 @@ fn find_columns(
     options: &ImportOptions,
 ) -> Result<KeyColumns, SourceError> {
     let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
-    let mut seen = std::collections::HashSet::with_capacity(names.len());
+    let mut seen = HashSet::with_capacity(names.len());
     for (i, name) in names.iter().enumerate() {
         let problem = if name.trim().is_empty() {
             format!("column {} has no name", i + 1)

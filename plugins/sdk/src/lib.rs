@@ -41,8 +41,8 @@ pub use metadata::{
     VALUE_COLUMN_KEY, features_schema, trends_schema, value_column,
 };
 pub use objects::{
-    ObjectReader, ObjectRows, ObjectTrends, PanelObjects, Trend, TrendObjects, WholeObjects,
-    object_ranges,
+    IdFingerprints, ObjectReader, ObjectRows, ObjectTrends, PanelObjects, Trend, TrendObjects,
+    WholeObjects, object_ranges,
 };
 pub use output::{FeaturesBuilder, Keys, TrendsBuilder};
 pub use pairs::{SensorPairs, parse_pair, parse_pairs};

@@ -147,22 +147,46 @@ pub struct ObjectReader {
     schema: SchemaRef,
     /// The batch being cut, its key columns as text, and its objects not yet handed out.
     current: Option<BatchObjects>,
-    seen: SeenIds,
+    seen: IdFingerprints,
     failed: bool,
 }
 
-/// The ids of the objects read so far (to refuse an object whose rows come back later), as
-/// 128-bit fingerprints ([`fingerprint`]) rather than the ids themselves: about 19 bytes an
-/// object instead of about 70 (the string, its heap block and the table's slot), which at a
-/// million objects was some 50 MB for every stage reading the stream (three in `dfr mine`).
-/// The table hashes the fingerprints with [`IdHasher`] (FxHash's multiply; the ids are the
-/// reader's own data, not an adversary's).
-type SeenIds = HashSet<u128, BuildHasherDefault<IdHasher>>;
+/// A set of object ids kept as 128-bit fingerprints ([`fingerprint`]) rather than as the ids
+/// themselves: about 19 bytes an id instead of about 70 (the string, its heap block and the
+/// table's slot), which at a million objects was some 50 MB for every stage reading a stream
+/// (three in `dfr mine`). For the checks that refuse an object whose rows come back after
+/// another's: two ids share a fingerprint only if both its hashes collide, so a check that
+/// finds one either refuses a stream that may be good (naming the id) or looks again at the
+/// ids themselves — never passes a bad one. The table hashes the fingerprints with
+/// [`IdHasher`] (FxHash's multiply; the ids are the reader's own data, not an adversary's).
+#[derive(Debug, Default)]
+pub struct IdFingerprints(HashSet<u128, BuildHasherDefault<IdHasher>>);
+
+impl IdFingerprints {
+    /// Adds `id`: `false` when it was there already (or an id of the same fingerprint).
+    pub fn insert(&mut self, id: &str) -> bool {
+        self.0.insert(fingerprint(id))
+    }
+
+    /// Whether `id` (or an id of the same fingerprint) was added.
+    pub fn contains(&self, id: &str) -> bool {
+        self.0.contains(&fingerprint(id))
+    }
+
+    /// How many fingerprints are kept.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// Whether none is.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
 
 /// An id's 128-bit fingerprint: FxHash's 64 bits beside SipHash-1-3's (std's `DefaultHasher`,
-/// fixed keys) of its bytes. Two different ids share one only if both hashes collide; for the
-/// SipHash half alone the chance among a million ids is about 3 in 100 million, and a
-/// collision could only refuse a good stream (naming the id), never pass a bad one.
+/// fixed keys) of its bytes. For the SipHash half alone, the chance that two of a million ids
+/// share one is about 3 in 100 million.
 fn fingerprint(id: &str) -> u128 {
     let mut fx = IdHasher::default();
     fx.write(id.as_bytes());
@@ -232,7 +256,7 @@ impl KeyColumns {
         &self,
         start: usize,
         end: usize,
-        seen: &mut SeenIds,
+        seen: &mut IdFingerprints,
     ) -> Result<(&str, &str, Option<&str>), StageError> {
         let KeyColumns { ids, labels, splits } = self;
         if (start..end).any(|r| ids.is_null(r)) {
@@ -251,7 +275,7 @@ impl KeyColumns {
         if (start + 1..end).any(|r| split(r) != first) {
             return Err(StageError::Input(format!("object '{id}' changes split within its rows")));
         }
-        if !seen.insert(fingerprint(id)) {
+        if !seen.insert(id) {
             return Err(StageError::Input(format!(
                 "object '{id}' appears again after other objects; the rows of one object must be \
                  together"
@@ -275,7 +299,7 @@ impl ObjectReader {
             whole: WholeObjects::new(input),
             schema,
             current: None,
-            seen: SeenIds::default(),
+            seen: IdFingerprints::default(),
             failed: false,
         }
     }
