@@ -377,7 +377,9 @@ pub async fn mine(
     // record) are each computed once per process: here, on two threads at once, since nothing
     // is mined before the key is known.
     std::thread::scope(|scope| {
-        scope.spawn(|| normaliser.sha256().len());
+        scope.spawn(|| {
+            normaliser.sha256();
+        });
         miner.sha256();
     });
     let normaliser_params =

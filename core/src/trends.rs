@@ -765,29 +765,30 @@ mod tests {
     /// One row of a trends batch: object, label, a, b, t, dFr.
     type TrendRow<'a> = (&'a str, &'a str, &'a str, &'a str, i64, Option<f64>);
 
-    /// A trends batch in the miner's layout, one row per (object, pair, t).
-    fn batch(rows: &[TrendRow<'_>]) -> arrow::array::RecordBatch {
+    /// The key columns both trends layouts start with — `object_id, label, split` (none), `a`,
+    /// `b` — of rows named `[object, label, a, b]`.
+    fn key_columns(names: impl Iterator<Item = [&'static str; 4]>) -> Vec<arrow::array::ArrayRef> {
         use std::sync::Arc;
 
-        use arrow::array::{Float64Array, Int64Array, RecordBatch, StringArray};
+        use arrow::array::StringArray;
+        let names: Vec<[&str; 4]> = names.collect();
         let text = |column: usize| {
-            let values = rows.iter().map(|r| [r.0, r.1, r.2, r.3][column]);
-            Arc::new(StringArray::from(values.collect::<Vec<_>>()))
+            Arc::new(StringArray::from(names.iter().map(|r| r[column]).collect::<Vec<_>>()))
+                as arrow::array::ArrayRef
         };
-        let schema = dfr_plugin_sdk::trends_schema();
-        RecordBatch::try_new(
-            schema,
-            vec![
-                text(0),
-                text(1),
-                Arc::new(StringArray::from(vec![None::<&str>; rows.len()])),
-                text(2),
-                text(3),
-                Arc::new(Int64Array::from(rows.iter().map(|r| r.4).collect::<Vec<_>>())),
-                Arc::new(Float64Array::from(rows.iter().map(|r| r.5).collect::<Vec<_>>())),
-            ],
-        )
-        .expect("a valid batch")
+        let no_split = Arc::new(StringArray::from(vec![None::<&str>; names.len()]));
+        vec![text(0), text(1), no_split, text(2), text(3)]
+    }
+
+    /// A trends batch in the miner's layout, one row per (object, pair, t).
+    fn batch(rows: &[TrendRow<'static>]) -> arrow::array::RecordBatch {
+        use std::sync::Arc;
+
+        use arrow::array::{Float64Array, Int64Array, RecordBatch};
+        let mut columns = key_columns(rows.iter().map(|r| [r.0, r.1, r.2, r.3]));
+        columns.push(Arc::new(Int64Array::from(rows.iter().map(|r| r.4).collect::<Vec<_>>())));
+        columns.push(Arc::new(Float64Array::from(rows.iter().map(|r| r.5).collect::<Vec<_>>())));
+        RecordBatch::try_new(dfr_plugin_sdk::trends_schema(), columns).expect("a valid batch")
     }
 
     #[test]
@@ -960,30 +961,17 @@ mod tests {
     type CompactRow<'a> = (&'a str, &'a str, &'a str, &'a str, Vec<Option<f64>>);
 
     /// A compact trends batch of these rows (no split).
-    fn compact(rows: &[CompactRow<'_>]) -> arrow::array::RecordBatch {
+    fn compact(rows: &[CompactRow<'static>]) -> arrow::array::RecordBatch {
         use std::sync::Arc;
 
-        use arrow::array::{ListArray, RecordBatch, StringArray};
+        use arrow::array::{ListArray, RecordBatch};
         use arrow::datatypes::Float64Type;
-        let text = |column: usize| {
-            let values = rows.iter().map(|r| [r.0, r.1, r.2, r.3][column]);
-            Arc::new(StringArray::from(values.collect::<Vec<_>>())) as arrow::array::ArrayRef
-        };
-        let values = ListArray::from_iter_primitive::<Float64Type, _, _>(
+        let mut columns = key_columns(rows.iter().map(|r| [r.0, r.1, r.2, r.3]));
+        columns.push(Arc::new(ListArray::from_iter_primitive::<Float64Type, _, _>(
             rows.iter().map(|r| Some(r.4.clone())),
-        );
-        RecordBatch::try_new(
-            dfr_plugin_sdk::compact_trends_schema(),
-            vec![
-                text(0),
-                text(1),
-                Arc::new(StringArray::from(vec![None::<&str>; rows.len()])),
-                text(2),
-                text(3),
-                Arc::new(values),
-            ],
-        )
-        .expect("a compact batch")
+        )));
+        RecordBatch::try_new(dfr_plugin_sdk::compact_trends_schema(), columns)
+            .expect("a compact batch")
     }
 
     /// The summaries and class trends of compact batches, and of the same batches as long rows:

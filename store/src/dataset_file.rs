@@ -5,9 +5,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-
-use std::sync::Arc;
+use std::sync::{Arc, mpsc};
 
 use arrow::array::{ArrayRef, DictionaryArray, RecordBatch, StringArray, UInt32Array};
 use arrow::datatypes::UInt32Type;

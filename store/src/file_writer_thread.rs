@@ -55,7 +55,8 @@ pub struct FileWriterThread<W: Writeback> {
 }
 
 impl<W: Writeback> FileWriterThread<W> {
-    /// Starts the thread `name` writing to `inner`.
+    /// Starts the thread `name` writing to `inner`, from its start (the writeback's offsets
+    /// count from there).
     pub fn spawn(name: &str, mut inner: W) -> io::Result<Self> {
         let (full, chunks) = sync_channel::<Vec<u8>>(CHUNKS);
         let (emptied, empty) = sync_channel::<Vec<u8>>(CHUNKS + 1);
@@ -91,25 +92,26 @@ impl<W: Writeback> FileWriterThread<W> {
         if sent { Ok(()) } else { Err(self.stopped()) }
     }
 
-    /// The thread's error, once it stopped on one (it stops only on an error or when told).
-    fn stopped(&mut self) -> io::Error {
-        self.full = None;
-        match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(Err(e))) => e,
-            Some(Err(_)) => io::Error::other("the file's writing thread panicked"),
-            _ => io::Error::other("the file's writing thread stopped"),
-        }
-    }
-
-    /// Writes what is left, waits for the thread and hands back `W`, flushed.
-    pub fn finish(mut self) -> io::Result<W> {
-        self.hand_over()?;
+    /// Tells the thread that nothing more comes and waits for it: `W`, flushed, when it wrote
+    /// every chunk, else its error.
+    fn join(&mut self) -> io::Result<W> {
         self.full = None;
         match self.thread.take().map(JoinHandle::join) {
             Some(Ok(result)) => result,
             Some(Err(_)) => Err(io::Error::other("the file's writing thread panicked")),
             None => Err(io::Error::other("the file's writing thread stopped")),
         }
+    }
+
+    /// The thread's error, once it stopped on one (it stops only on an error or when told).
+    fn stopped(&mut self) -> io::Error {
+        self.join().err().unwrap_or_else(|| io::Error::other("the file's writing thread stopped"))
+    }
+
+    /// Writes what is left, waits for the thread and hands back `W`, flushed.
+    pub fn finish(mut self) -> io::Result<W> {
+        self.hand_over()?;
+        self.join()
     }
 }
 
@@ -134,10 +136,7 @@ impl<W: Writeback> Write for FileWriterThread<W> {
 
 impl<W: Writeback> Drop for FileWriterThread<W> {
     fn drop(&mut self) {
-        self.full = None;
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
-        }
+        let _ = self.join();
     }
 }
 

@@ -555,9 +555,10 @@ fn write_schema() -> SchemaRef {
 }
 
 /// The file's writer properties: no compression (see below), statistics per row group and per
-/// page (the column index) for the columns queries prune by and for no other, the offset index (so a reader can
-/// skip pages), the sort order of every row group recorded in the footer, `object_id`, `class`,
-/// `a`, `b`, `peak_t` and `local_peaks` dictionary-encoded, the float columns plain.
+/// page (the column index) for the columns queries prune by and for no other, the offset index
+/// (so a reader can skip pages), the sort order of every row group recorded in the footer,
+/// `object_id`, `class`, `a`, `b`, `peak_t` and `local_peaks` dictionary-encoded, the float
+/// columns plain.
 fn final_properties(layout: &SummaryLayout) -> WriterProperties {
     let sorting = SORT_KEY
         .iter()
@@ -670,14 +671,12 @@ fn encode(
         let order = buffer.order(named);
         let groups = pair_aligned_row_groups(&order, &buffer.pair, layout.row_group_rows);
         runs.push(groups.len());
-        for group in &groups {
-            let pair_of = |i: usize| &snapshot.pairs[buffer.pair[order[i] as usize] as usize];
+        let objects = buffer.object_values().map_err(|e| arrow_error(path, e))?;
+        let pair_of = |i: usize| &snapshot.pairs[buffer.pair[order[i] as usize] as usize];
+        for group in groups {
             let ((first_a, first_b), (last_a, last_b)) =
                 (pair_of(group.start), pair_of(group.end - 1));
             pair_ranges.push([first_a.clone(), first_b.clone(), last_a.clone(), last_b.clone()]);
-        }
-        let objects = buffer.object_values().map_err(|e| arrow_error(path, e))?;
-        for group in groups {
             let rows = &order[group];
             let batch = buffer.batch(rows, named, &objects).map_err(|e| arrow_error(path, e))?;
             writer.write(&batch).map_err(parquet_err)?;
