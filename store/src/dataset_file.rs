@@ -3,7 +3,6 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, mpsc};
 
@@ -15,10 +14,11 @@ use dfr_core::panel::{ContentHasher, LABEL, OBJECT_ID, PanelBatchBuilder};
 use dfr_core::sources::PanelRows;
 use dfr_core::{PanelSource, Split};
 use parquet::basic::{Compression, Encoding, ZstdLevel};
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 use tempfile::NamedTempFile;
 
+use crate::file_writer_thread::{FileWriterThread, Hashed};
 use crate::{ParallelParquetWriter, StoreError};
 
 /// Rows per record batch handed to the Parquet writer.
@@ -37,6 +37,20 @@ pub(crate) struct ObjectRow {
     pub split: Option<Split>,
     pub length: usize,
 }
+
+/// Where an import's catalog rows of its objects go while the file is written: the catalog
+/// connection's staging table (see `Workspace::import`), filled on a thread of its own beside
+/// the encoding, so that the catalog transaction at the end copies them inside SQLite rather
+/// than inserting them then, after the file (a third of an import of 100 000 objects).
+pub(crate) trait ObjectStager: Send {
+    /// Stages `rows`, the objects that follow the ones staged before, in file order.
+    fn stage(&mut self, rows: &[ObjectRow]) -> Result<(), StoreError>;
+}
+
+/// Object rows handed to the stager at once.
+const STAGE_ROWS: usize = 500;
+/// Chunks of object rows waiting for the stager.
+const STAGE_QUEUE: usize = 8;
 
 /// A dataset written to a temporary file, not yet visible.
 #[derive(Debug)]
@@ -111,10 +125,14 @@ impl Syncing {
 /// whole panel batches instead of objects, cut where the batch builder would cut them, so the
 /// file is the same; their content hash and catalog rows are then taken on a third thread,
 /// `dataset-hasher`, beside the reading and the encoding.
+///
+/// With a `stager`, the objects' catalog rows are handed to it, in order, on a thread of its
+/// own (`catalog-stager`) as they are counted; its error fails the import.
 pub(crate) fn write_temp(
     dir: &Path,
     source: &mut dyn PanelSource,
     progress: &mut dyn FnMut(u64),
+    stager: Option<&mut dyn ObjectStager>,
 ) -> Result<WrittenDataset, StoreError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -129,7 +147,10 @@ pub(crate) fn write_temp(
     let temp = builder.tempfile_in(dir).map_err(io(dir))?;
     let temp_path: PathBuf = temp.path().to_path_buf();
     let file = temp.as_file().try_clone().map_err(io(&temp_path))?;
-    let sink = BufWriter::with_capacity(1 << 20, file);
+    // The kernel's copy of the file's bytes, their digest and the start of their writeback
+    // run on a thread of their own, beside the encoding.
+    let sink =
+        FileWriterThread::spawn("dataset-write", Hashed::new(file)).map_err(io(&temp_path))?;
 
     let sensors = source.sensors().to_vec();
     let mut builder = PanelBatchBuilder::new(&sensors);
@@ -145,117 +166,172 @@ pub(crate) fn write_temp(
     // up quickly on the noisy ones. On the import benchmark's random walks the file is 16 %
     // smaller (49.3 MB, not 58.9 MB) and the encoding cheaper than plain zstd; a Parquet
     // reader reads the encoding (parquet-rs, pyarrow and polars checked).
+    //
+    // Statistics: min and max per row group (which a reader such as DuckDB or polars prunes
+    // by, e.g. for one object's rows) of the ids, labels, splits, times and states, and none
+    // of the continuous readings, which no query of a dataset filters by: their min/max were
+    // a comparison per reading, and the column index (statistics per page) a footer entry per
+    // page that nothing read.
+    props = props.set_statistics_enabled(EnabledStatistics::Chunk);
     for sensor in sensors.iter().filter(|s| s.kind.states().is_none()) {
         let column = ColumnPath::from(sensor.name.as_str());
         props = props
             .set_column_dictionary_enabled(column.clone(), false)
-            .set_column_encoding(column, Encoding::BYTE_STREAM_SPLIT);
+            .set_column_encoding(column.clone(), Encoding::BYTE_STREAM_SPLIT)
+            .set_column_statistics_enabled(column, EnabledStatistics::None);
     }
     let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
     let object_count = source.object_count().unwrap_or(0);
-    let mut writer =
-        ParallelParquetWriter::try_new(sink, builder.schema(), props).map_err(parquet_err)?;
+    let mut writer = ParallelParquetWriter::with_digest(sink, builder.schema(), props, false)
+        .map_err(parquet_err)?;
     let hasher = ContentHasher::new(&sensors);
     let (batches, received) = mpsc::sync_channel::<RecordBatch>(WRITER_QUEUE);
     let (rows_out, rows_in) = mpsc::sync_channel::<PanelRows>(WRITER_QUEUE);
-    let (read, tally, written) = std::thread::scope(|scope| {
-        let encoder = std::thread::Builder::new()
-            .name("dataset-writer".into())
-            .spawn_scoped(scope, move || {
-                for batch in received {
-                    writer.write(&batch)?;
+    let (staged_out, staged_in) = mpsc::sync_channel::<Vec<ObjectRow>>(STAGE_QUEUE);
+    let (read, tally, written, staged) = std::thread::scope(|scope| {
+        let staging = match stager {
+            None => None,
+            Some(stager) => {
+                let spawned = std::thread::Builder::new()
+                    .name("catalog-stager".into())
+                    .spawn_scoped(scope, move || {
+                        for rows in staged_in {
+                            stager.stage(&rows)?;
+                        }
+                        Ok::<_, StoreError>(())
+                    })
+                    .map_err(io(&temp_path));
+                match spawned {
+                    Ok(thread) => Some(thread),
+                    Err(e) => return (Err(e), None, None, None),
                 }
-                writer.into_inner()
-            })
-            .map_err(io(&temp_path));
-        let encoder = match encoder {
-            Ok(encoder) => encoder,
-            Err(e) => return (Err(e), None, None),
+            }
         };
-        // A source that holds its input as columns hands over panel batches: their hash and
-        // their objects' catalog rows are taken on a thread of their own, beside the source's
-        // reading and the encoding.
-        let counter = std::thread::Builder::new()
-            .name("dataset-hasher".into())
-            .spawn_scoped(scope, move || {
-                let mut tally = Tally::new(hasher, object_count);
-                for rows in rows_in {
-                    tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
-                    for object in rows.objects {
-                        tally.count(object.id, object.label, object.split, object.rows);
+        let staged_out = staging.is_some().then_some(staged_out);
+        let stage_for_hasher = staged_out.clone();
+        let (read, mut tally, written) = (|| {
+            let encoder = std::thread::Builder::new()
+                .name("dataset-writer".into())
+                .spawn_scoped(scope, move || {
+                    for batch in received {
+                        writer.write(&batch)?;
                     }
+                    writer.into_inner()
+                })
+                .map_err(io(&temp_path));
+            let encoder = match encoder {
+                Ok(encoder) => encoder,
+                Err(e) => return (Err(e), None, None),
+            };
+            // A source that holds its input as columns hands over panel batches: their hash and
+            // their objects' catalog rows are taken on a thread of their own, beside the source's
+            // reading and the encoding.
+            let counter = std::thread::Builder::new()
+                .name("dataset-hasher".into())
+                .spawn_scoped(scope, move || {
+                    let mut tally = Tally::new(hasher, object_count, stage_for_hasher);
+                    for rows in rows_in {
+                        tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
+                        for object in rows.objects {
+                            tally.count(object.id, object.label, object.split, object.rows);
+                        }
+                    }
+                    tally.end_staging();
+                    tally.find_repeated();
+                    Ok::<_, std::io::Error>(tally)
+                })
+                .map_err(io(&temp_path));
+            let counter = match counter {
+                Ok(counter) => counter,
+                Err(e) => {
+                    drop(batches);
+                    return (Err(e), None, Some(encoder.join()));
                 }
+            };
+            let mut by_object: Option<Tally> = None;
+            let read = (|| -> Result<(), StoreError> {
+                let mut objects = 0u64;
+                while let Some(rows) = source.next_rows(BATCH_ROWS) {
+                    let Some(rows) = rows? else { return Ok(()) };
+                    objects += rows.objects.len() as u64;
+                    // A refused batch means the writer (or the hasher) stopped on an error, which
+                    // its result carries.
+                    let keyed = keyed_by_object(&rows)
+                        .map_err(|e| parquet_err(parquet::errors::ParquetError::from(e)))?;
+                    if batches.send(keyed).is_err() || rows_out.send(rows).is_err() {
+                        return Ok(());
+                    }
+                    progress(objects);
+                }
+                if objects > 0 {
+                    // A source hands over columns from its first call on, or never: objects after
+                    // batches would be counted apart from them.
+                    return Err(StoreError::Io {
+                        path: temp_path.clone(),
+                        source: std::io::Error::other("the source stopped handing over columns"),
+                    });
+                }
+                let tally = by_object.insert(Tally::new(
+                    ContentHasher::new(&sensors),
+                    object_count,
+                    staged_out.clone(),
+                ));
+                while let Some(object) = source.next_object()? {
+                    tally.hasher.update(&object);
+                    builder.push(&object);
+                    let length = object.t.len();
+                    tally.count(object.id, object.label, object.split, length);
+                    if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
+                        // The writer stopped on an error, which its result carries.
+                        return Ok(());
+                    }
+                    progress(tally.objects.len() as u64);
+                }
+                if builder.rows() > 0 {
+                    // As above: a refused batch means the writer's result holds the error.
+                    let _ = batches.send(builder.finish());
+                }
+                tally.end_staging();
                 tally.find_repeated();
-                Ok::<_, std::io::Error>(tally)
-            })
-            .map_err(io(&temp_path));
-        let counter = match counter {
-            Ok(counter) => counter,
-            Err(e) => {
-                drop(batches);
-                return (Err(e), None, Some(encoder.join()));
-            }
-        };
-        let mut by_object: Option<Tally> = None;
-        let read = (|| -> Result<(), StoreError> {
-            let mut objects = 0u64;
-            while let Some(rows) = source.next_rows(BATCH_ROWS) {
-                let Some(rows) = rows? else { return Ok(()) };
-                objects += rows.objects.len() as u64;
-                // A refused batch means the writer (or the hasher) stopped on an error, which
-                // its result carries.
-                let keyed = keyed_by_object(&rows)
-                    .map_err(|e| parquet_err(parquet::errors::ParquetError::from(e)))?;
-                if batches.send(keyed).is_err() || rows_out.send(rows).is_err() {
-                    return Ok(());
-                }
-                progress(objects);
-            }
-            if objects > 0 {
-                // A source hands over columns from its first call on, or never: objects after
-                // batches would be counted apart from them.
-                return Err(StoreError::Io {
-                    path: temp_path.clone(),
-                    source: std::io::Error::other("the source stopped handing over columns"),
-                });
-            }
-            let tally = by_object.insert(Tally::new(ContentHasher::new(&sensors), object_count));
-            while let Some(object) = source.next_object()? {
-                tally.hasher.update(&object);
-                builder.push(&object);
-                let length = object.t.len();
-                tally.count(object.id, object.label, object.split, length);
-                if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
-                    // The writer stopped on an error, which its result carries.
-                    return Ok(());
-                }
-                progress(tally.objects.len() as u64);
-            }
-            if builder.rows() > 0 {
-                // As above: a refused batch means the writer's result holds the error.
-                let _ = batches.send(builder.finish());
-            }
-            tally.find_repeated();
-            Ok(())
+                Ok(())
+            })();
+            drop(batches);
+            drop(rows_out);
+            let counted = counter.join();
+            let tally = match (by_object, counted) {
+                (Some(tally), _) => Some(Ok(tally)),
+                (None, Ok(Ok(tally))) => Some(Ok(tally)),
+                (None, Ok(Err(e))) => Some(Err(e)),
+                (None, Err(_)) => None,
+            };
+            (read, tally, Some(encoder.join()))
         })();
-        drop(batches);
-        drop(rows_out);
-        let counted = counter.join();
-        let tally = match (by_object, counted) {
-            (Some(tally), _) => Some(Ok(tally)),
-            (None, Ok(Ok(tally))) => Some(Ok(tally)),
-            (None, Ok(Err(e))) => Some(Err(e)),
-            (None, Err(_)) => None,
-        };
-        (read, tally, Some(encoder.join()))
+        // The stager finishes once every sender of rows is gone: the tallies' too, whatever
+        // stopped the import.
+        drop(staged_out);
+        if let Some(Ok(tally)) = tally.as_mut() {
+            tally.end_staging();
+        }
+        let staged = staging.map(|thread| thread.join());
+        (read, tally, written, staged)
     });
     read?;
+    match staged {
+        None | Some(Ok(Ok(()))) => {}
+        Some(Ok(Err(e))) => return Err(e),
+        Some(Err(_)) => {
+            return Err(StoreError::Io {
+                path: temp_path.clone(),
+                source: std::io::Error::other("the catalog stager thread failed"),
+            });
+        }
+    }
     let thread_failed = |what: &str| StoreError::Io {
         path: temp_path.clone(),
         source: std::io::Error::other(format!("the dataset {what} thread failed")),
     };
-    let (sink, _, digest) = match written {
+    let (sink, _, _) = match written {
         Some(Ok(result)) => result.map_err(parquet_err)?,
         Some(Err(_)) | None => return Err(thread_failed("writer")),
     };
@@ -272,9 +348,7 @@ pub(crate) fn write_temp(
             format!("object '{id}' appears twice; object ids must be unique in a dataset"),
         )));
     }
-    let file = sink
-        .into_inner()
-        .map_err(|e| StoreError::Io { path: temp_path.clone(), source: e.into_error() })?;
+    let (file, digest) = sink.finish().map_err(io(&temp_path))?.finish();
     Ok(WrittenDataset {
         temp,
         unsynced: Some(file),
@@ -335,17 +409,49 @@ struct Tally {
     classes: BTreeMap<String, usize>,
     /// An object id that two objects have ([`Tally::find_repeated`]).
     repeated: Option<String>,
+    /// Where the rows go to be staged, and how many of `objects` went.
+    staging: Option<mpsc::SyncSender<Vec<ObjectRow>>>,
+    staged: usize,
 }
 
 impl Tally {
-    fn new(hasher: ContentHasher, objects: usize) -> Self {
+    fn new(
+        hasher: ContentHasher,
+        objects: usize,
+        staging: Option<mpsc::SyncSender<Vec<ObjectRow>>>,
+    ) -> Self {
         Tally {
             hasher,
             objects: Vec::with_capacity(objects),
             readings: 0,
             classes: BTreeMap::new(),
             repeated: None,
+            staging,
+            staged: 0,
         }
+    }
+
+    /// Hands the rows not yet staged to the stager, `STAGE_ROWS` at a time, the last ones
+    /// too when `all`. A stager that stopped (on an error, which its thread's result carries)
+    /// is handed nothing more.
+    fn stage(&mut self, all: bool) {
+        let Some(staging) = &self.staging else { return };
+        while self.objects.len() - self.staged >= STAGE_ROWS
+            || (all && self.objects.len() > self.staged)
+        {
+            let end = self.objects.len().min(self.staged + STAGE_ROWS);
+            if staging.send(self.objects[self.staged..end].to_vec()).is_err() {
+                self.staging = None;
+                return;
+            }
+            self.staged = end;
+        }
+    }
+
+    /// Stages the last rows and lets the stager finish.
+    fn end_staging(&mut self) {
+        self.stage(true);
+        self.staging = None;
     }
 
     /// Notes the first object id (in file order) that an earlier object has too, if any:
@@ -370,6 +476,9 @@ impl Tally {
             }
         }
         self.objects.push(ObjectRow { id, label, split, length });
+        if self.objects.len() - self.staged >= STAGE_ROWS {
+            self.stage(false);
+        }
     }
 }
 
@@ -426,7 +535,7 @@ mod tests {
         let objects = vec![object("a"), object("b"), object("a")];
         let mut source =
             Objects { sensors: vec![SensorMeta::continuous("v")], objects: objects.into_iter() };
-        let e = write_temp(dir.path(), &mut source, &mut |_| {}).expect_err("refused");
+        let e = write_temp(dir.path(), &mut source, &mut |_| {}, None).expect_err("refused");
         let message = e.to_string();
         assert!(message.contains("object 'a' appears twice"), "{message}");
         assert!(message.contains("test objects"), "{message}");
@@ -436,7 +545,7 @@ mod tests {
             sensors: vec![SensorMeta::continuous("v")],
             objects: vec![object("a"), object("b")].into_iter(),
         };
-        let written = write_temp(dir.path(), &mut source, &mut |_| {}).expect("unique ids");
+        let written = write_temp(dir.path(), &mut source, &mut |_| {}, None).expect("unique ids");
         assert_eq!(written.objects.len(), 2);
     }
 }

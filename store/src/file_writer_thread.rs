@@ -13,6 +13,10 @@ use std::io::{self, Write};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
+use sha2::{Digest, Sha256};
+
+use crate::FileDigest;
+
 /// What the thread writes to: a [`Write`] that may start writing its bytes back to the disk
 /// early. Only the start is asked for, never a wait: the caller's `fsync` still makes the
 /// file durable.
@@ -34,6 +38,48 @@ impl Writeback for std::fs::File {
         unsafe {
             libc::sync_file_range(self.as_raw_fd(), from, len, libc::SYNC_FILE_RANGE_WRITE);
         }
+    }
+}
+
+/// A [`Writeback`] that takes the SHA-256 of every byte it passes on. Under a
+/// [`FileWriterThread`], a file's digest is then taken on the thread that writes it, beside the
+/// encoding, rather than by the encoder between its row groups (the digest of a 190 MB
+/// `summaries.parquet` is about a tenth of a second of one core).
+#[derive(Debug)]
+pub struct Hashed<W> {
+    inner: W,
+    hasher: Sha256,
+    bytes: u64,
+}
+
+impl<W: Writeback> Hashed<W> {
+    /// Hashes what is written to `inner` from now on.
+    pub fn new(inner: W) -> Self {
+        Hashed { inner, hasher: Sha256::new(), bytes: 0 }
+    }
+
+    /// `inner` and the digest of every byte written to it through this.
+    pub fn finish(self) -> (W, FileDigest) {
+        (self.inner, FileDigest::of(self.hasher, self.bytes))
+    }
+}
+
+impl<W: Writeback> Write for Hashed<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<W: Writeback> Writeback for Hashed<W> {
+    fn start_writeback(&self, from: u64, len: u64) {
+        self.inner.start_writeback(from, len);
     }
 }
 
@@ -179,6 +225,20 @@ mod tests {
         }
         assert!(expected.len() > 3 * CHUNK);
         assert_eq!(w.finish().expect("finish"), expected);
+    }
+
+    #[test]
+    fn a_hashed_sink_digests_every_byte_the_thread_wrote() {
+        let mut w =
+            FileWriterThread::spawn("test-writer", Hashed::new(Vec::new())).expect("thread");
+        let piece: Vec<u8> = (0..CHUNK as u32 + 12_345).map(|k| (k % 251) as u8).collect();
+        for _ in 0..3 {
+            w.write_all(&piece).expect("write");
+        }
+        let (bytes, digest) = w.finish().expect("finish").finish();
+        assert_eq!(bytes, piece.repeat(3));
+        assert_eq!(digest.bytes, bytes.len() as u64);
+        assert_eq!(digest.sha256, hex::encode(Sha256::digest(&bytes)));
     }
 
     #[test]

@@ -82,6 +82,13 @@ pub struct FileDigest {
     pub bytes: u64,
 }
 
+impl FileDigest {
+    /// The digest of the `bytes` bytes `hasher` was given.
+    pub(crate) fn of(hasher: Sha256, bytes: u64) -> Self {
+        FileDigest { sha256: hex::encode(hasher.finalize()), bytes }
+    }
+}
+
 /// The writer under a Parquet writer: passes bytes on, hashes them all (SHA-256), and keeps
 /// those of the row group being written until its pages' checksums are taken.
 pub(crate) struct ChecksumSink<W> {
@@ -176,8 +183,10 @@ impl<W: Write> ChecksumSink<W> {
     /// The underlying writer and the digest of everything written (an empty SHA-256 for a
     /// sink made without one).
     pub(crate) fn finish(self) -> (W, FileDigest) {
-        let sha256 = self.hasher.map(|h| hex::encode(h.finalize())).unwrap_or_default();
-        let digest = FileDigest { sha256, bytes: self.position };
+        let digest = match self.hasher {
+            Some(hasher) => FileDigest::of(hasher, self.position),
+            None => FileDigest { sha256: String::new(), bytes: self.position },
+        };
         (self.inner, digest)
     }
 }

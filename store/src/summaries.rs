@@ -57,7 +57,7 @@ use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::file::reader::{ChunkReader, Length};
 use parquet::schema::types::ColumnPath;
 
-use crate::file_writer_thread::FileWriterThread;
+use crate::file_writer_thread::{FileWriterThread, Hashed};
 use crate::page_checksums::{CheckedFile, open_checked};
 use crate::{ObjectTrendRow, ParallelParquetWriter, StoreError, TrendQuery};
 
@@ -642,11 +642,15 @@ fn encode(
     let parquet_err = |source| StoreError::Parquet { path: path.to_path_buf(), source };
     let temp = dfr_core::atomic::AtomicFile::create(path).map_err(io)?;
     let file = temp.file().try_clone().map_err(io)?;
-    // The kernel's copy of the file's bytes runs on a thread of its own, beside the encoding.
-    let file = FileWriterThread::spawn("summaries-write", file).map_err(io)?;
-    let mut writer =
-        ParallelParquetWriter::try_new(file, summaries_file_schema(), final_properties(&layout))
-            .map_err(parquet_err)?;
+    // The kernel's copy of the file's bytes, and their digest, run on a thread of their own.
+    let file = FileWriterThread::spawn("summaries-write", Hashed::new(file)).map_err(io)?;
+    let mut writer = ParallelParquetWriter::with_digest(
+        file,
+        summaries_file_schema(),
+        final_properties(&layout),
+        false,
+    )
+    .map_err(parquet_err)?;
     let mut columns: Option<(Arc<NameSnapshot>, NameColumns)> = None;
     let mut runs: Vec<usize> = Vec::new();
     let mut pair_ranges: Vec<[String; 4]> = Vec::new();
@@ -658,8 +662,8 @@ fn encode(
                 writer.append_key_value_metadata(KeyValue::new(RUNS_KEY.into(), runs.join(",")));
                 let ranges = serde_json::to_string(&pair_ranges).map_err(|e| io(e.into()))?;
                 writer.append_key_value_metadata(KeyValue::new(PAIR_RANGES_KEY.into(), ranges));
-                let (file, groups, digest) = writer.into_inner().map_err(parquet_err)?;
-                file.finish().map_err(io)?;
+                let (file, groups, _) = writer.into_inner().map_err(parquet_err)?;
+                let (_, digest) = file.finish().map_err(io)?.finish();
                 temp.commit().map_err(io)?;
                 return Ok(Some((groups.len(), digest)));
             }

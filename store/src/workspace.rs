@@ -11,10 +11,10 @@ use dfr_core::{PanelSource, SensorKind, SensorMeta};
 use serde::Serialize;
 use sqlx::migrate::{Migration, MigrationType, Migrator};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 
 use crate::StoreError;
-use crate::dataset_file::{WrittenDataset, sync_dir, write_temp};
+use crate::dataset_file::{ObjectRow, ObjectStager, WrittenDataset, sync_dir, write_temp};
 
 /// The catalog's file name inside a workspace.
 pub const CATALOG_FILE: &str = "catalog.sqlite";
@@ -38,6 +38,72 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
 
 /// The migrator over [`MIGRATIONS`], built once (sqlx hashes each script for its checksum).
 static MIGRATOR: LazyLock<Migrator> = LazyLock::new(|| migrator(MIGRATIONS));
+
+/// The staging table of an import's object rows: a temporary table, private to the catalog
+/// connection that holds it (no other process sees it, and filling it takes no lock of the
+/// catalog), emptied before and after each import.
+const STAGING_TABLE: &str = "CREATE TEMP TABLE IF NOT EXISTS dfr_import_objects (\
+    position INTEGER PRIMARY KEY, object_id TEXT NOT NULL, label TEXT NOT NULL, split TEXT, \
+    length INTEGER NOT NULL)";
+
+/// Stages an import's object rows in [`STAGING_TABLE`] on the `catalog-stager` thread, while
+/// the dataset file is written: the catalog's inserts of 100 000 objects were a third of the
+/// import, after the file; the copy inside SQLite at the end is a fraction of that. The thread
+/// runs the connection's queries with a plain executor (SQLite's own worker thread does the
+/// work; no runtime is needed), since the import's runtime thread is busy reading the source.
+struct CatalogStager<'c> {
+    conn: &'c mut SqliteConnection,
+    catalog: PathBuf,
+    /// Rows staged so far: the next row's position.
+    staged: usize,
+    /// The statement of a full chunk of rows, built once.
+    full: String,
+}
+
+impl<'c> CatalogStager<'c> {
+    fn new(conn: &'c mut SqliteConnection, catalog: PathBuf) -> Self {
+        CatalogStager { conn, catalog, staged: 0, full: Self::statement(STAGE_CHUNK) }
+    }
+
+    fn statement(rows: usize) -> String {
+        let mut sql = String::from(
+            "INSERT INTO temp.dfr_import_objects (position, object_id, label, split, length) \
+             VALUES ",
+        );
+        sql.push_str(&vec!["(?, ?, ?, ?, ?)"; rows].join(", "));
+        sql
+    }
+}
+
+/// Rows a staging statement inserts at most (5 parameters a row, within SQLite's limit).
+const STAGE_CHUNK: usize = 500;
+
+impl ObjectStager for CatalogStager<'_> {
+    fn stage(&mut self, rows: &[ObjectRow]) -> Result<(), StoreError> {
+        for chunk in rows.chunks(STAGE_CHUNK) {
+            let partial;
+            let sql = if chunk.len() == STAGE_CHUNK {
+                &self.full
+            } else {
+                partial = Self::statement(chunk.len());
+                &partial
+            };
+            let mut query = sqlx::query(sql);
+            for (i, object) in chunk.iter().enumerate() {
+                query = query
+                    .bind((self.staged + i) as i64)
+                    .bind(object.id.as_str())
+                    .bind(object.label.as_str())
+                    .bind(object.split.map(|s| s.as_str()))
+                    .bind(object.length as i64);
+            }
+            futures_executor::block_on(query.execute(&mut *self.conn))
+                .map_err(|source| StoreError::Catalog { path: self.catalog.clone(), source })?;
+            self.staged += chunk.len();
+        }
+        Ok(())
+    }
+}
 
 /// A migrator over `migrations` (the tests build an older catalog with the first few).
 fn migrator(migrations: &[(i64, &'static str, &'static str)]) -> Migrator {
@@ -312,7 +378,17 @@ impl Workspace {
         let origin = source.origin();
         let sensors = source.sensors().to_vec();
         let datasets_dir = self.root.join(DATASETS_DIR);
-        let written = write_temp(&datasets_dir, source, progress)?;
+        let err = self.catalog_err();
+        // The catalog's one connection, held through the import: its staging table, which
+        // lives as long as the connection, gets the object rows while the file is written
+        // ([`CatalogStager`]), and the transaction below copies them into `objects`.
+        let mut conn = self.pool.acquire().await.map_err(&err)?;
+        for statement in [STAGING_TABLE, "DELETE FROM temp.dfr_import_objects"] {
+            sqlx::query(statement).execute(&mut *conn).await.map_err(&err)?;
+        }
+        let mut stager = CatalogStager::new(&mut conn, self.root.join(CATALOG_FILE));
+        let written = write_temp(&datasets_dir, source, progress, Some(&mut stager))?;
+        let staged = stager.staged;
         dfr_core::fault::point("import:written");
         if written.objects.is_empty() {
             // The importers refuse an input without objects; this keeps it so for any source.
@@ -322,10 +398,12 @@ impl Workspace {
             )));
         }
 
-        let replaced = match self
-            .commit_dataset(name, format, &origin, &sensors, written, replace)
-            .await?
-        {
+        let committed = self
+            .commit_dataset(&mut conn, name, format, &origin, &sensors, written, staged, replace)
+            .await;
+        let _ = sqlx::query("DELETE FROM temp.dfr_import_objects").execute(&mut *conn).await;
+        drop(conn);
+        let replaced = match committed? {
             Committed::Unchanged => return Ok(ImportOutcome::Unchanged(self.require(name).await?)),
             Committed::New => None,
             Committed::Replaced { old_file } => Some(old_file),
@@ -370,13 +448,18 @@ impl Workspace {
         }
     }
 
+    /// Puts the written dataset in the catalog on `conn`, whose staging table holds its `staged`
+    /// object rows.
+    #[allow(clippy::too_many_arguments)]
     async fn commit_dataset(
         &self,
+        conn: &mut SqliteConnection,
         name: &str,
         format: &str,
         origin: &str,
         sensors: &[SensorMeta],
         mut written: WrittenDataset,
+        staged: usize,
         replace: bool,
     ) -> Result<Committed, StoreError> {
         let file = &format!("{DATASETS_DIR}/{name}-{}.parquet", &written.content_hash[..16]);
@@ -384,7 +467,7 @@ impl Workspace {
         // renamed into place.
         let syncing = written.sync();
         let err = self.catalog_err();
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
+        let mut tx = conn.begin_with("BEGIN IMMEDIATE").await.map_err(&err)?;
         let existing: Option<(String, String, String)> =
             sqlx::query_as("SELECT content_hash, file, origin FROM datasets WHERE name = ?")
                 .bind(name)
@@ -441,46 +524,27 @@ impl Workspace {
             .await
             .map_err(&err)?;
         }
-        // The object rows, in key order (the table is keyed by (dataset_id, position): each
-        // row is appended to its b-tree), 500 a statement. The next statement's arguments are
-        // bound on this thread while SQLite's worker thread inserts the previous ones: binding
-        // was a third of the inserts' time, waited for in turn.
-        const CHUNK: usize = 500;
-        let sql = |rows: usize| {
-            let mut sql = String::from(
-                "INSERT INTO objects (dataset_id, position, object_id, label, split, length) VALUES ",
-            );
-            sql.push_str(&vec!["(?, ?, ?, ?, ?, ?)"; rows].join(", "));
-            sql
-        };
-        let (full, last) = (sql(CHUNK), sql(written.objects.len() % CHUNK));
-        let objects = &written.objects;
-        let statement = |chunk_index: usize| {
-            let from = chunk_index * CHUNK;
-            let chunk = objects.get(from..objects.len().min(from + CHUNK))?;
-            if chunk.is_empty() {
-                return None;
-            }
-            let mut query = sqlx::query(if chunk.len() == CHUNK { &full } else { &last });
-            for (i, object) in chunk.iter().enumerate() {
-                query = query
-                    .bind(id)
-                    .bind((from + i) as i64)
-                    .bind(&object.id)
-                    .bind(&object.label)
-                    .bind(object.split.map(|s| s.as_str()))
-                    .bind(object.length as i64);
-            }
-            Some(query)
-        };
-        let mut next = statement(0);
-        let mut chunk_index = 0;
-        while let Some(query) = next.take() {
-            chunk_index += 1;
-            let (inserted, following) =
-                tokio::join!(query.execute(&mut *tx), async { statement(chunk_index) });
-            inserted.map_err(&err)?;
-            next = following;
+        // The object rows, staged while the file was written, copied in key order (the table
+        // is keyed by (dataset_id, position): each row is appended to its b-tree). All of them,
+        // or the import fails: a dataset whose catalog lacks objects would be a wrong answer.
+        let copied = sqlx::query(
+            "INSERT INTO objects (dataset_id, position, object_id, label, split, length) \
+             SELECT ?, position, object_id, label, split, length FROM temp.dfr_import_objects \
+             ORDER BY position",
+        )
+        .bind(id)
+        .execute(&mut *tx)
+        .await
+        .map_err(&err)?
+        .rows_affected();
+        let objects = written.objects.len();
+        if staged != objects || copied != objects as u64 {
+            return Err(StoreError::Io {
+                path: self.root.join(CATALOG_FILE),
+                source: std::io::Error::other(format!(
+                    "the catalog staged {copied} object rows of the {objects} written"
+                )),
+            });
         }
         syncing.wait()?;
         let final_path = self.root.join(file);
