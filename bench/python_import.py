@@ -3,7 +3,7 @@
 same table to Parquet with pyarrow (docs/performance.md, "The Python package").
 
 Each repetition runs the four timings one after the other, alternating, so that a shared
-machine's load falls on all of them: pyarrow's `write_table` of the Arrow table (its default
+machine's load falls on all of them, each after `os.sync()` (the previous file written back): pyarrow's `write_table` of the Arrow table (its default
 Snappy compression), `import_frame` of that table (validation and the dataset's Parquet file
 with its catalog row), and the same two from the pandas DataFrame (pyarrow's conversion
 included in both). Usage: DFR_PLUGIN_PATH is not needed (no plugin runs);
@@ -16,6 +16,7 @@ has just written, so that the CLI's import of a Parquet file is measured in the 
 """
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -66,6 +67,9 @@ def main() -> None:
     try:
         for rep in range(args.reps):
             def timed(name, call):
+                # Each timing starts with the previous one's file on the disk: the kernel's
+                # writeback of one write (pyarrow's or dfr's) does not fall in the next one's time.
+                os.sync()
                 started = time.perf_counter()
                 call()
                 runs[name].append(time.perf_counter() - started)
@@ -86,6 +90,16 @@ def main() -> None:
                           [str(args.cli), "import", str(scratch / f"a{rep}.parquet"),
                            "--name", "bench", "--workspace", str(scratch / f"wc{rep}")],
                           check=True, stdout=subprocess.DEVNULL))
+            if rep == 0:
+                sizes = ((scratch / "a0.parquet").stat().st_size,
+                         sum(p.stat().st_size for p in (scratch / "wa0" / "datasets").iterdir()))
+            # Each repetition's files go before the next: what the page cache holds stays the
+            # same from one repetition to the next.
+            for written in scratch.iterdir():
+                if written.is_dir():
+                    shutil.rmtree(written)
+                else:
+                    written.unlink()
         for name, seconds in runs.items():
             print(f"{name:30s} median {statistics.median(seconds):6.2f} s  "
                   f"(runs: {', '.join(f'{s:.2f}' for s in seconds)})")
@@ -97,9 +111,7 @@ def main() -> None:
             ratio = (statistics.median(runs["dfr import (CLI, Parquet file)"])
                      / statistics.median(runs["pyarrow write_table (Arrow)"]))
             print(f"dfr import (CLI) / write_table (Arrow): {ratio:.2f}")
-        sizes = {p.name: p.stat().st_size for p in (scratch / "wa0" / "datasets").iterdir()}
-        print(f"sizes: pyarrow {(scratch / 'a0.parquet').stat().st_size / 1e6:.1f} MB, "
-              f"dfr dataset {sum(sizes.values()) / 1e6:.1f} MB")
+        print(f"sizes: pyarrow {sizes[0] / 1e6:.1f} MB, dfr dataset {sizes[1] / 1e6:.1f} MB")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 

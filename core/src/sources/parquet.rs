@@ -424,10 +424,12 @@ fn narrow_text(
         .map(|batch| {
             let columns = (batch.columns().iter().zip(narrow.fields()))
                 .map(|(array, field)| {
-                    cast(array, field.data_type()).map_err(|e| {
-                        let message = format!("column '{}': {e}", field.name());
-                        SourceError::invalid(Location::file(path), message)
-                    })
+                    narrow_large_text(array)
+                        .unwrap_or_else(|| cast(array, field.data_type()))
+                        .map_err(|e| {
+                            let message = format!("column '{}': {e}", field.name());
+                            SourceError::invalid(Location::file(path), message)
+                        })
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             RecordBatch::try_new(std::sync::Arc::clone(&narrow), columns)
@@ -435,6 +437,28 @@ fn narrow_text(
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok((narrow.as_ref().clone(), batches))
+}
+
+/// `array` as 32-bit-offset text when it is 64-bit-offset text (pandas' strings through
+/// pyarrow, DuckDB's): its text and nulls shared, only the offsets narrowed in one pass, which
+/// Arrow's cast does offset by offset (an import of a 100 000-object pandas DataFrame spent a
+/// fifth of its time there). `None` for any other array; an error when the text is longer than
+/// 32-bit offsets reach.
+fn narrow_large_text(array: &ArrayRef) -> Option<Result<ArrayRef, arrow::error::ArrowError>> {
+    let large = array.as_any().downcast_ref::<arrow::array::LargeStringArray>()?;
+    let offsets = large.value_offsets();
+    if offsets.last().is_some_and(|&end| end > i64::from(i32::MAX)) {
+        return Some(Err(arrow::error::ArrowError::ComputeError(
+            "more than 2 GiB of text in one batch".into(),
+        )));
+    }
+    let narrow: Vec<i32> = offsets.iter().map(|&o| o as i32).collect();
+    let narrowed = StringArray::try_new(
+        arrow::buffer::OffsetBuffer::new(narrow.into()),
+        large.values().clone(),
+        large.nulls().cloned(),
+    );
+    Some(narrowed.map(|a| Arc::new(a) as ArrayRef))
 }
 
 /// Validates a long-layout stream (`path` names it; `batches` reads it from the start, as
@@ -985,6 +1009,22 @@ mod tests {
             assert_eq!(back.split, Some(Split::Test));
             assert_eq!(back.t, object.t);
         }
+    }
+
+    /// 64-bit-offset text narrows to the same values and nulls, sliced or not.
+    #[test]
+    fn large_text_narrows_to_the_same_values() {
+        use arrow::array::LargeStringArray;
+        let values = vec![Some("ab"), None, Some("c"), Some("dé"), Some("")];
+        let large: ArrayRef = Arc::new(LargeStringArray::from(values.clone()));
+        for (offset, len) in [(0, 5), (1, 3), (2, 3), (5, 0)] {
+            let narrow =
+                narrow_large_text(&large.slice(offset, len)).expect("large").expect("fits");
+            let expected = StringArray::from(values[offset..offset + len].to_vec());
+            assert_eq!(narrow.as_string::<i32>(), &expected, "slice {offset}..+{len}");
+        }
+        let already: ArrayRef = Arc::new(StringArray::from(vec!["a"]));
+        assert!(narrow_large_text(&already).is_none());
     }
 
     /// pandas exports text as `LargeUtf8`: such a table reads as its `Utf8` twin does, and is
