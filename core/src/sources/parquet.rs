@@ -90,7 +90,7 @@ impl ParquetSource {
                     .map(|checked| checked.and_then(|batch| batch))
             }))
         };
-        let (columns, sensors, objects, fast) = validate(path, &schema, batches, options)?;
+        let (columns, sensors, objects, fast) = validate(path, &schema, batches, None, options)?;
         let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
         source.columnar = fast.then(Columnar::default);
         Ok(source)
@@ -109,7 +109,8 @@ impl ParquetSource {
         let path = Path::new(name);
         let (schema, batches) = &narrow_text(path, schema, batches)?;
         let checked = || Ok(batches.iter().map(|b| Ok(b.clone())));
-        let (columns, sensors, objects, fast) = validate(path, schema, checked, options)?;
+        let (columns, sensors, objects, fast) =
+            validate(path, schema, checked, Some(batches), options)?;
         let mut source = Self::streaming(path, columns, sensors, Some(objects))?;
         source.columnar = fast.then(Columnar::default);
         let reader = arrow::array::RecordBatchIterator::new(
@@ -469,10 +470,14 @@ fn narrow_large_text(array: &ArrayRef) -> Option<Result<ArrayRef, arrow::error::
 /// A table whose sensors are all numeric and undeclared is checked column by column first
 /// ([`FastScan`]); anything that scan cannot vouch for is checked again row by row
 /// ([`LongScan`]), which finds the first problem in row order and says it as it always has.
+///
+/// `in_memory` holds the batches when they are in memory (a DataFrame): the column-by-column
+/// check then runs on two threads ([`fast_scan_halves`]).
 fn validate<I>(
     path: &Path,
     schema: &Schema,
     batches: impl Fn() -> Result<I, SourceError>,
+    in_memory: Option<&[RecordBatch]>,
     options: &ImportOptions,
 ) -> Result<(KeyColumns, Vec<SensorMeta>, usize, bool), SourceError>
 where
@@ -484,14 +489,15 @@ where
         columns.sensors.iter().map(|&i| schema.field(i).name().clone()).collect();
     let numeric = columns.sensors.iter().all(|&i| !is_text(schema.field(i).data_type()));
     if numeric && declared.discrete.is_empty() {
-        let mut scan = FastScan::new(options.label_optional);
-        let vouched = (|| {
-            for batch in batches().ok()? {
-                let decoded = decode(path, &batch.ok()?, &columns).ok()?;
-                scan.batch(&decoded).then_some(())?;
-            }
-            scan.finish()
-        })();
+        let label_optional = options.label_optional;
+        let vouched =
+            match in_memory.and_then(|b| fast_scan_halves(path, b, &columns, label_optional)) {
+                Some(vouched) => vouched,
+                None => (|| {
+                    let scan = fast_scan(path, batches().ok()?, &columns, label_optional)?;
+                    scan.finish().map(|(objects, _)| objects)
+                })(),
+            };
         if let Some(objects) = vouched {
             let sensors = names.iter().map(SensorMeta::continuous).collect();
             return Ok((columns, sensors, objects, true));
@@ -514,6 +520,80 @@ where
     }
     let (sensors, objects) = scan.finish()?;
     Ok((columns, sensors, objects, false))
+}
+
+/// [`FastScan`] over `batches` in order: the scan, unfinished, when it vouched for every batch.
+fn fast_scan(
+    path: &Path,
+    batches: impl Iterator<Item = Result<RecordBatch, SourceError>>,
+    columns: &KeyColumns,
+    label_optional: bool,
+) -> Option<FastScan> {
+    let mut scan = FastScan::new(label_optional);
+    for batch in batches {
+        let decoded = decode(path, &batch.ok()?, columns).ok()?;
+        scan.batch(&decoded).then_some(())?;
+    }
+    Some(scan)
+}
+
+/// Rows below which a table in memory is checked on one thread: two cost more than they save.
+const HALVES_MIN_ROWS: usize = 1 << 16;
+/// Rows past the middle searched for the end of an object to cut at.
+const HALVES_CUT_WINDOW: usize = 1 << 16;
+
+/// [`FastScan`] over a table in memory on two threads: `Some(objects)` or `Some(None)` (what
+/// the scan over the whole table would answer), or `None` when the table is too small to be
+/// worth it or no object ends near its middle (then the caller scans it whole).
+///
+/// The rows are cut where the object id changes at or after the middle, and each half is
+/// scanned as a table of its own: the halves vouch for the whole exactly when each does and
+/// no id (fingerprint) is in both. Every check of the scan is within an object except that an
+/// id must not come back after another: within a half the half's scan finds that, across the
+/// cut (where one object ends and another begins) an id in both halves is such a repeat.
+fn fast_scan_halves(
+    path: &Path,
+    batches: &[RecordBatch],
+    columns: &KeyColumns,
+    label_optional: bool,
+) -> Option<Option<usize>> {
+    let rows: usize = batches.iter().map(RecordBatch::num_rows).sum();
+    if rows < HALVES_MIN_ROWS {
+        return None;
+    }
+    // The batch holding the middle row, and the middle's row within it (at least 1, so that
+    // the row before it is in the same batch).
+    let (mut i, mut middle) = (0, rows / 2);
+    while middle >= batches[i].num_rows() {
+        middle -= batches[i].num_rows();
+        i += 1;
+    }
+    let batch = &batches[i];
+    let start = middle.max(1) - 1;
+    let window = batch.slice(start, (batch.num_rows() - start).min(HALVES_CUT_WINDOW + 1));
+    let ids = decode(path, &window, columns).ok()?.id;
+    let ids = ids.as_string::<i32>();
+    let change = (1..ids.len()).find(|&k| ids.value(k) != ids.value(k - 1))?;
+    let cut = start + change;
+    let mut first: Vec<RecordBatch> = batches[..i].to_vec();
+    first.push(batch.slice(0, cut));
+    let mut second = vec![batch.slice(cut, batch.num_rows() - cut)];
+    second.extend_from_slice(&batches[i + 1..]);
+    let scan = |part: &[RecordBatch]| {
+        fast_scan(path, part.iter().cloned().map(Ok), columns, label_optional)?.finish()
+    };
+    let (a, b) = std::thread::scope(|scope| {
+        let a = std::thread::Builder::new()
+            .name("import-check".into())
+            .spawn_scoped(scope, || scan(&first))
+            .ok()?;
+        let b = scan(&second);
+        Some((a.join().ok()?, b))
+    })?;
+    Some(match (a, b) {
+        (Some((a, a_ids)), Some((b, b_ids))) if a_ids.is_disjoint(&b_ids) => Some(a + b),
+        _ => None,
+    })
 }
 
 /// The first pass over a table whose sensors are all numeric and undeclared, column by
@@ -647,9 +727,10 @@ impl FastScan {
         true
     }
 
-    /// The number of objects, when the scan vouches for the whole table.
-    fn finish(mut self) -> Option<usize> {
-        (self.end_object() && self.objects > 0).then_some(self.objects)
+    /// The number of objects and their ids' fingerprints, when the scan vouches for the whole
+    /// table.
+    fn finish(mut self) -> Option<(usize, IdFingerprints)> {
+        (self.end_object() && self.objects > 0).then_some((self.objects, self.finished))
     }
 }
 
@@ -1009,6 +1090,97 @@ mod tests {
             assert_eq!(back.split, Some(Split::Test));
             assert_eq!(back.t, object.t);
         }
+    }
+
+    /// A long table of `objects` (each id's rows, in order) of `length` readings each, as two
+    /// batches cut at `split` rows, with `edit` applied to its (id, t) rows first.
+    fn long_table(
+        objects: usize,
+        length: usize,
+        split: usize,
+        edit: impl Fn(&mut Vec<(String, i64)>),
+    ) -> (Vec<RecordBatch>, KeyColumns) {
+        let mut rows: Vec<(String, i64)> = (0..objects)
+            .flat_map(|o| (0..length).map(move |t| (format!("o{o}"), t as i64)))
+            .collect();
+        edit(&mut rows);
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("object_id", DataType::Utf8, false),
+            Field::new("label", DataType::Utf8, false),
+            Field::new("t", DataType::Int64, false),
+            Field::new("v", DataType::Float64, true),
+        ]));
+        let batch = RecordBatch::try_new(
+            Arc::clone(&schema),
+            vec![
+                Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.0.as_str()))),
+                Arc::new(StringArray::from_iter_values(rows.iter().map(|_| "c"))),
+                Arc::new(Int64Array::from_iter_values(rows.iter().map(|r| r.1))),
+                Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.1 as f64))),
+            ],
+        )
+        .expect("batch");
+        let columns =
+            find_columns(Path::new("t"), &schema, &ImportOptions::default()).expect("keys");
+        let split = split.min(batch.num_rows());
+        (vec![batch.slice(0, split), batch.slice(split, batch.num_rows() - split)], columns)
+    }
+
+    /// The check on two threads answers what the check of the whole table does: for a table
+    /// in the stored layout, and for tables that break it at the cut or away from it.
+    #[test]
+    fn the_check_in_halves_answers_as_the_whole_check() {
+        let n = 10_000;
+        let length = 20;
+        let whole = |batches: &[RecordBatch], columns: &KeyColumns| {
+            fast_scan(Path::new("t"), batches.iter().cloned().map(Ok), columns, false)
+                .and_then(FastScan::finish)
+                .map(|(objects, _)| objects)
+        };
+        let middle = n * length / 2;
+        type Edit = Box<dyn Fn(&mut Vec<(String, i64)>)>;
+        let cases: Vec<(&str, Edit, Option<usize>)> = vec![
+            ("stored layout", Box::new(|_| {}), Some(n)),
+            // The first object's id again, after the middle.
+            ("repeat across the cut", Box::new(move |r| r[middle + 100].0 = "o0".into()), None),
+            // The object after the cut takes the id of the one before it.
+            (
+                "the id before the cut again after it",
+                Box::new(move |r| {
+                    let before = r[middle - 1].0.clone();
+                    let at = (middle..r.len()).find(|&k| r[k].0 != before).expect("a change");
+                    for row in r.iter_mut().skip(at + length).take(length) {
+                        row.0 = before.clone();
+                    }
+                }),
+                None,
+            ),
+            ("repeat within a half", Box::new(move |r| r[5 * length].0 = "o1".into()), None),
+            ("time going back after the cut", Box::new(move |r| r[middle + 3].1 = -1), None),
+            (
+                "an object spanning the middle",
+                Box::new(move |r| {
+                    for row in r.iter_mut().skip(middle - 7).take(length) {
+                        row.0 = "long".into();
+                    }
+                }),
+                None,
+            ),
+        ];
+        for (name, edit, expected) in cases {
+            for split in [middle - 5, 3, n * length] {
+                let (batches, columns) = long_table(n, length, split, &edit);
+                let once = whole(&batches, &columns);
+                let halves = fast_scan_halves(Path::new("t"), &batches, &columns, false);
+                assert_eq!(halves, Some(once), "{name}, batches cut at {split}");
+                if name == "stored layout" {
+                    assert_eq!(once, expected, "{name}");
+                }
+            }
+        }
+        // One object spanning the whole table has no cut: the caller scans it whole.
+        let (batches, columns) = long_table(1, 1 << 17, 5, |_| {});
+        assert_eq!(fast_scan_halves(Path::new("t"), &batches, &columns, false), None);
     }
 
     /// 64-bit-offset text narrows to the same values and nulls, sliced or not.

@@ -173,6 +173,11 @@ impl IdFingerprints {
         self.0.contains(&fingerprint(id))
     }
 
+    /// Whether no fingerprint is in both sets.
+    pub fn is_disjoint(&self, other: &IdFingerprints) -> bool {
+        self.0.is_disjoint(&other.0)
+    }
+
     /// How many fingerprints are kept.
     pub fn len(&self) -> usize {
         self.0.len()
