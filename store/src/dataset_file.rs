@@ -13,6 +13,7 @@ use arrow::error::ArrowError;
 use dfr_core::panel::{ContentHasher, LABEL, OBJECT_ID, PanelBatchBuilder};
 use dfr_core::sources::PanelRows;
 use dfr_core::{PanelSource, Split};
+use dfr_plugin_sdk::IdFingerprints;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
@@ -62,20 +63,15 @@ pub(crate) struct WrittenDataset {
     pub content_hash: String,
     pub file_sha256: String,
     pub file_bytes: u64,
-    pub objects: Vec<ObjectRow>,
+    /// Objects written, and their least and greatest numbers of readings (0 without objects).
+    pub objects: usize,
+    pub min_length: usize,
+    pub max_length: usize,
     pub readings: u64,
     pub classes: BTreeMap<String, usize>,
 }
 
 impl WrittenDataset {
-    pub(crate) fn min_length(&self) -> usize {
-        self.objects.iter().map(|o| o.length).min().unwrap_or(0)
-    }
-
-    pub(crate) fn max_length(&self) -> usize {
-        self.objects.iter().map(|o| o.length).max().unwrap_or(0)
-    }
-
     /// Starts syncing the file to the disk on a thread of its own (a tenth of an import's
     /// time on this machine's disk: 25–35 ms for 60 MB), so that the catalog's rows are
     /// inserted meanwhile; [`Syncing::wait`] before the rename.
@@ -182,7 +178,6 @@ pub(crate) fn write_temp(
     }
     let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
-    let object_count = source.object_count().unwrap_or(0);
     let mut writer = ParallelParquetWriter::with_digest(sink, builder.schema(), props, false)
         .map_err(parquet_err)?;
     let hasher = ContentHasher::new(&sensors);
@@ -230,7 +225,7 @@ pub(crate) fn write_temp(
             let counter = std::thread::Builder::new()
                 .name("dataset-hasher".into())
                 .spawn_scoped(scope, move || {
-                    let mut tally = Tally::new(hasher, object_count, stage_for_hasher);
+                    let mut tally = Tally::new(hasher, stage_for_hasher);
                     for rows in rows_in {
                         tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
                         for object in rows.objects {
@@ -238,7 +233,6 @@ pub(crate) fn write_temp(
                         }
                     }
                     tally.end_staging();
-                    tally.find_repeated();
                     Ok::<_, std::io::Error>(tally)
                 })
                 .map_err(io(&temp_path));
@@ -272,11 +266,8 @@ pub(crate) fn write_temp(
                         source: std::io::Error::other("the source stopped handing over columns"),
                     });
                 }
-                let tally = by_object.insert(Tally::new(
-                    ContentHasher::new(&sensors),
-                    object_count,
-                    staged_out.clone(),
-                ));
+                let tally =
+                    by_object.insert(Tally::new(ContentHasher::new(&sensors), staged_out.clone()));
                 while let Some(object) = source.next_object()? {
                     tally.hasher.update(&object);
                     builder.push(&object);
@@ -286,14 +277,13 @@ pub(crate) fn write_temp(
                         // The writer stopped on an error, which its result carries.
                         return Ok(());
                     }
-                    progress(tally.objects.len() as u64);
+                    progress(tally.objects as u64);
                 }
                 if builder.rows() > 0 {
                     // As above: a refused batch means the writer's result holds the error.
                     let _ = batches.send(builder.finish());
                 }
                 tally.end_staging();
-                tally.find_repeated();
                 Ok(())
             })();
             drop(batches);
@@ -356,6 +346,8 @@ pub(crate) fn write_temp(
         file_sha256: digest.sha256,
         file_bytes: digest.bytes,
         objects: tally.objects,
+        min_length: if tally.objects == 0 { 0 } else { tally.min_length },
+        max_length: tally.max_length,
         readings: tally.readings,
         classes: tally.classes,
     })
@@ -400,84 +392,85 @@ fn keyed_by_object(rows: &PanelRows) -> Result<RecordBatch, ArrowError> {
     )
 }
 
-/// What an import counts of its objects as they pass: the content hash, the catalog's rows,
-/// the readings and the objects per class.
+/// What an import counts of its objects as they pass: the content hash, the objects and their
+/// lengths, the readings and the objects per class. The objects' catalog rows are not kept:
+/// they go to the stager as they come, and the ids are remembered as fingerprints (as the SDK's
+/// `ObjectReader` does), so that a million objects cost some 20 MB here rather than the rows.
 struct Tally {
     hasher: ContentHasher,
-    objects: Vec<ObjectRow>,
+    objects: usize,
+    min_length: usize,
+    max_length: usize,
     readings: u64,
     classes: BTreeMap<String, usize>,
-    /// An object id that two objects have ([`Tally::find_repeated`]).
+    /// The ids so far, as fingerprints: an id met again is a repeat, or (the two hashes both
+    /// colliding) refused as one all the same, naming it — never a repeat let through.
+    seen: IdFingerprints,
+    /// The first object id (in file order) that an earlier object has too.
     repeated: Option<String>,
-    /// Where the rows go to be staged, and how many of `objects` went.
+    /// Where the rows go to be staged, and the rows not handed to it yet.
     staging: Option<mpsc::SyncSender<Vec<ObjectRow>>>,
-    staged: usize,
+    pending: Vec<ObjectRow>,
 }
 
 impl Tally {
-    fn new(
-        hasher: ContentHasher,
-        objects: usize,
-        staging: Option<mpsc::SyncSender<Vec<ObjectRow>>>,
-    ) -> Self {
+    fn new(hasher: ContentHasher, staging: Option<mpsc::SyncSender<Vec<ObjectRow>>>) -> Self {
         Tally {
             hasher,
-            objects: Vec::with_capacity(objects),
+            objects: 0,
+            min_length: usize::MAX,
+            max_length: 0,
             readings: 0,
             classes: BTreeMap::new(),
+            seen: IdFingerprints::default(),
             repeated: None,
             staging,
-            staged: 0,
+            pending: Vec::with_capacity(STAGE_ROWS),
         }
     }
 
-    /// Hands the rows not yet staged to the stager, `STAGE_ROWS` at a time, the last ones
-    /// too when `all`. A stager that stopped (on an error, which its thread's result carries)
-    /// is handed nothing more.
-    fn stage(&mut self, all: bool) {
-        let Some(staging) = &self.staging else { return };
-        while self.objects.len() - self.staged >= STAGE_ROWS
-            || (all && self.objects.len() > self.staged)
-        {
-            let end = self.objects.len().min(self.staged + STAGE_ROWS);
-            if staging.send(self.objects[self.staged..end].to_vec()).is_err() {
-                self.staging = None;
-                return;
-            }
-            self.staged = end;
+    /// Hands the rows not yet staged to the stager. A stager that stopped (on an error, which
+    /// its thread's result carries) is handed nothing more.
+    fn stage(&mut self) {
+        let Some(staging) = &self.staging else {
+            self.pending.clear();
+            return;
+        };
+        if self.pending.is_empty() {
+            return;
+        }
+        let rows = std::mem::replace(&mut self.pending, Vec::with_capacity(STAGE_ROWS));
+        if staging.send(rows).is_err() {
+            self.staging = None;
         }
     }
 
     /// Stages the last rows and lets the stager finish.
     fn end_staging(&mut self) {
-        self.stage(true);
+        self.stage();
         self.staging = None;
-    }
-
-    /// Notes the first object id (in file order) that an earlier object has too, if any:
-    /// taken where the tally was kept (the hasher thread, for a source of columns).
-    fn find_repeated(&mut self) {
-        let mut seen = std::collections::HashSet::with_capacity(self.objects.len());
-        self.repeated = self
-            .objects
-            .iter()
-            .map(|o| o.id.as_str())
-            .find(|id| !seen.insert(*id))
-            .map(str::to_string);
     }
 
     /// Counts one object (its hash is the caller's to take).
     fn count(&mut self, id: String, label: String, split: Option<Split>, length: usize) {
         self.readings += length as u64;
+        self.objects += 1;
+        self.min_length = self.min_length.min(length);
+        self.max_length = self.max_length.max(length);
         match self.classes.get_mut(&label) {
             Some(count) => *count += 1,
             None => {
                 self.classes.insert(label.clone(), 1);
             }
         }
-        self.objects.push(ObjectRow { id, label, split, length });
-        if self.objects.len() - self.staged >= STAGE_ROWS {
-            self.stage(false);
+        if !self.seen.insert(&id) && self.repeated.is_none() {
+            self.repeated = Some(id.clone());
+        }
+        if self.staging.is_some() {
+            self.pending.push(ObjectRow { id, label, split, length });
+            if self.pending.len() >= STAGE_ROWS {
+                self.stage();
+            }
         }
     }
 }
@@ -546,6 +539,6 @@ mod tests {
             objects: vec![object("a"), object("b")].into_iter(),
         };
         let written = write_temp(dir.path(), &mut source, &mut |_| {}, None).expect("unique ids");
-        assert_eq!(written.objects.len(), 2);
+        assert_eq!((written.objects, written.min_length, written.max_length), (2, 2, 2));
     }
 }

@@ -390,7 +390,7 @@ impl Workspace {
         let written = write_temp(&datasets_dir, source, progress, Some(&mut stager))?;
         let staged = stager.staged;
         dfr_core::fault::point("import:written");
-        if written.objects.is_empty() {
+        if written.objects == 0 {
             // The importers refuse an input without objects; this keeps it so for any source.
             return Err(StoreError::Source(dfr_core::SourceError::invalid(
                 dfr_core::Location::file(&origin),
@@ -500,12 +500,12 @@ impl Workspace {
         .bind(written.file_bytes as i64)
         .bind(origin)
         .bind(format)
-        .bind(written.objects.len() as i64)
+        .bind(written.objects as i64)
         .bind(sensors.len() as i64)
         .bind(written.classes.len() as i64)
         .bind(written.readings as i64)
-        .bind(written.min_length() as i64)
-        .bind(written.max_length() as i64)
+        .bind(written.min_length as i64)
+        .bind(written.max_length as i64)
         .fetch_one(&mut *tx)
         .await
         .map_err(&err)?;
@@ -537,7 +537,7 @@ impl Workspace {
         .await
         .map_err(&err)?
         .rows_affected();
-        let objects = written.objects.len();
+        let objects = written.objects;
         if staged != objects || copied != objects as u64 {
             return Err(StoreError::Io {
                 path: self.root.join(CATALOG_FILE),
