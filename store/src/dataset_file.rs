@@ -205,98 +205,98 @@ pub(crate) fn write_temp(
         };
         let staged_out = staging.is_some().then_some(staged_out);
         let stage_for_hasher = staged_out.clone();
-        let (read, mut tally, written) = (|| {
-            let encoder = std::thread::Builder::new()
-                .name("dataset-writer".into())
-                .spawn_scoped(scope, move || {
-                    for batch in received {
-                        writer.write(&batch)?;
-                    }
-                    writer.into_inner()
-                })
-                .map_err(io(&temp_path));
-            let encoder = match encoder {
-                Ok(encoder) => encoder,
-                Err(e) => return (Err(e), None, None),
-            };
-            // A source that holds its input as columns hands over panel batches: their hash and
-            // their objects' catalog rows are taken on a thread of their own, beside the source's
-            // reading and the encoding.
-            let counter = std::thread::Builder::new()
-                .name("dataset-hasher".into())
-                .spawn_scoped(scope, move || {
-                    let mut tally = Tally::new(hasher, stage_for_hasher);
-                    for rows in rows_in {
-                        tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
-                        for object in rows.objects {
-                            tally.count(object.id, object.label, object.split, object.rows);
-                        }
-                    }
-                    tally.end_staging();
-                    Ok::<_, std::io::Error>(tally)
-                })
-                .map_err(io(&temp_path));
-            let counter = match counter {
-                Ok(counter) => counter,
-                Err(e) => {
-                    drop(batches);
-                    return (Err(e), None, Some(encoder.join()));
+        // On the early returns below, the senders of rows to the stager go with this closure's
+        // locals, so that the stager finishes and the scope joins it.
+        let encoder = std::thread::Builder::new()
+            .name("dataset-writer".into())
+            .spawn_scoped(scope, move || {
+                for batch in received {
+                    writer.write(&batch)?;
                 }
-            };
-            let mut by_object: Option<Tally> = None;
-            let read = (|| -> Result<(), StoreError> {
-                let mut objects = 0u64;
-                while let Some(rows) = source.next_rows(BATCH_ROWS) {
-                    let Some(rows) = rows? else { return Ok(()) };
-                    objects += rows.objects.len() as u64;
-                    // A refused batch means the writer (or the hasher) stopped on an error, which
-                    // its result carries.
-                    let keyed = keyed_by_object(&rows)
-                        .map_err(|e| parquet_err(parquet::errors::ParquetError::from(e)))?;
-                    if batches.send(keyed).is_err() || rows_out.send(rows).is_err() {
-                        return Ok(());
+                writer.into_inner()
+            })
+            .map_err(io(&temp_path));
+        let encoder = match encoder {
+            Ok(encoder) => encoder,
+            Err(e) => return (Err(e), None, None, None),
+        };
+        // A source that holds its input as columns hands over panel batches: their hash and
+        // their objects' catalog rows are taken on a thread of their own, beside the source's
+        // reading and the encoding.
+        let counter = std::thread::Builder::new()
+            .name("dataset-hasher".into())
+            .spawn_scoped(scope, move || {
+                let mut tally = Tally::new(hasher, stage_for_hasher);
+                for rows in rows_in {
+                    tally.hasher.update_rows(&rows).map_err(std::io::Error::other)?;
+                    for object in rows.objects {
+                        tally.count(object.id, object.label, object.split, object.rows);
                     }
-                    progress(objects);
-                }
-                if objects > 0 {
-                    // A source hands over columns from its first call on, or never: objects after
-                    // batches would be counted apart from them.
-                    return Err(StoreError::Io {
-                        path: temp_path.clone(),
-                        source: std::io::Error::other("the source stopped handing over columns"),
-                    });
-                }
-                let tally =
-                    by_object.insert(Tally::new(ContentHasher::new(&sensors), staged_out.clone()));
-                while let Some(object) = source.next_object()? {
-                    tally.hasher.update(&object);
-                    builder.push(&object);
-                    let length = object.t.len();
-                    tally.count(object.id, object.label, object.split, length);
-                    if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
-                        // The writer stopped on an error, which its result carries.
-                        return Ok(());
-                    }
-                    progress(tally.objects as u64);
-                }
-                if builder.rows() > 0 {
-                    // As above: a refused batch means the writer's result holds the error.
-                    let _ = batches.send(builder.finish());
                 }
                 tally.end_staging();
-                Ok(())
-            })();
-            drop(batches);
-            drop(rows_out);
-            let counted = counter.join();
-            let tally = match (by_object, counted) {
-                (Some(tally), _) => Some(Ok(tally)),
-                (None, Ok(Ok(tally))) => Some(Ok(tally)),
-                (None, Ok(Err(e))) => Some(Err(e)),
-                (None, Err(_)) => None,
-            };
-            (read, tally, Some(encoder.join()))
+                Ok::<_, std::io::Error>(tally)
+            })
+            .map_err(io(&temp_path));
+        let counter = match counter {
+            Ok(counter) => counter,
+            Err(e) => {
+                drop(batches);
+                return (Err(e), None, Some(encoder.join()), None);
+            }
+        };
+        let mut by_object: Option<Tally> = None;
+        let read = (|| -> Result<(), StoreError> {
+            let mut objects = 0u64;
+            while let Some(rows) = source.next_rows(BATCH_ROWS) {
+                let Some(rows) = rows? else { return Ok(()) };
+                objects += rows.objects.len() as u64;
+                // A refused batch means the writer (or the hasher) stopped on an error, which
+                // its result carries.
+                let keyed = keyed_by_object(&rows)
+                    .map_err(|e| parquet_err(parquet::errors::ParquetError::from(e)))?;
+                if batches.send(keyed).is_err() || rows_out.send(rows).is_err() {
+                    return Ok(());
+                }
+                progress(objects);
+            }
+            if objects > 0 {
+                // A source hands over columns from its first call on, or never: objects after
+                // batches would be counted apart from them.
+                return Err(StoreError::Io {
+                    path: temp_path.clone(),
+                    source: std::io::Error::other("the source stopped handing over columns"),
+                });
+            }
+            let tally =
+                by_object.insert(Tally::new(ContentHasher::new(&sensors), staged_out.clone()));
+            while let Some(object) = source.next_object()? {
+                tally.hasher.update(&object);
+                builder.push(&object);
+                let length = object.t.len();
+                tally.count(object.id, object.label, object.split, length);
+                if builder.rows() >= BATCH_ROWS && batches.send(builder.finish()).is_err() {
+                    // The writer stopped on an error, which its result carries.
+                    return Ok(());
+                }
+                progress(tally.objects as u64);
+            }
+            if builder.rows() > 0 {
+                // As above: a refused batch means the writer's result holds the error.
+                let _ = batches.send(builder.finish());
+            }
+            tally.end_staging();
+            Ok(())
         })();
+        drop(batches);
+        drop(rows_out);
+        let counted = counter.join();
+        let mut tally = match (by_object, counted) {
+            (Some(tally), _) => Some(Ok(tally)),
+            (None, Ok(Ok(tally))) => Some(Ok(tally)),
+            (None, Ok(Err(e))) => Some(Err(e)),
+            (None, Err(_)) => None,
+        };
+        let written = Some(encoder.join());
         // The stager finishes once every sender of rows is gone: the tallies' too, whatever
         // stopped the import.
         drop(staged_out);
@@ -432,10 +432,7 @@ impl Tally {
     /// Hands the rows not yet staged to the stager. A stager that stopped (on an error, which
     /// its thread's result carries) is handed nothing more.
     fn stage(&mut self) {
-        let Some(staging) = &self.staging else {
-            self.pending.clear();
-            return;
-        };
+        let Some(staging) = &self.staging else { return };
         if self.pending.is_empty() {
             return;
         }

@@ -46,6 +46,10 @@ const STAGING_TABLE: &str = "CREATE TEMP TABLE IF NOT EXISTS dfr_import_objects 
     position INTEGER PRIMARY KEY, object_id TEXT NOT NULL, label TEXT NOT NULL, split TEXT, \
     length INTEGER NOT NULL)";
 
+/// Empties [`STAGING_TABLE`]: before an import (rows a failed one left on this connection)
+/// and after it.
+const CLEAR_STAGING: &str = "DELETE FROM temp.dfr_import_objects";
+
 /// Stages an import's object rows in [`STAGING_TABLE`] on the `catalog-stager` thread, while
 /// the dataset file is written: the catalog's inserts of 100 000 objects were a third of the
 /// import, after the file; the copy inside SQLite at the end is a fraction of that. The thread
@@ -383,7 +387,7 @@ impl Workspace {
         // lives as long as the connection, gets the object rows while the file is written
         // ([`CatalogStager`]), and the transaction below copies them into `objects`.
         let mut conn = self.pool.acquire().await.map_err(&err)?;
-        for statement in [STAGING_TABLE, "DELETE FROM temp.dfr_import_objects"] {
+        for statement in [STAGING_TABLE, CLEAR_STAGING] {
             sqlx::query(statement).execute(&mut *conn).await.map_err(&err)?;
         }
         let mut stager = CatalogStager::new(&mut conn, self.root.join(CATALOG_FILE));
@@ -401,7 +405,7 @@ impl Workspace {
         let committed = self
             .commit_dataset(&mut conn, name, format, &origin, &sensors, written, staged, replace)
             .await;
-        let _ = sqlx::query("DELETE FROM temp.dfr_import_objects").execute(&mut *conn).await;
+        let _ = sqlx::query(CLEAR_STAGING).execute(&mut *conn).await;
         drop(conn);
         let replaced = match committed? {
             Committed::Unchanged => return Ok(ImportOutcome::Unchanged(self.require(name).await?)),

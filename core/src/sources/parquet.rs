@@ -570,8 +570,11 @@ fn fast_scan_halves(
     }
     let batch = &batches[i];
     let start = middle.max(1) - 1;
-    let window = batch.slice(start, (batch.num_rows() - start).min(HALVES_CUT_WINDOW + 1));
-    let ids = decode(path, &window, columns).ok()?.id;
+    let window = batch
+        .column(columns.id)
+        .slice(start, (batch.num_rows() - start).min(HALVES_CUT_WINDOW + 1));
+    // The ids as the scan reads them (decoded as `decode` does), only the id column.
+    let ids = cast_column(&window, &DataType::Utf8).ok()?;
     let ids = ids.as_string::<i32>();
     let change = (1..ids.len()).find(|&k| ids.value(k) != ids.value(k - 1))?;
     let cut = start + change;
