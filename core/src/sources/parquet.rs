@@ -494,8 +494,8 @@ where
             match in_memory.and_then(|b| fast_scan_halves(path, b, &columns, label_optional)) {
                 Some(vouched) => vouched,
                 None => (|| {
-                    let scan = fast_scan(path, batches().ok()?, &columns, label_optional)?;
-                    scan.finish().map(|(objects, _)| objects)
+                    fast_scan(path, batches().ok()?, &columns, label_optional)
+                        .map(|(objects, _)| objects)
                 })(),
             };
         if let Some(objects) = vouched {
@@ -522,19 +522,20 @@ where
     Ok((columns, sensors, objects, false))
 }
 
-/// [`FastScan`] over `batches` in order: the scan, unfinished, when it vouched for every batch.
+/// [`FastScan`] over `batches` in order: the objects and their ids' fingerprints, when it
+/// vouches for the whole.
 fn fast_scan(
     path: &Path,
     batches: impl Iterator<Item = Result<RecordBatch, SourceError>>,
     columns: &KeyColumns,
     label_optional: bool,
-) -> Option<FastScan> {
+) -> Option<(usize, IdFingerprints)> {
     let mut scan = FastScan::new(label_optional);
     for batch in batches {
         let decoded = decode(path, &batch.ok()?, columns).ok()?;
         scan.batch(&decoded).then_some(())?;
     }
-    Some(scan)
+    scan.finish()
 }
 
 /// Rows below which a table in memory is checked on one thread: two cost more than they save.
@@ -583,7 +584,7 @@ fn fast_scan_halves(
     let mut second = vec![batch.slice(cut, batch.num_rows() - cut)];
     second.extend_from_slice(&batches[i + 1..]);
     let scan = |part: &[RecordBatch]| {
-        fast_scan(path, part.iter().cloned().map(Ok), columns, label_optional)?.finish()
+        fast_scan(path, part.iter().cloned().map(Ok), columns, label_optional)
     };
     let (a, b) = std::thread::scope(|scope| {
         let a = std::thread::Builder::new()
@@ -1137,7 +1138,6 @@ mod tests {
         let length = 20;
         let whole = |batches: &[RecordBatch], columns: &KeyColumns| {
             fast_scan(Path::new("t"), batches.iter().cloned().map(Ok), columns, false)
-                .and_then(FastScan::finish)
                 .map(|(objects, _)| objects)
         };
         let middle = n * length / 2;
