@@ -5,6 +5,7 @@
 //! and its catalog rows go in one transaction, so a failed or killed import leaves no half
 //! dataset visible.
 
+mod catalog_stager;
 mod dataset_file;
 mod error;
 mod file_writer_thread;

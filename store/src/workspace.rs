@@ -14,7 +14,8 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 
 use crate::StoreError;
-use crate::dataset_file::{ObjectRow, ObjectStager, WrittenDataset, sync_dir, write_temp};
+use crate::catalog_stager::{CLEAR_STAGING, CatalogStager, STAGING_TABLE};
+use crate::dataset_file::{WrittenDataset, sync_dir, write_temp};
 
 /// The catalog's file name inside a workspace.
 pub const CATALOG_FILE: &str = "catalog.sqlite";
@@ -38,76 +39,6 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
 
 /// The migrator over [`MIGRATIONS`], built once (sqlx hashes each script for its checksum).
 static MIGRATOR: LazyLock<Migrator> = LazyLock::new(|| migrator(MIGRATIONS));
-
-/// The staging table of an import's object rows: a temporary table, private to the catalog
-/// connection that holds it (no other process sees it, and filling it takes no lock of the
-/// catalog), emptied before and after each import.
-const STAGING_TABLE: &str = "CREATE TEMP TABLE IF NOT EXISTS dfr_import_objects (\
-    position INTEGER PRIMARY KEY, object_id TEXT NOT NULL, label TEXT NOT NULL, split TEXT, \
-    length INTEGER NOT NULL)";
-
-/// Empties [`STAGING_TABLE`]: before an import (rows a failed one left on this connection)
-/// and after it.
-const CLEAR_STAGING: &str = "DELETE FROM temp.dfr_import_objects";
-
-/// Stages an import's object rows in [`STAGING_TABLE`] on the `catalog-stager` thread, while
-/// the dataset file is written: the catalog's inserts of 100 000 objects were a third of the
-/// import, after the file; the copy inside SQLite at the end is a fraction of that. The thread
-/// runs the connection's queries with a plain executor (SQLite's own worker thread does the
-/// work; no runtime is needed), since the import's runtime thread is busy reading the source.
-struct CatalogStager<'c> {
-    conn: &'c mut SqliteConnection,
-    catalog: PathBuf,
-    /// Rows staged so far: the next row's position.
-    staged: usize,
-    /// The statement of a full chunk of rows, built once.
-    full: String,
-}
-
-impl<'c> CatalogStager<'c> {
-    fn new(conn: &'c mut SqliteConnection, catalog: PathBuf) -> Self {
-        CatalogStager { conn, catalog, staged: 0, full: Self::statement(STAGE_CHUNK) }
-    }
-
-    fn statement(rows: usize) -> String {
-        let mut sql = String::from(
-            "INSERT INTO temp.dfr_import_objects (position, object_id, label, split, length) \
-             VALUES ",
-        );
-        sql.push_str(&vec!["(?, ?, ?, ?, ?)"; rows].join(", "));
-        sql
-    }
-}
-
-/// Rows a staging statement inserts at most (5 parameters a row, within SQLite's limit).
-const STAGE_CHUNK: usize = 500;
-
-impl ObjectStager for CatalogStager<'_> {
-    fn stage(&mut self, rows: &[ObjectRow]) -> Result<(), StoreError> {
-        for chunk in rows.chunks(STAGE_CHUNK) {
-            let partial;
-            let sql = if chunk.len() == STAGE_CHUNK {
-                &self.full
-            } else {
-                partial = Self::statement(chunk.len());
-                &partial
-            };
-            let mut query = sqlx::query(sql);
-            for (i, object) in chunk.iter().enumerate() {
-                query = query
-                    .bind((self.staged + i) as i64)
-                    .bind(object.id.as_str())
-                    .bind(object.label.as_str())
-                    .bind(object.split.map(|s| s.as_str()))
-                    .bind(object.length as i64);
-            }
-            futures_executor::block_on(query.execute(&mut *self.conn))
-                .map_err(|source| StoreError::Catalog { path: self.catalog.clone(), source })?;
-            self.staged += chunk.len();
-        }
-        Ok(())
-    }
-}
 
 /// A migrator over `migrations` (the tests build an older catalog with the first few).
 fn migrator(migrations: &[(i64, &'static str, &'static str)]) -> Migrator {
@@ -390,9 +321,12 @@ impl Workspace {
         for statement in [STAGING_TABLE, CLEAR_STAGING] {
             sqlx::query(statement).execute(&mut *conn).await.map_err(&err)?;
         }
-        let mut stager = CatalogStager::new(&mut conn, self.root.join(CATALOG_FILE));
-        let written = write_temp(&datasets_dir, source, progress, Some(&mut stager))?;
-        let staged = stager.staged;
+        let (written, staged) = {
+            let mut handle = conn.lock_handle().await.map_err(&err)?;
+            let mut stager = CatalogStager::begin(&mut handle, self.root.join(CATALOG_FILE))?;
+            let written = write_temp(&datasets_dir, source, progress, Some(&mut stager))?;
+            (written, stager.finish()?)
+        };
         dfr_core::fault::point("import:written");
         if written.objects == 0 {
             // The importers refuse an input without objects; this keeps it so for any source.
