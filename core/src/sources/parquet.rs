@@ -382,9 +382,16 @@ impl Columnar {
                 SensorColumn::Text(a) => a as &dyn Array,
             })?;
             let values = values.as_primitive::<arrow::datatypes::Float64Type>();
-            // A non-finite reading (NaN: the check refused infinities) is stored as missing.
-            let finite = BooleanBuffer::collect_bool(values.len(), |i| values.value(i).is_finite());
-            let nulls = NullBuffer::union(values.nulls(), Some(&NullBuffer::new(finite)));
+            // A non-finite reading (NaN: the check refused infinities) is stored as missing. A
+            // column without one keeps its nulls: building the mask of every value anyway was
+            // a tenth of the reading thread's time in an import of a table.
+            let nulls = if any_value(values.values(), |x| !x.is_finite()) {
+                let finite =
+                    BooleanBuffer::collect_bool(values.len(), |i| values.value(i).is_finite());
+                NullBuffer::union(values.nulls(), Some(&NullBuffer::new(finite)))
+            } else {
+                values.nulls().cloned()
+            };
             let nulls = nulls.filter(|n| n.null_count() > 0);
             let array = Float64Array::try_new(values.values().clone(), nulls).map_err(internal)?;
             arrays.push(Arc::new(array));
@@ -651,7 +658,7 @@ impl FastScan {
             || labels.is_some_and(|l| l.null_count() > 0)
             || (labels.is_none() && !self.label_optional)
             || t.null_count() > 0
-            || t.values().iter().any(|t| !t.is_finite())
+            || any_value(t.values(), |t| !t.is_finite())
         {
             return false;
         }
@@ -659,7 +666,7 @@ impl FastScan {
         for column in &decoded.sensors {
             match column {
                 // Infinities are refused; one under a null is not, but is not vouched for.
-                SensorColumn::Number(a) if !a.values().iter().any(|x| x.is_infinite()) => {
+                SensorColumn::Number(a) if !any_value(a.values(), f64::is_infinite) => {
                     sensors.push(a)
                 }
                 _ => return false,
@@ -736,6 +743,12 @@ impl FastScan {
     fn finish(mut self) -> Option<(usize, IdFingerprints)> {
         (self.end_object() && self.objects > 0).then_some((self.objects, self.finished))
     }
+}
+
+/// Whether `test` holds for any of `values`: in blocks the compiler vectorises, stopping at
+/// the first block with one (`Iterator::any` tests and branches value by value).
+fn any_value(values: &[f64], test: impl Fn(f64) -> bool) -> bool {
+    values.chunks(1024).any(|block| block.iter().fold(false, |found, &x| found | test(x)))
 }
 
 /// `buffer` holding `text` (its allocation reused).
