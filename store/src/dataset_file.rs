@@ -163,12 +163,19 @@ pub(crate) fn write_temp(
     // smaller (49.3 MB, not 58.9 MB) and the encoding cheaper than plain zstd; a Parquet
     // reader reads the encoding (parquet-rs, pyarrow and polars checked).
     //
-    // Statistics: min and max per row group (which a reader such as DuckDB or polars prunes
-    // by, e.g. for one object's rows) of the ids, labels, splits, times and states, and none
-    // of the continuous readings, which no query of a dataset filters by: their min/max were
-    // a comparison per reading, and the column index (statistics per page) a footer entry per
-    // page that nothing read.
+    // Statistics: min and max per row group of the splits, times and states, and none of the
+    // continuous readings, which no query of a dataset filters by (their min/max were a
+    // comparison per reading; the column index, statistics per page, a footer entry per page
+    // that nothing read), nor of the ids and labels: no reader of dfr's prunes a dataset file
+    // by them, a row group's ids in import order span nearly the whole range of the file's
+    // anyway (so a reader such as DuckDB or polars looking for one object skips little), and
+    // their min and max were a string comparison per reading, a tenth of the encoding (the
+    // encoder alone writing the import benchmark's table, 12 alternated runs: 207 → 187 ms).
     props = props.set_statistics_enabled(EnabledStatistics::Chunk);
+    for column in [OBJECT_ID, LABEL] {
+        props =
+            props.set_column_statistics_enabled(ColumnPath::from(column), EnabledStatistics::None);
+    }
     for sensor in sensors.iter().filter(|s| s.kind.states().is_none()) {
         let column = ColumnPath::from(sensor.name.as_str());
         props = props
