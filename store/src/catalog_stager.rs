@@ -92,8 +92,11 @@ impl<'h> CatalogStager<'h> {
 
     /// Commits the staged rows; returns how many there are.
     pub(crate) fn finish(mut self) -> Result<usize, StoreError> {
-        self.open = false;
-        execute(self.db, c"COMMIT").map_err(|m| catalog_error(&self.catalog, m))?;
+        let committed = execute(self.db, c"COMMIT");
+        // A COMMIT that failed may leave the transaction open: dropping the stager rolls it
+        // back, so that the connection goes back to the pool outside any transaction.
+        self.open = committed.is_err();
+        committed.map_err(|m| catalog_error(&self.catalog, m))?;
         Ok(self.staged)
     }
 
