@@ -228,6 +228,15 @@ mod tests {
         SqliteConnection::connect_with(&options).await.expect("a catalog connection")
     }
 
+    /// A new catalog in a temporary folder, and a connection to it holding the staging table.
+    async fn staging_catalog() -> (tempfile::TempDir, PathBuf, SqliteConnection) {
+        let dir = tempfile::tempdir().expect("a temp dir");
+        let catalog = dir.path().join("catalog.sqlite");
+        let mut conn = connect(&catalog).await;
+        sqlx::query(STAGING_TABLE).execute(&mut conn).await.expect("the staging table");
+        (dir, catalog, conn)
+    }
+
     async fn staged_rows(
         conn: &mut SqliteConnection,
     ) -> Vec<(i64, String, String, Option<String>, i64)> {
@@ -242,10 +251,7 @@ mod tests {
     /// catalog while rows are being staged (the staging takes no lock of it).
     #[tokio::test]
     async fn rows_are_staged_in_order_and_only_when_finished() {
-        let dir = tempfile::tempdir().expect("a temp dir");
-        let catalog = dir.path().join("catalog.sqlite");
-        let mut conn = connect(&catalog).await;
-        sqlx::query(STAGING_TABLE).execute(&mut conn).await.expect("the staging table");
+        let (_dir, catalog, mut conn) = staging_catalog().await;
         let mut other = connect(&catalog).await;
         sqlx::query("CREATE TABLE t (x)").execute(&mut other).await.expect("a table");
 
@@ -283,11 +289,8 @@ mod tests {
     /// A row SQLite refuses fails the staging, naming the object.
     #[tokio::test]
     async fn a_refused_row_names_its_object() {
-        let dir = tempfile::tempdir().expect("a temp dir");
-        let catalog = dir.path().join("catalog.sqlite");
-        let mut conn = connect(&catalog).await;
-        // A table that refuses a second row at one position.
-        sqlx::query(STAGING_TABLE).execute(&mut conn).await.expect("the staging table");
+        let (_dir, catalog, mut conn) = staging_catalog().await;
+        // A row where the second one staged goes: its position is taken.
         sqlx::query("INSERT INTO temp.dfr_import_objects VALUES (1, 'x', 'y', NULL, 1)")
             .execute(&mut conn)
             .await
