@@ -185,8 +185,8 @@ pub(crate) fn write_temp(
     }
     let props = props.build();
     let parquet_err = |source| StoreError::Parquet { path: temp_path.clone(), source };
-    let mut writer = ParallelParquetWriter::with_digest(sink, builder.schema(), props, false)
-        .map_err(parquet_err)?;
+    let mut writer =
+        ParallelParquetWriter::try_new(sink, builder.schema(), props).map_err(parquet_err)?;
     let hasher = ContentHasher::new(&sensors);
     let (batches, received) = mpsc::sync_channel::<RecordBatch>(WRITER_QUEUE);
     let (rows_out, rows_in) = mpsc::sync_channel::<PanelRows>(WRITER_QUEUE);
@@ -328,7 +328,7 @@ pub(crate) fn write_temp(
         path: temp_path.clone(),
         source: std::io::Error::other(format!("the dataset {what} thread failed")),
     };
-    let (sink, _, _) = match written {
+    let (sink, _) = match written {
         Some(Ok(result)) => result.map_err(parquet_err)?,
         Some(Err(_)) | None => return Err(thread_failed("writer")),
     };

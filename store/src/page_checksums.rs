@@ -89,13 +89,12 @@ impl FileDigest {
     }
 }
 
-/// The writer under a Parquet writer: passes bytes on, hashes them all (SHA-256), and keeps
-/// those of the row group being written until its pages' checksums are taken.
+/// The writer under a Parquet writer: passes bytes on, and keeps those of the row group being
+/// written until its pages' checksums are taken. (A file's SHA-256 is taken below it, by
+/// `file_writer_thread::Hashed`, for the files whose digest is recorded.)
 pub(crate) struct ChecksumSink<W> {
     inner: W,
     position: u64,
-    /// The SHA-256 of everything written (`None` for a temporary file nobody records).
-    hasher: Option<Sha256>,
     /// The current row group's bytes and where they start.
     kept: Option<(u64, Vec<u8>)>,
     blocks: Vec<Block>,
@@ -104,9 +103,6 @@ pub(crate) struct ChecksumSink<W> {
 impl<W: Write> Write for ChecksumSink<W> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.inner.write(buf)?;
-        if let Some(hasher) = self.hasher.as_mut() {
-            hasher.update(&buf[..n]);
-        }
         if let Some((_, kept)) = self.kept.as_mut() {
             kept.extend_from_slice(&buf[..n]);
         }
@@ -120,11 +116,9 @@ impl<W: Write> Write for ChecksumSink<W> {
 }
 
 impl<W: Write> ChecksumSink<W> {
-    /// A sink that takes the file's SHA-256 as it goes when `digest` (the pages' checksums
-    /// always).
-    pub(crate) fn hashing(inner: W, digest: bool) -> Self {
-        let hasher = digest.then(Sha256::new);
-        ChecksumSink { inner, position: 0, hasher, kept: None, blocks: Vec::new() }
+    /// A sink over `inner`, from its start.
+    pub(crate) fn new(inner: W) -> Self {
+        ChecksumSink { inner, position: 0, kept: None, blocks: Vec::new() }
     }
 
     /// Starts keeping bytes: a row group begins here (the writer above is flushed).
@@ -180,14 +174,9 @@ impl<W: Write> ChecksumSink<W> {
         KeyValue::new(CHECKSUMS_KEY.to_string(), encode(&self.blocks))
     }
 
-    /// The underlying writer and the digest of everything written (an empty SHA-256 for a
-    /// sink made without one).
-    pub(crate) fn finish(self) -> (W, FileDigest) {
-        let digest = match self.hasher {
-            Some(hasher) => FileDigest::of(hasher, self.position),
-            None => FileDigest { sha256: String::new(), bytes: self.position },
-        };
-        (self.inner, digest)
+    /// The underlying writer.
+    pub(crate) fn finish(self) -> W {
+        self.inner
     }
 }
 

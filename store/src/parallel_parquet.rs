@@ -24,7 +24,7 @@ use parquet::file::properties::{DEFAULT_MAX_ROW_GROUP_ROW_COUNT, WriterPropertie
 use parquet::file::writer::SerializedFileWriter;
 use rayon::prelude::*;
 
-use crate::page_checksums::{ChecksumSink, FileDigest};
+use crate::page_checksums::ChecksumSink;
 
 /// Writes record batches to Parquet, encoding their columns in parallel.
 pub struct ParallelParquetWriter<W: Write + Send> {
@@ -47,30 +47,16 @@ impl<W: Write + Send> std::fmt::Debug for ParallelParquetWriter<W> {
 }
 
 impl<W: Write + Send> ParallelParquetWriter<W> {
-    /// A writer of `schema`'s batches to `sink` with `props`.
+    /// A writer of `schema`'s batches to `sink` with `props`. A file whose SHA-256 is recorded
+    /// is hashed by its sink (`Hashed`), on the thread that writes it.
     pub fn try_new(sink: W, schema: SchemaRef, props: WriterProperties) -> Result<Self> {
-        Self::with_digest(sink, schema, props, true)
-    }
-
-    /// As [`try_new`](Self::try_new), taking the file's SHA-256 as it is written only when
-    /// `digest` (a temporary file, such as the summaries' spill files, is never recorded: its
-    /// digest would be work thrown away; its pages' checksums are kept all the same).
-    pub fn with_digest(
-        sink: W,
-        schema: SchemaRef,
-        props: WriterProperties,
-        digest: bool,
-    ) -> Result<Self> {
         let max_rows =
             props.max_row_group_row_count().unwrap_or(DEFAULT_MAX_ROW_GROUP_ROW_COUNT).max(1);
         // ArrowWriter sets up the file (the Arrow schema in the key-value metadata, the Parquet
         // schema converted as it would) and hands over its low-level parts before writing.
-        let (file, factory) = ArrowWriter::try_new(
-            ChecksumSink::hashing(sink, digest),
-            Arc::clone(&schema),
-            Some(props),
-        )?
-        .into_serialized_writer()?;
+        let (file, factory) =
+            ArrowWriter::try_new(ChecksumSink::new(sink), Arc::clone(&schema), Some(props))?
+                .into_serialized_writer()?;
         Ok(ParallelParquetWriter {
             file,
             factory,
@@ -156,14 +142,14 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
     }
 
     /// Writes the last row group and the footer (with the pages' checksums); returns the
-    /// row groups written and the digest of the file's bytes.
-    pub fn close(self) -> Result<(Vec<RowGroupMetaData>, FileDigest)> {
-        let (_, groups, digest) = self.into_inner()?;
-        Ok((groups, digest))
+    /// row groups written.
+    pub fn close(self) -> Result<Vec<RowGroupMetaData>> {
+        let (_, groups) = self.into_inner()?;
+        Ok(groups)
     }
 
     /// As [`close`](Self::close), and hands back the writer it was given, flushed.
-    pub fn into_inner(mut self) -> Result<(W, Vec<RowGroupMetaData>, FileDigest)> {
+    pub fn into_inner(mut self) -> Result<(W, Vec<RowGroupMetaData>)> {
         if self.rows_in_group > 0 {
             self.close_row_group()?;
         }
@@ -172,8 +158,7 @@ impl<W: Write + Send> ParallelParquetWriter<W> {
         let groups = self.file.flushed_row_groups().to_vec();
         let mut sink = self.file.into_inner()?;
         sink.flush()?;
-        let (inner, digest) = sink.finish();
-        Ok((inner, groups, digest))
+        Ok((sink.finish(), groups))
     }
 }
 
@@ -185,6 +170,7 @@ mod tests {
     use sha2::Digest;
 
     use super::*;
+    use crate::file_writer_thread::Hashed;
     use crate::page_checksums::{CHECKSUMS_KEY, open_checked};
 
     /// Rows `from..to` of a table with text, nulls and a list column (a nested leaf).
@@ -221,14 +207,15 @@ mod tests {
         );
         let props = WriterProperties::builder().set_max_row_group_row_count(Some(10)).build();
         let path = dir.join("t.parquet");
-        let file = std::fs::File::create(&path).expect("file");
+        let file = Hashed::new(std::fs::File::create(&path).expect("file"));
         let mut writer =
             ParallelParquetWriter::try_new(file, Arc::clone(&schema), props).expect("writer");
         let cuts = [0, 7, 20, 33, 34, 57];
         for w in cuts.windows(2) {
             writer.write(&batch(&schema, w[0], w[1])).expect("write");
         }
-        let (groups, digest) = writer.close().expect("close");
+        let (file, groups) = writer.into_inner().expect("close");
+        let (_, digest) = file.finish();
         assert_eq!(digest.bytes, std::fs::metadata(&path).expect("size").len());
         let written = std::fs::read(&path).expect("read");
         assert_eq!(digest.sha256, hex::encode(sha2::Sha256::digest(&written)));

@@ -644,13 +644,9 @@ fn encode(
     let file = temp.file().try_clone().map_err(io)?;
     // The kernel's copy of the file's bytes, and their digest, run on a thread of their own.
     let file = FileWriterThread::spawn("summaries-write", Hashed::new(file)).map_err(io)?;
-    let mut writer = ParallelParquetWriter::with_digest(
-        file,
-        summaries_file_schema(),
-        final_properties(&layout),
-        false,
-    )
-    .map_err(parquet_err)?;
+    let mut writer =
+        ParallelParquetWriter::try_new(file, summaries_file_schema(), final_properties(&layout))
+            .map_err(parquet_err)?;
     let mut columns: Option<(Arc<NameSnapshot>, NameColumns)> = None;
     let mut runs: Vec<usize> = Vec::new();
     let mut pair_ranges: Vec<[String; 4]> = Vec::new();
@@ -662,7 +658,7 @@ fn encode(
                 writer.append_key_value_metadata(KeyValue::new(RUNS_KEY.into(), runs.join(",")));
                 let ranges = serde_json::to_string(&pair_ranges).map_err(|e| io(e.into()))?;
                 writer.append_key_value_metadata(KeyValue::new(PAIR_RANGES_KEY.into(), ranges));
-                let (file, groups, _) = writer.into_inner().map_err(parquet_err)?;
+                let (file, groups) = writer.into_inner().map_err(parquet_err)?;
                 let (_, digest) = file.finish().map_err(io)?.finish();
                 temp.commit().map_err(io)?;
                 return Ok(Some((groups.len(), digest)));
