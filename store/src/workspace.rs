@@ -480,7 +480,8 @@ impl Workspace {
             return Err(StoreError::Io {
                 path: self.root.join(CATALOG_FILE),
                 source: std::io::Error::other(format!(
-                    "the catalog staged {copied} object rows of the {objects} written"
+                    "the catalog staged {staged} and copied {copied} object rows of the {objects} \
+                     written"
                 )),
             });
         }
